@@ -1,0 +1,17 @@
+"""gcl-pipeline: Guided Cost Learning (Finn, Levine & Abbeel, ICML 2016) from demonstrations.
+
+Importing :mod:`gcl` sets the process environment that rendering and offline
+dataset access need, before mujoco, robosuite or lerobot are imported:
+``MUJOCO_GL=osmesa`` and ``PYOPENGL_PLATFORM=osmesa`` (unless the user set them)
+and ``HF_HUB_OFFLINE=1`` (unless the user set it; ``--online`` turns it off).
+"""
+
+from __future__ import annotations
+
+import os
+
+__version__ = "0.1.0"
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
