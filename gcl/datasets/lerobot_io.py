@@ -1,0 +1,306 @@
+"""LeRobot v3.0 datasets: the one exchange format of the pipeline (DESIGN.md §1).
+
+Writing goes through lerobot's own ``LeRobotDataset.create/add_frame/save_episode/finalize``
+(vcodec h264, pyav); reading uses pyarrow on the parquet files and decodes each
+video file once with PyAV, splitting it into episodes by the ``from/to_timestamp``
+that lerobot recorded in ``meta/episodes``. A demonstration is a trajectory
+τ = {x_1, u_1, …, x_T, u_T} (paper §3): ``Episode.states`` are the x_t, ``actions`` the u_t.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from gcl.datasets.staging import staged_directory
+from gcl.datasets.validation import check_images, check_lengths, check_matrix
+from gcl.errors import UserError
+
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+IMAGE_PREFIX = "observation.images."
+SOURCE_META = "meta/gcl_source.json"
+
+
+@dataclass
+class Episode:
+    """One demonstration τ: states x_t (T, dS), actions u_t (T, dU), camera frames, task text."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    images: dict[str, np.ndarray] = field(default_factory=dict)
+    task: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def length(self) -> int:
+        """Number of time steps T."""
+        return int(len(self.actions))
+
+
+def image_key(camera: str) -> str:
+    """LeRobot feature key of a camera."""
+    return IMAGE_PREFIX + camera
+
+
+def _features(state_names: list[str], action_names: list[str], cameras: dict[str, tuple[int, int]]) -> dict:
+    feats: dict[str, dict] = {
+        STATE_KEY: {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
+        ACTION_KEY: {"dtype": "float32", "shape": (len(action_names),), "names": list(action_names)},
+    }
+    for cam, (h, w) in cameras.items():
+        feats[image_key(cam)] = {"dtype": "video", "shape": (h, w, 3), "names": ["height", "width", "channels"]}
+    return feats
+
+
+def _checked(ep: Episode, index: int, cameras: list[str], dims: tuple[int, int]) -> Episode:
+    """Validate one episode against the dataset's schema (UserError naming file, episode, field)."""
+    source = str(ep.meta.get("source_file", "<episodes>"))
+    name = ep.meta.get("episode", index)
+    states = check_matrix(ep.states, source, name, STATE_KEY)
+    actions = check_matrix(ep.actions, source, name, ACTION_KEY)
+    lengths = {STATE_KEY: len(states), ACTION_KEY: len(actions)}
+    missing = [c for c in cameras if c not in ep.images]
+    if missing:
+        raise UserError(f"{source}: episode {name}: {image_key(missing[0])}: camera missing")
+    images = {c: check_images(ep.images[c], source, name, image_key(c)) for c in cameras}
+    lengths.update({image_key(c): len(v) for c, v in images.items()})
+    check_lengths(lengths, source, name)
+    for key, arr, d in ((STATE_KEY, states, dims[0]), (ACTION_KEY, actions, dims[1])):
+        if arr.shape[1] != d:
+            raise UserError(f"{source}: episode {name}: {key}: width {arr.shape[1]}, expected {d}")
+    return Episode(states, actions, images, ep.task, ep.meta)
+
+
+def write_dataset(
+    root: Path | str,
+    episodes: Iterable[Episode],
+    fps: float,
+    task_text: str,
+    repo_id: str,
+    state_names: list[str],
+    action_names: list[str],
+    cameras: list[str],
+    source_meta: dict[str, Any] | None = None,
+    robot_type: str | None = None,
+    image_size: tuple[int, int] | None = None,
+) -> dict[str, Any]:
+    """Write demonstrations as a LeRobot v3.0 dataset at ``root`` (created; must not exist).
+
+    Episodes are consumed lazily (a generator may render while we encode). The frame size of
+    each camera is taken from the first episode unless ``image_size`` is given. Per-episode
+    ``meta`` dicts and ``source_meta`` go to ``meta/gcl_source.json``. Written in a temp dir and
+    renamed into place, so a failure leaves nothing at ``root``. Returns a summary dict
+    (episodes, frames, seconds, encode_seconds).
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    start = time.perf_counter()
+    cameras = list(cameras)
+    dims = (len(state_names), len(action_names))
+    iterator = iter(episodes)
+    summary = {"episodes": 0, "frames": 0, "encode_seconds": 0.0, "cameras": cameras}
+    with staged_directory(root) as target:
+        first = next(iterator, None)
+        if first is None:
+            raise UserError(f"{root}: no episodes to write")
+        first = _checked(first, 0, cameras, dims)
+        sizes = {c: image_size or first.images[c].shape[1:3] for c in cameras}
+        ds = LeRobotDataset.create(
+            repo_id=repo_id, fps=int(round(fps)), features=_features(state_names, action_names, sizes),
+            root=target, robot_type=robot_type, use_videos=True, vcodec="h264", video_backend="pyav",
+        )
+        episode_meta: list[dict[str, Any]] = []
+        bar = tqdm(desc="write episodes", unit="ep", disable=None, leave=False)
+        ep: Episode | None = first
+        index = 0
+        try:
+            while ep is not None:
+                if index:
+                    ep = _checked(ep, index, cameras, dims)
+                for c in cameras:
+                    if tuple(ep.images[c].shape[1:3]) != tuple(sizes[c]):
+                        raise UserError(
+                            f"{ep.meta.get('source_file', '<episodes>')}: episode {ep.meta.get('episode', index)}: "
+                            f"{image_key(c)}: frame size {ep.images[c].shape[1:3]} differs from {tuple(sizes[c])}"
+                        )
+                states32 = ep.states.astype(np.float32)
+                actions32 = ep.actions.astype(np.float32)
+                task = ep.task or task_text
+                for t in range(ep.length):
+                    frame = {STATE_KEY: states32[t], ACTION_KEY: actions32[t], "task": task}
+                    for c in cameras:
+                        frame[image_key(c)] = ep.images[c][t]
+                    ds.add_frame(frame)
+                t0 = time.perf_counter()
+                ds.save_episode(parallel_encoding=False)
+                summary["encode_seconds"] += time.perf_counter() - t0
+                episode_meta.append(dict(ep.meta, length=ep.length, task=task))
+                summary["episodes"] += 1
+                summary["frames"] += ep.length
+                index += 1
+                bar.update(1)
+                ep = next(iterator, None)
+        finally:
+            bar.close()
+            ds.finalize()
+        meta = dict(source_meta or {})
+        meta["episodes"] = episode_meta
+        (target / SOURCE_META).write_text(json.dumps(meta, indent=1, default=_json_default))
+    summary["seconds"] = time.perf_counter() - start
+    return summary
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _names(feature: dict, fallback: str) -> list[str]:
+    names = feature.get("names")
+    if isinstance(names, dict):
+        names = next(iter(names.values()), None)
+    n = int(np.prod(feature["shape"]))
+    if not isinstance(names, list) or len(names) != n:
+        return [f"{fallback}_{i}" for i in range(n)]
+    return [str(x) for x in names]
+
+
+@dataclass
+class DemoDataset:
+    """A loaded LeRobot v3.0 dataset: numeric episodes eagerly, camera frames on demand."""
+
+    root: Path
+    fps: float
+    state_names: list[str]
+    action_names: list[str]
+    cameras: list[str]
+    episodes: list[Episode]
+    source_meta: dict[str, Any]
+    info: dict[str, Any]
+    episode_index: list[dict[str, Any]]
+
+    def load_frames(self, camera: str, episodes: list[int] | None = None) -> list[np.ndarray]:
+        """Decode whole episodes of ``camera`` as uint8 (T, H, W, 3) arrays, one PyAV pass per file."""
+        if camera not in self.cameras:
+            raise UserError(f"{self.root}: {image_key(camera)}: no such camera (have {', '.join(self.cameras) or 'none'})")
+        wanted = range(len(self.episodes)) if episodes is None else episodes
+        key = image_key(camera)
+        by_file: dict[Path, list[int]] = {}
+        for i in wanted:
+            row = self.episode_index[i]
+            rel = self.info["video_path"].format(
+                video_key=key, chunk_index=int(row[f"videos/{key}/chunk_index"]),
+                file_index=int(row[f"videos/{key}/file_index"]),
+            )
+            by_file.setdefault(self.root / rel, []).append(i)
+        out: dict[int, np.ndarray] = {}
+        for path, eps in by_file.items():
+            spans = [
+                (i, float(self.episode_index[i][f"videos/{key}/from_timestamp"]), self.episodes[i].length)
+                for i in eps
+            ]
+            out.update(decode_episodes(path, spans, self.fps))
+        return [out[i] for i in wanted]
+
+
+def decode_episodes(path: Path, spans: list[tuple[int, float, int]], fps: float) -> dict[int, np.ndarray]:
+    """Decode ``path`` once; frame k of span (i, t0, T) is the frame whose time is t0 + k/fps."""
+    import av
+
+    spans = sorted(spans, key=lambda s: s[1])
+    result = {i: [None] * n for i, _, n in spans}
+    t_first = spans[0][1]
+    t_end = spans[-1][1] + spans[-1][2] / fps
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            stream.thread_type = "AUTO"
+            if t_first > 0:
+                container.seek(int(t_first / stream.time_base), stream=stream, backward=True, any_frame=False)
+            j = 0
+            for frame in container.decode(stream):
+                ts = float(frame.pts * stream.time_base)
+                if ts >= t_end - 0.5 / fps:
+                    break
+                while j < len(spans) and ts >= spans[j][1] + (spans[j][2] - 0.5) / fps:
+                    j += 1
+                if j == len(spans):
+                    break
+                i, t0, n = spans[j]
+                k = int(round((ts - t0) * fps))
+                if 0 <= k < n:
+                    result[i][k] = frame.to_ndarray(format="rgb24")
+    except (av.error.FFmpegError, OSError) as exc:
+        raise UserError(f"{path}: video: cannot decode ({exc})") from None
+    frames: dict[int, np.ndarray] = {}
+    for i, _, n in spans:
+        missing = [k for k, f in enumerate(result[i]) if f is None]
+        if missing:
+            raise UserError(f"{path}: episode {i}: video: frame {missing[0]} of {n} missing")
+        frames[i] = np.stack(result[i])
+    return frames
+
+
+def load_dataset(root: Path | str) -> DemoDataset:
+    """Load a LeRobot v3.0 dataset folder (states and actions as float64)."""
+    root = Path(root)
+    info_path = root / "meta/info.json"
+    if not info_path.is_file():
+        raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
+    info = json.loads(info_path.read_text())
+    version = info.get("codebase_version")
+    if version != "v3.0":
+        raise UserError(f"{root}: meta/info.json: codebase_version {version!r}, expected 'v3.0'")
+    feats = info["features"]
+    for key in (STATE_KEY, ACTION_KEY):
+        if key not in feats:
+            raise UserError(f"{root}: meta/info.json: {key}: feature missing")
+    cameras = sorted(k[len(IMAGE_PREFIX):] for k, v in feats.items() if k.startswith(IMAGE_PREFIX) and v["dtype"] == "video")
+    ep_files = sorted((root / "meta/episodes").glob("*/*.parquet"))
+    data_files = sorted((root / "data").glob("*/*.parquet"))
+    if not ep_files or not data_files:
+        raise UserError(f"{root}: meta/episodes: parquet files missing")
+    ep_rows = [r for f in ep_files for r in pq.read_table(f).to_pylist()]
+    ep_rows.sort(key=lambda r: r["episode_index"])
+    tasks = pq.read_table(root / "meta/tasks.parquet").to_pandas()
+    task_of = {int(idx): str(name) for name, idx in zip(tasks.index, tasks["task_index"], strict=True)}
+    cols = [STATE_KEY, ACTION_KEY, "episode_index", "frame_index", "task_index"]
+    import pyarrow as pa
+
+    table = pa.concat_tables([pq.read_table(f, columns=cols) for f in data_files])
+    ep_idx = table.column("episode_index").to_numpy()
+    order = np.lexsort((table.column("frame_index").to_numpy(), ep_idx))
+    states = np.asarray(table.column(STATE_KEY).to_pylist(), dtype=np.float64)[order]
+    actions = np.asarray(table.column(ACTION_KEY).to_pylist(), dtype=np.float64)[order]
+    task_idx = table.column("task_index").to_numpy()[order]
+    ep_idx = ep_idx[order]
+    source_path = root / SOURCE_META
+    source_meta = json.loads(source_path.read_text()) if source_path.is_file() else {}
+    per_ep = source_meta.get("episodes", [])
+    episodes = []
+    for row in ep_rows:
+        e = int(row["episode_index"])
+        sel = np.flatnonzero(ep_idx == e)
+        if len(sel) != int(row["length"]):
+            raise UserError(f"{root}: episode {e}: data: {len(sel)} frames, meta says {row['length']}")
+        meta = dict(per_ep[e]) if e < len(per_ep) else {}
+        episodes.append(Episode(states[sel], actions[sel], {}, task_of.get(int(task_idx[sel[0]]), ""), meta))
+    return DemoDataset(
+        root=root, fps=float(info["fps"]), state_names=_names(feats[STATE_KEY], "state"),
+        action_names=_names(feats[ACTION_KEY], "action"), cameras=cameras, episodes=episodes,
+        source_meta=source_meta, info=info, episode_index=ep_rows,
+    )
