@@ -1,0 +1,259 @@
+"""The task interface shared by every simulated benchmark (paper §6.1) and manipulation task.
+
+A :class:`Task` describes one problem: the state vector x_t the controllers and the cost see
+(with names), the action u_t, the control rate, 4 train + 4 test :class:`Condition` s, the
+ground-truth cost c(x_t, u_t) used to make demonstrations and to score results (never shown to
+the learner), a success test and an expert. :func:`rollout` runs any policy for T steps.
+
+Tasks whose target is not in the state (``reach_visual``, where it is only visible in the
+camera image) need the condition to score a trajectory, so ``true_cost``, ``success`` and
+``final_distance`` take ``condition`` as a required argument on every task.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from gcl.errors import UserError
+
+Policy = Callable[[int, np.ndarray, "np.ndarray | None"], np.ndarray]
+SPLITS = ("train", "test")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One initial state / goal placement of a task (paper §6.1: "different starting conditions").
+
+    ``params`` holds plain floats and tuples of floats (JSON-serialisable); what they mean is
+    task-specific (e.g. ``start`` for nav2d, ``target`` for reach_visual).
+    """
+
+    task: str
+    split: str
+    index: int
+    params: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def name(self) -> str:
+        """A stable identifier, e.g. ``nav2d/train/2``."""
+        return f"{self.task}/{self.split}/{self.index}"
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready description (for manifests and dataset metadata)."""
+        return {"task": self.task, "split": self.split, "index": self.index, "params": _jsonable(self.params)}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+class Env(Protocol):
+    """A live simulator for one condition: ``reset() -> x0``, ``step(u) -> x``, ``render``, ``close``."""
+
+    def reset(self) -> np.ndarray: ...
+
+    def step(self, u: np.ndarray) -> np.ndarray: ...
+
+    def render(self, camera: str, height: int, width: int) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+
+
+class Task(abc.ABC):
+    """A benchmark task: state/action spaces, conditions, ground-truth cost, success test, expert."""
+
+    name: str
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    horizon: int
+    dt: float
+    cameras: tuple[str, ...] = ()
+    action_low: np.ndarray
+    action_high: np.ndarray
+
+    @property
+    def dX(self) -> int:
+        """State dimension."""
+        return len(self.state_names)
+
+    @property
+    def dU(self) -> int:
+        """Action dimension."""
+        return len(self.action_names)
+
+    @property
+    def fps(self) -> float:
+        """Control rate in Hz (1 / dt)."""
+        return 1.0 / self.dt
+
+    @abc.abstractmethod
+    def conditions(self, split: str) -> list[Condition]:
+        """The 4 training or 4 test conditions (``split`` in ``"train"``, ``"test"``)."""
+
+    @abc.abstractmethod
+    def make_env(self, condition: Condition) -> Env:
+        """A simulator for ``condition``; ``reset()`` always returns the same x0 for it."""
+
+    @abc.abstractmethod
+    def true_cost(self, X: np.ndarray, U: np.ndarray, condition: Condition) -> np.ndarray:
+        """Ground-truth per-step cost c(x_t, u_t), shape (N, T); never given to the learner."""
+
+    @abc.abstractmethod
+    def final_distance(self, X: np.ndarray, condition: Condition) -> np.ndarray:
+        """Distance of the final state to the goal, shape (N,) (the metric of paper Fig. 2)."""
+
+    @abc.abstractmethod
+    def success(self, X: np.ndarray, condition: Condition) -> np.ndarray:
+        """Per-trajectory success test, shape (N,) bool."""
+
+    @abc.abstractmethod
+    def expert(self, condition: Condition, rng: np.random.Generator) -> "Expert":
+        """A demonstrator for ``condition``: ``expert(t, x) -> u`` (``rng`` adds demo diversity)."""
+
+    # -- shared helpers -------------------------------------------------------------------
+    def condition(self, split: str, index: int) -> Condition:
+        """The condition ``index`` of ``split``."""
+        conds = self.conditions(split)
+        if not 0 <= index < len(conds):
+            raise UserError(f"task {self.name}: condition {split}/{index}: index out of range 0..{len(conds) - 1}")
+        return conds[index]
+
+    def _check_split(self, split: str) -> None:
+        if split not in SPLITS:
+            raise UserError(f"task {self.name}: split: {split!r} is not one of {SPLITS}")
+
+    def _check_X(self, X: np.ndarray, what: str = "X") -> np.ndarray:
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 2:
+            X = X[None]
+        if X.ndim != 3 or X.shape[-1] != self.dX:
+            raise UserError(f"task {self.name}: {what}: expected shape (N, T, {self.dX}), got {X.shape}")
+        return X
+
+    def _check_U(self, U: np.ndarray, X: np.ndarray) -> np.ndarray:
+        U = np.asarray(U, dtype=np.float64)
+        if U.ndim == 2:
+            U = U[None]
+        if U.ndim != 3 or U.shape[-1] != self.dU or U.shape[:2] != X.shape[:2]:
+            raise UserError(f"task {self.name}: U: expected shape {X.shape[:2] + (self.dU,)}, got {U.shape}")
+        return U
+
+    def _check_condition(self, condition: Condition) -> None:
+        if condition.task != self.name:
+            raise UserError(f"task {self.name}: condition {condition.name}: belongs to another task")
+
+    def check_action(self, u: np.ndarray) -> np.ndarray:
+        """Validate one action (shape (dU,), finite) and clip it to [action_low, action_high]."""
+        u = np.asarray(u, dtype=np.float64).reshape(-1)
+        if u.shape != (self.dU,):
+            raise UserError(f"task {self.name}: action: expected shape ({self.dU},), got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise UserError(f"task {self.name}: action: contains NaN or inf")
+        return np.clip(u, self.action_low, self.action_high)
+
+    def __repr__(self) -> str:
+        return f"<Task {self.name} dX={self.dX} dU={self.dU} T={self.horizon} dt={self.dt}>"
+
+
+class Expert:
+    """A demonstrator ``u = expert(t, x[, frame])`` with optional Gaussian action noise.
+
+    Subclasses implement :meth:`act`; ``noise_std`` (in action units, drawn from ``rng``) gives
+    the demonstrations their spread, as the paper's demos from a noisy learned policy (§6.1).
+    """
+
+    def __init__(self, task: Task, rng: np.random.Generator | None, noise_std: float = 0.0):
+        self.task = task
+        self.rng = rng
+        self.noise_std = float(noise_std)
+
+    @abc.abstractmethod
+    def act(self, t: int, x: np.ndarray) -> np.ndarray:
+        """The noise-free expert action at step t."""
+
+    def __call__(self, t: int, x: np.ndarray, frame: np.ndarray | None = None) -> np.ndarray:
+        u = np.asarray(self.act(t, np.asarray(x, dtype=np.float64)), dtype=np.float64)
+        if self.noise_std > 0.0 and self.rng is not None:
+            u = u + self.noise_std * (self.task.action_high - self.task.action_low) / 2.0 * self.rng.standard_normal(u.shape)
+        return np.clip(u, self.task.action_low, self.task.action_high)
+
+
+@dataclass
+class Rollout:
+    """One trajectory τ = {x_1,u_1,…,x_T,u_T} (u_t acts on x_t) and optional camera frames."""
+
+    X: np.ndarray
+    U: np.ndarray
+    frames: np.ndarray | None = None
+
+
+def rollout(
+    task: Task,
+    condition: Condition,
+    policy: Policy,
+    camera: str | None = None,
+    image_size: tuple[int, int] = (64, 64),
+    rng: np.random.Generator | None = None,
+) -> Rollout:
+    """Run ``policy(t, x_t, frame_t | None) -> u_t`` for T steps from the condition's x0.
+
+    U records the action the policy returned (so controller densities q(u_t|x_t) are evaluated on
+    what was sampled); the simulator applies it clipped to the action bounds. ``rng`` is accepted
+    for tasks with stochastic resets (ours are deterministic) and is otherwise unused.
+    """
+    del rng
+    if camera is not None and camera not in task.cameras:
+        raise UserError(f"task {task.name}: camera: {camera!r} not among {task.cameras or '(no cameras)'}")
+    H, W = (int(image_size[0]), int(image_size[1]))
+    T = task.horizon
+    X = np.zeros((T, task.dX))
+    U = np.zeros((T, task.dU))
+    frames = np.zeros((T, H, W, 3), dtype=np.uint8) if camera is not None else None
+    env = task.make_env(condition)
+    try:
+        x = env.reset()
+        for t in range(T):
+            frame = env.render(camera, H, W) if camera is not None else None
+            if frames is not None:
+                frames[t] = frame
+            u = np.asarray(policy(t, x, frame), dtype=np.float64).reshape(-1)
+            if u.shape != (task.dU,) or not np.all(np.isfinite(u)):
+                raise UserError(f"task {task.name}: condition {condition.name}: step {t}: action: "
+                                f"policy returned shape {u.shape} or non-finite values")
+            X[t], U[t] = x, u
+            if t < T - 1:
+                x = env.step(u)
+    finally:
+        env.close()
+    return Rollout(X=X, U=U, frames=frames)
+
+
+def gaussian_bump(d2: np.ndarray, height: float, radius: float) -> np.ndarray:
+    """h · exp(−d² / (2 r²)): the obstacle term of the navigation cost (Levine & Koltun 2012)."""
+    return height * np.exp(-d2 / (2.0 * radius * radius))
+
+
+def peg_cost(d2: np.ndarray, w: float, v: float, alpha: float) -> np.ndarray:
+    """w·d² + v·log(d² + α): the peg-insertion cost of paper §6.1."""
+    return w * d2 + v * np.log(d2 + alpha)
+
+
+def grid_conditions(task: str, split: str, values: list[dict[str, Any]]) -> list[Condition]:
+    """Conditions ``task/split/i`` from a list of parameter dicts."""
+    return [Condition(task=task, split=split, index=i, params=p) for i, p in enumerate(values)]
+
+
+def angle_wrap(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to (−π, π]."""
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
