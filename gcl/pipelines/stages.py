@@ -1,0 +1,199 @@
+"""The four stages and ``run``: each wraps a stage body in the on-disk cache (DESIGN §1, §5).
+
+This is the only module that wires stages together. Every function takes a plain settings mapping
+(keys = the fields of the stage's settings dataclass, plus its input paths), so the CLI, a config
+file and Python callers all go through the same door.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gcl.errors import UserError
+from gcl.pipelines.cache import StageResult, StageSpec, run_stage
+from gcl.pipelines.settings import make_settings, settings_dict
+
+STAGES = ("ingest", "features", "train", "eval")
+_REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A stage ready to run: what it is computed from and how to build it."""
+
+    spec: StageSpec
+    build: Callable[[Path], Mapping[str, Any] | None]
+    resumable: bool = False
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _existing(path: Any, what: str) -> Path:
+    p = Path(path).expanduser()
+    if not p.exists():
+        raise UserError(f"{p}: {what} not found")
+    return p.absolute()
+
+
+def _ingest_input(value: Any) -> tuple[str | Path, Path]:
+    """The input as ingest takes it, and the path whose content identifies it."""
+    p = Path(str(value)).expanduser()
+    if p.exists():
+        return p.absolute(), p.absolute()
+    if _REPO_ID.match(str(value)):
+        from lerobot.utils.constants import HF_LEROBOT_HOME
+
+        cached = Path(HF_LEROBOT_HOME) / str(value)
+        if cached.is_dir():
+            return str(value), cached
+        raise UserError(f"{value}: repo id not found in the local hub cache "
+                        f"({os.environ.get('HF_LEROBOT_HOME', '$HF_HOME/lerobot')}); ingest works offline")
+    raise UserError(f"{p}: no such file or directory")
+
+
+def plan_ingest(settings: Mapping[str, Any]) -> Plan:
+    from gcl.datasets import IngestOptions, ingest
+
+    raw = dict(settings)
+    source = raw.pop("input", None)
+    options = make_settings(IngestOptions, raw, "ingest")
+    if source is None and not getattr(options, "generate", None):
+        raise UserError("ingest: give an INPUT file or folder, or --generate TASK")
+    inputs: dict[str, Path] = {}
+    given: str | Path | None = None
+    if source is not None:
+        given, identity = _ingest_input(source)
+        inputs["input"] = identity
+    spec = StageSpec("ingest", settings_dict(options), inputs)
+    return Plan(spec, lambda work: ingest(given, work, options))
+
+
+def plan_features(settings: Mapping[str, Any]) -> Plan:
+    raw = dict(settings)
+    dataset = raw.pop("dataset", None)
+    if dataset is None:
+        raise UserError("features: give the DATASET folder")
+    dataset = _existing(dataset, "dataset")
+    from gcl.perception import FeatureSettings, extract_features
+
+    options = make_settings(FeatureSettings, raw, "features")
+    inputs = {"dataset": dataset}
+    if getattr(options, "encoder", None) is not None:
+        inputs["encoder"] = _existing(options.encoder, "encoder folder")
+    spec = StageSpec("features", settings_dict(options, exclude=("encoder",)), inputs)
+    return Plan(spec, lambda work: extract_features(dataset, work, options))
+
+
+def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
+    raw = dict(settings)
+    demos, features = raw.pop("demos", None), raw.pop("features", None)
+    if demos is None:
+        raise UserError("train: give the demonstrations with --demos DATASET")
+    demos = _existing(demos, "demos dataset")
+    features = _existing(features, "features folder") if features is not None else None
+    from gcl.pipelines.gcl_loop import TrainSettings, train
+
+    options = make_settings(TrainSettings, raw, "train")
+    inputs = {"demos": demos} | ({"features": features} if features is not None else {})
+    spec = StageSpec("train", settings_dict(options), inputs)
+    return Plan(spec, lambda work: train(options, demos, features, work, resume=resume), resumable=True)
+
+
+def plan_eval(settings: Mapping[str, Any]) -> Plan:
+    raw = dict(settings)
+    run_dir = raw.pop("run", None)
+    if run_dir is None:
+        raise UserError("eval: give the RUN_DIR of a train stage")
+    run_dir = _existing(run_dir, "run directory")
+    from gcl.pipelines.evaluate import EvalSettings, evaluate
+
+    options = make_settings(EvalSettings, raw, "eval")
+    spec = StageSpec("eval", settings_dict(options), {"run": run_dir})
+    return Plan(spec, lambda work: evaluate(options, run_dir, work))
+
+
+def execute(plan: Plan, output: Path, *, force: bool = False, resume: bool = False) -> StageResult:
+    """Run a planned stage into ``output`` through the cache."""
+    return run_stage(plan.spec, Path(output), plan.build, force=force, resume=resume,
+                     resumable=plan.resumable, log=_log)
+
+
+def ingest(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
+    return execute(plan_ingest(settings), output, force=force)
+
+
+def features(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
+    return execute(plan_features(settings), output, force=force)
+
+
+def train(settings: Mapping[str, Any], output: Path, *, force: bool = False, resume: bool = False) -> StageResult:
+    return execute(plan_train(settings, resume=resume), output, force=force, resume=resume)
+
+
+def evaluate(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
+    return execute(plan_eval(settings), output, force=force)
+
+
+def run(config: Mapping[str, Any], output: Path, *, force: bool = False) -> dict[str, StageResult]:
+    """ingest → features → train → eval from one config (tables ``[ingest]``, ``[features]``,
+    ``[train]``, ``[eval]``; a top-level ``seed`` applies to every stage that does not set one).
+
+    Artifacts are content-addressed under ``OUTPUT/cache/<stage>/<key16>``; ``OUTPUT/<stage>`` links
+    to the current one and ``OUTPUT/run.json`` lists them. A stage whose key did not change is
+    taken from the cache, so a second run with nothing changed does no work. ``[features]`` is
+    optional (no vision); ``enabled = false`` in it skips the stage too.
+    """
+    unknown = sorted(set(config) - {*STAGES, "seed"})
+    if unknown:
+        raise UserError(f"run: unknown config table(s) {', '.join(unknown)}; known: seed, {', '.join(STAGES)}")
+    for name in ("ingest", "train", "eval"):
+        if name not in config:
+            raise UserError(f"run: the config needs an [{name}] table")
+    root = Path(output).absolute()
+    seed = config.get("seed")
+
+    def section(name: str) -> dict[str, Any]:
+        table = dict(config.get(name) or {})
+        if seed is not None:
+            table.setdefault("seed", seed)
+        return table
+
+    results: dict[str, StageResult] = {}
+
+    def go(name: str, plan: Plan) -> StageResult:
+        target = root / "cache" / name / plan.spec.key()[:16]
+        results[name] = execute(plan, target, force=force)
+        return results[name]
+
+    dataset = go("ingest", plan_ingest(section("ingest"))).path
+    feat_table = section("features") if "features" in config else None
+    feature_dir = None
+    if feat_table is not None and feat_table.pop("enabled", True):
+        feature_dir = go("features", plan_features({**feat_table, "dataset": dataset})).path
+    train_table = section("train") | {"demos": dataset}
+    if feature_dir is not None:
+        train_table["features"] = feature_dir
+    run_dir = go("train", plan_train(train_table)).path
+    go("eval", plan_eval(section("eval") | {"run": run_dir}))
+
+    for name, result in results.items():
+        link = root / name
+        tmp = root / f".{name}.link"
+        if tmp.is_symlink() or tmp.exists():
+            tmp.unlink()
+        os.symlink(os.path.relpath(result.path, root), tmp)
+        os.replace(tmp, link)
+    record = {name: {"path": str(r.path), "key": r.key, "cached": r.cached} for name, r in results.items()}
+    tmp_json = root / ".run.json.tmp"
+    tmp_json.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp_json, root / "run.json")
+    return results
