@@ -34,3 +34,44 @@ def two_episodes() -> list[Episode]:
             )
         )
     return eps
+
+
+def write_robomimic(path, lengths=(6, 4), size=32, nan_in=None, short_obs=None, masks=True):
+    """A robomimic-schema HDF5 written with h5py: obs images + low-dim obs, states, rewards, dones, masks."""
+    import json
+
+    import h5py
+
+    rng = np.random.default_rng(1)
+    content = {}
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": "Lift", "type": 1,
+                                             "env_kwargs": {"control_freq": 10, "robots": ["Panda"]}})
+        total = 0
+        for e, T in enumerate(lengths):
+            name = f"demo_{e}"
+            g = data.create_group(name)
+            ep = {
+                "actions": rng.uniform(-1, 1, size=(T, 7)),
+                "states": rng.normal(size=(T, 9)),
+                "obs/robot0_eef_pos": rng.normal(size=(T, 3)),
+                "obs/robot0_gripper_qpos": rng.normal(size=(T, 2)),
+                "obs/agentview_image": moving_square(T, size, size, phase=e),
+            }
+            if nan_in is not None and nan_in[0] == name:
+                ep[nan_in[1]][1, 0] = np.nan
+            if short_obs is not None and short_obs == name:
+                ep["obs/robot0_eef_pos"] = ep["obs/robot0_eef_pos"][:-1]
+            for k, v in ep.items():
+                g.create_dataset(k, data=v)
+            g.create_dataset("rewards", data=np.zeros(T))
+            g.create_dataset("dones", data=np.eye(T)[-1])
+            g.attrs["num_samples"] = T
+            total += T
+            content[name] = ep
+        data.attrs["total"] = total
+        if masks:
+            f.create_dataset("mask/train", data=np.array([b"demo_0"]))
+            f.create_dataset("mask/valid", data=np.array([b"demo_1"]))
+    return content

@@ -1,0 +1,110 @@
+"""The ``ingest`` stage body: any demo source → a LeRobot v3.0 dataset (DESIGN.md §1)."""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+from gcl.datasets.lerobot_io import write_dataset
+from gcl.datasets.options import IngestOptions
+from gcl.datasets.sources.base import SourceData
+from gcl.errors import UserError
+
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+ROS1_MAGIC = b"#ROSBAG V2.0"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
+
+
+def _magic(path: Path) -> bytes:
+    with path.open("rb") as fh:
+        return fh.read(16)
+
+
+def _is_bag_file(path: Path) -> bool:
+    head = _magic(path)
+    return head.startswith(ROS1_MAGIC) or head.startswith(SQLITE_MAGIC) or head.startswith(MCAP_MAGIC)
+
+
+def detect_format(path: Path | str) -> str:
+    """Recognise a source from its content: robosuite, robomimic, rosbag or lerobot."""
+    p = Path(path)
+    if not p.exists():
+        if REPO_ID.match(str(path)):
+            return "lerobot"
+        raise UserError(f"{p}: input: no such file or directory")
+    if p.is_dir():
+        if (p / "meta/info.json").is_file():
+            return "lerobot"
+        if (p / "metadata.yaml").is_file() or any(
+            (c.is_file() and _is_bag_file(c)) or (c.is_dir() and (c / "metadata.yaml").is_file())
+            for c in p.iterdir()
+        ):
+            return "rosbag"
+        raise UserError(f"{p}: input: folder is neither a LeRobot dataset nor bags")
+    head = _magic(p)
+    if head.startswith(HDF5_MAGIC):
+        from gcl.datasets.sources.hdf5 import hdf5_flavour
+
+        return hdf5_flavour(p)
+    if _is_bag_file(p):
+        return "rosbag"
+    raise UserError(f"{p}: input: not an HDF5 file, a bag or a LeRobot dataset")
+
+
+def open_source(input: Path | str | None, options: IngestOptions) -> SourceData:
+    """Open the reader for ``input`` (or the generator if ``options.generate``)."""
+    if options.generate:
+        from gcl.datasets.sources.generate import open_generate
+
+        return open_generate(options)
+    if input is None:
+        raise UserError("ingest: input: give an INPUT file or folder, or --generate TASK")
+    fmt = detect_format(input) if options.format == "auto" else options.format
+    if fmt == "robomimic":
+        from gcl.datasets.sources.robomimic import open_robomimic
+
+        return open_robomimic(Path(input), options)
+    if fmt == "robosuite":
+        from gcl.datasets.sources.robosuite_native import open_robosuite
+
+        return open_robosuite(Path(input), options)
+    if fmt == "rosbag":
+        from gcl.datasets.sources.rosbag import open_rosbag
+
+        return open_rosbag(Path(input), options)
+    from gcl.datasets.sources.lerobot_source import open_lerobot
+
+    return open_lerobot(input, options)
+
+
+def ingest(input: Path | str | None, output: Path, options: IngestOptions) -> dict[str, Any]:
+    """Convert ``input`` into a LeRobot v3.0 dataset at ``output`` (created; must not exist).
+
+    Returns a summary: episodes, frames, format, cameras, seconds, encode share.
+    """
+    start = time.perf_counter()
+    output = Path(output)
+    source = open_source(input, options)
+    name = options.generate or Path(str(input)).stem or "demos"
+    repo_id = options.repo_id or f"local/{re.sub(r'[^A-Za-z0-9_.-]', '_', str(name))}"
+    meta = source.meta
+    meta.setdefault("format", source.format)
+    if input is not None and not options.generate:
+        meta.setdefault("source_file", str(input))
+    summary = write_dataset(
+        output, source.episodes, fps=source.fps, task_text=options.task or source.task, repo_id=repo_id,
+        state_names=source.state_names, action_names=source.action_names, cameras=source.cameras,
+        source_meta=meta, robot_type=source.robot_type,
+    )
+    seconds = time.perf_counter() - start
+    return {
+        "episodes": summary["episodes"], "frames": summary["frames"], "format": source.format,
+        "cameras": source.cameras, "fps": source.fps, "seconds": seconds,
+        "encode_seconds": summary["encode_seconds"],
+        "encode_share": summary["encode_seconds"] / seconds if seconds > 0 else 0.0,
+        **({"success_rate": meta["success_rate"]} if "success_rate" in meta else {}),
+    }

@@ -1,0 +1,1 @@
+"""Readers of demonstration sources; each yields :class:`~gcl.datasets.sources.base.SourceData`."""

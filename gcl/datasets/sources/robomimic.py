@@ -1,0 +1,128 @@
+"""robomimic HDF5 (``data/demo_N/{actions, states, rewards, dones, obs/*}``, ``env_args``, ``mask/*``).
+
+Image observations (uint8 (T, H, W, 3)) become video features named after the key without
+``_image``; every low-dimensional observation is concatenated into ``observation.state`` in
+key order, with names ``<key>_<i>``. With no ``obs`` group the flattened MuJoCo ``states`` are used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from gcl.datasets.lerobot_io import Episode
+from gcl.datasets.options import IngestOptions
+from gcl.datasets.sources.base import SourceData, resize_frames, vector_names
+from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
+from gcl.datasets.validation import check_lengths, check_matrix
+from gcl.errors import UserError
+
+DEFAULT_FPS = 20.0
+
+
+def _is_image(ds: h5py.Dataset) -> bool:
+    return ds.dtype == np.uint8 and ds.ndim == 4 and ds.shape[-1] == 3
+
+
+def _camera(key: str) -> str:
+    return key[: -len("_image")] if key.endswith("_image") else key
+
+
+def _schema(f: h5py.File, path: Path, first: str) -> tuple[list[str], dict[str, str], list[str]]:
+    """(low-dim obs keys, camera → obs key, state names) from the first demo."""
+    grp = f["data"][first]
+    if "obs" not in grp:
+        states = read_array(grp, "states", path, first)
+        return [], {}, vector_names("sim_state", states.shape[1] if states.ndim == 2 else 1)
+    obs = grp["obs"]
+    low = [k for k in obs.keys() if not _is_image(obs[k])]
+    cams = {_camera(k): k for k in obs.keys() if _is_image(obs[k])}
+    names: list[str] = []
+    for k in low:
+        width = int(np.prod(obs[k].shape[1:])) if obs[k].ndim > 1 else 1
+        names += vector_names(k, width)
+    return low, cams, names
+
+
+def _masks(f: h5py.File) -> dict[str, list[str]]:
+    if "mask" not in f:
+        return {}
+    out = {}
+    for key, ds in f["mask"].items():
+        out[key] = [v.decode() if isinstance(v, bytes) else str(v) for v in ds[()]]
+    return out
+
+
+def open_robomimic(path: Path, options: IngestOptions) -> SourceData:
+    """Open a robomimic file; its masks and env_args go to the provenance."""
+    f = open_hdf5(path)
+    try:
+        names = demo_names(f, path)
+        env_args = json_attr(f["data"], "env_args", path, "data") or {}
+        low, cams, state_names = _schema(f, path, names[0])
+        first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
+        masks = _masks(f)
+    except BaseException:
+        f.close()
+        raise
+    if options.cameras:
+        missing = [c for c in options.cameras if c not in cams]
+        if missing:
+            f.close()
+            raise UserError(f"{path}: episode {names[0]}: obs/{missing[0]}_image: camera not in file "
+                            f"(has: {', '.join(cams) or 'none'})")
+        cams = {c: cams[c] for c in options.cameras}
+    kwargs = env_args.get("env_kwargs", {}) if isinstance(env_args, dict) else {}
+    fps = options.fps or float(kwargs.get("control_freq", DEFAULT_FPS))
+    robots = kwargs.get("robots")
+    meta: dict[str, Any] = {
+        "format": "robomimic", "source_file": str(path), "env_args": env_args, "masks": masks,
+        "low_dim_keys": low, "camera_keys": dict(cams), "demos": names,
+    }
+    return SourceData(
+        format="robomimic", fps=fps, state_names=state_names,
+        action_names=vector_names("action", first_actions.shape[1] if first_actions.ndim == 2 else 1),
+        cameras=list(cams), task=options.task or str(env_args.get("env_name", path.stem)),
+        episodes=_episodes(f, path, names, low, cams, masks, options), meta=meta,
+        robot_type=str(robots[0] if isinstance(robots, list) else robots) if robots else None,
+    )
+
+
+def _episodes(f: h5py.File, path: Path, names: list[str], low: list[str], cams: dict[str, str],
+              masks: dict[str, list[str]], options: IngestOptions) -> Iterator[Episode]:
+    with f:
+        for name in names:
+            grp = f["data"][name]
+            actions = check_matrix(read_array(grp, "actions", path, name), str(path), name, "actions")
+            states = check_matrix(read_array(grp, "states", path, name), str(path), name, "states") \
+                if "states" in grp else None
+            lengths = {"actions": len(actions)}
+            if states is not None:
+                lengths["states"] = len(states)
+            parts = []
+            for k in low:
+                arr = read_array(grp, f"obs/{k}", path, name)
+                arr = check_matrix(arr.reshape(len(arr), -1), str(path), name, f"obs/{k}")
+                lengths[f"obs/{k}"] = len(arr)
+                parts.append(arr)
+            images = {}
+            for cam, k in cams.items():
+                images[cam] = resize_frames(read_array(grp, f"obs/{k}", path, name), options.image_size)
+                lengths[f"obs/{k}"] = len(images[cam])
+            check_lengths(lengths, str(path), name)
+            if low:
+                x = np.concatenate(parts, axis=1)
+            elif states is not None:
+                x = states
+            else:
+                raise UserError(f"{path}: episode {name}: obs: neither obs/* nor states present")
+            split = [k for k, members in masks.items() if name in members]
+            meta = {"episode": name, "source_file": str(path), "masks": split}
+            for key in ("rewards", "dones"):
+                if key in grp:
+                    meta[f"sum_{key}"] = float(np.sum(read_array(grp, key, path, name)))
+            yield Episode(x, actions, images, "", meta)

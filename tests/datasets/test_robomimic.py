@@ -1,0 +1,85 @@
+"""robomimic HDF5 → LeRobot v3.0: numbers, frames, names, masks; bad files are one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from conftest import write_robomimic
+
+from gcl.datasets import IngestOptions, detect_format, ingest, load_dataset
+from gcl.errors import UserError
+
+
+def test_robomimic_round_trip(tmp_path):
+    src = tmp_path / "low.hdf5"
+    content = write_robomimic(src)
+    assert detect_format(src) == "robomimic"
+    summary = ingest(src, tmp_path / "out", IngestOptions(task="lift the cube"))
+    assert summary["episodes"] == 2 and summary["frames"] == 10 and summary["cameras"] == ["agentview"]
+    ds = load_dataset(tmp_path / "out")
+    assert ds.fps == 10
+    assert ds.state_names == [f"robot0_eef_pos_{i}" for i in range(3)] + ["robot0_gripper_qpos_0", "robot0_gripper_qpos_1"]
+    frames = ds.load_frames("agentview")
+    for ep, got, name in zip(ds.episodes, frames, ("demo_0", "demo_1"), strict=True):
+        want = content[name]
+        x = np.concatenate([want["obs/robot0_eef_pos"], want["obs/robot0_gripper_qpos"]], axis=1)
+        np.testing.assert_array_equal(ep.states, x.astype(np.float32))
+        np.testing.assert_array_equal(ep.actions, want["actions"].astype(np.float32))
+        assert ep.task == "lift the cube"
+        assert np.abs(got.astype(int) - want["obs/agentview_image"]).mean() < 3.0
+    meta = json.loads((tmp_path / "out/meta/gcl_source.json").read_text())
+    assert meta["masks"] == {"train": ["demo_0"], "valid": ["demo_1"]}
+    assert [e["masks"] for e in meta["episodes"]] == [["train"], ["valid"]]
+    assert meta["env_args"]["env_name"] == "Lift"
+
+
+def test_robomimic_resized_camera(tmp_path):
+    src = tmp_path / "img.hdf5"
+    write_robomimic(src, size=32)
+    ingest(src, tmp_path / "out", IngestOptions(image_size=(16, 24), cameras=["agentview"]))
+    assert load_dataset(tmp_path / "out").load_frames("agentview")[0].shape == (6, 16, 24, 3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "expected"),
+    [
+        ({"nan_in": ("demo_1", "actions")}, "episode demo_1: actions: contains NaN (first at step 1)"),
+        ({"nan_in": ("demo_0", "states")}, "episode demo_0: states: contains NaN (first at step 1)"),
+        ({"short_obs": "demo_1"}, "episode demo_1: obs/robot0_eef_pos: length 3 differs from actions length 4"),
+    ],
+)
+def test_robomimic_bad_episode(tmp_path, kwargs, expected):
+    src = tmp_path / "bad.hdf5"
+    write_robomimic(src, **kwargs)
+    with pytest.raises(UserError) as err:
+        ingest(src, tmp_path / "out", IngestOptions())
+    assert str(err.value) == f"{src}: {expected}"
+    assert "\n" not in str(err.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5"]
+
+
+def test_missing_foreign_and_truncated_files(tmp_path):
+    with pytest.raises(UserError, match=r"missing\.hdf5: input: no such file or directory"):
+        ingest(tmp_path / "missing.hdf5", tmp_path / "out", IngestOptions())
+    text = tmp_path / "notes.hdf5"
+    text.write_text("not hdf5 at all")
+    with pytest.raises(UserError, match=r"notes\.hdf5: input: not an HDF5 file, a bag or a LeRobot dataset"):
+        ingest(text, tmp_path / "out", IngestOptions())
+    with pytest.raises(UserError, match=r"notes\.hdf5: input: not a readable HDF5 file"):
+        ingest(text, tmp_path / "out", IngestOptions(format="robomimic"))
+    src = tmp_path / "full.hdf5"
+    write_robomimic(src)
+    cut = tmp_path / "cut.hdf5"
+    cut.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
+    with pytest.raises(UserError, match=r"cut\.hdf5: ") as err:
+        ingest(cut, tmp_path / "out", IngestOptions(format="robomimic"))
+    assert "\n" not in str(err.value)
+    assert not (tmp_path / "out").exists()
+    with h5py.File(tmp_path / "empty.hdf5", "w") as f:
+        f.create_group("other")
+    with pytest.raises(UserError, match=r"empty\.hdf5: data: group missing"):
+        ingest(tmp_path / "empty.hdf5", tmp_path / "out", IngestOptions())
+    assert not (tmp_path / "out").exists()
