@@ -1,0 +1,260 @@
+"""Learned costs c_θ(x, u) (paper Eq. 2, §5, §6.1): neural, affine and quadratic.
+
+Every cost is a ``torch.nn.Module`` in float64 whose ``forward(X, U)`` gives per-step costs (N, T),
+``state_cost(X)`` the state part c_θ(x_t) used by the regularisers (Eq. 5, 6), and
+``derivatives(X, U)`` the per-sample l, l_x, l_u, l_xx, l_uu, l_ux in closed form (Gauss-Newton for
+‖A y + b‖², exact for ReLU networks almost everywhere since their second derivative vanishes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from gcl.errors import UserError
+from gcl.ioc.expansion import average_expansion
+from gcl.ioc.normaliser import InputNormaliser
+from gcl.ioc.settings import COST_KINDS, IOCSettings
+from gcl.policy.expansion import CostExpansion
+
+DTYPE = torch.float64
+
+
+@dataclass(frozen=True)
+class Derivatives:
+    """Per-sample per-step cost and derivatives, shapes (N,T), (N,T,dX), (N,T,dU), (N,T,dX,dX),
+    (N,T,dU,dU), (N,T,dU,dX)."""
+
+    l: torch.Tensor
+    lx: torch.Tensor
+    lu: torch.Tensor
+    lxx: torch.Tensor
+    luu: torch.Tensor
+    lux: torch.Tensor
+
+
+class Cost(nn.Module):
+    """Base of the learned costs: c_θ(x, u) = state part(x̃) + action part(u) (+ cross terms)."""
+
+    kind: str = ""
+
+    def __init__(self, dX: int, dU: int, action_weight: float) -> None:
+        super().__init__()
+        self.dX, self.dU = int(dX), int(dU)
+        self.action_weight = float(action_weight)
+        self.normaliser = InputNormaliser(self.dX)
+
+    # -- to be provided by subclasses -------------------------------------------------------------
+    def state_cost(self, X: torch.Tensor) -> torch.Tensor:
+        """c_θ(x_t) of every step, (N, T) (the term the lcr/mono regularisers see)."""
+        raise NotImplementedError
+
+    def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
+        """Closed-form per-sample derivatives of c_θ(x_t, u_t) with respect to the raw x and u."""
+        raise NotImplementedError
+
+    def extra_spec(self) -> dict[str, Any]:
+        return {}
+
+    # -- shared -----------------------------------------------------------------------------------
+    def forward(self, X: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
+        """Per-step cost c_θ(x_t, u_t), (N, T); X (N,T,dX), U (N,T,dU) float64 tensors."""
+        return self.state_cost(X) + self.action_weight * (U * U).sum(-1)
+
+    def evaluate(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Per-step costs (N, T) for numpy trajectories, without gradients."""
+        with torch.no_grad():
+            return self(torch.as_tensor(np.asarray(X, dtype=np.float64)),
+                        torch.as_tensor(np.asarray(U, dtype=np.float64))).numpy()
+
+    def expand(self, X: np.ndarray, U: np.ndarray) -> CostExpansion:
+        """Quadratic expansion about the per-t sample mean (x̄_t, ū_t) for the policy step (§4.2).
+
+        X (N,T,dX), U (N,T,dU) (or (T,dX), (T,dU)). The local quadratic models about each sample are
+        averaged and re-expressed about the mean, so for a quadratic cost the expansion is exact.
+        """
+        X = np.asarray(X, dtype=np.float64)
+        U = np.asarray(U, dtype=np.float64)
+        if X.ndim == 2:
+            X, U = X[None], U[None]
+        if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[2] != self.dX \
+                or U.shape[2] != self.dU:
+            raise UserError(f"cost expansion: X/U: shapes {X.shape}, {U.shape} do not match "
+                            f"(N,T,{self.dX}) and (N,T,{self.dU})")
+        with torch.no_grad():
+            d = self.derivatives(torch.from_numpy(X), torch.from_numpy(U))
+        return average_expansion(X, U, *(t.numpy() for t in (d.l, d.lx, d.lu, d.lxx, d.luu, d.lux)))
+
+    def spec(self) -> dict[str, Any]:
+        """JSON-able description from which :func:`build_cost` rebuilds the same architecture."""
+        return {"kind": self.kind, "dX": self.dX, "dU": self.dU, "action_weight": self.action_weight,
+                **self.extra_spec()}
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def _action_derivatives(self, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        N, T, dU = U.shape
+        lu = 2.0 * self.action_weight * U
+        luu = (2.0 * self.action_weight * torch.eye(dU, dtype=DTYPE)).expand(N, T, dU, dU)
+        return lu, luu, torch.zeros(N, T, dU, self.dX, dtype=DTYPE)
+
+
+class SquaredResidualCost(Cost):
+    """c_θ(x, u) = ‖r(x̃)‖² + w_u ‖u‖² with r(x̃) = A y(x̃) + b (Eq. 2)."""
+
+    def residual(self, Xn: torch.Tensor) -> torch.Tensor:
+        """r = A y + b, (..., dA) on normalised states."""
+        raise NotImplementedError
+
+    def residual_jacobian(self, Xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(r, dr/dx̃) with shapes (..., dA), (..., dA, dX)."""
+        raise NotImplementedError
+
+    def state_cost(self, X: torch.Tensor) -> torch.Tensor:
+        r = self.residual(self.normaliser(X))
+        return (r * r).sum(-1)
+
+    def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
+        r, J = self.residual_jacobian(self.normaliser(X))
+        J = J * self.normaliser.scale  # chain rule through x̃ = (x − mean) / std
+        lx = 2.0 * torch.einsum("...a,...ax->...x", r, J)
+        lxx = 2.0 * torch.einsum("...ax,...ay->...xy", J, J)
+        lu, luu, lux = self._action_derivatives(U)
+        l = (r * r).sum(-1) + self.action_weight * (U * U).sum(-1)
+        return Derivatives(l, lx, lu, lxx, luu, lux)
+
+
+class NeuralCost(SquaredResidualCost):
+    """Eq. 2 with y = MLP(x̃): two ReLU hidden layers, then linear features y, then r = A y + b."""
+
+    kind = "nn"
+
+    def __init__(self, dX: int, dU: int, hidden: tuple[int, int], features: int, action_weight: float) -> None:
+        super().__init__(dX, dU, action_weight)
+        self.hidden = (int(hidden[0]), int(hidden[1]))
+        self.features = int(features)
+        self.layers = nn.ModuleList([nn.Linear(dX, self.hidden[0], dtype=DTYPE),
+                                     nn.Linear(self.hidden[0], self.hidden[1], dtype=DTYPE),
+                                     nn.Linear(self.hidden[1], self.features, dtype=DTYPE)])
+        self.A = nn.Linear(self.features, self.features, dtype=DTYPE)  # A and b of Eq. 2
+
+    def residual(self, Xn: torch.Tensor) -> torch.Tensor:
+        h = torch.relu(self.layers[0](Xn))
+        h = torch.relu(self.layers[1](h))
+        return self.A(self.layers[2](h))
+
+    def residual_jacobian(self, Xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        l1, l2, l3 = self.layers
+        p1 = l1(Xn)
+        h1 = torch.relu(p1)
+        p2 = l2(h1)
+        h2 = torch.relu(p2)
+        r = self.A(l3(h2))
+        # dr/dx̃ = A W3 diag(m2) W2 diag(m1) W1 with ReLU masks m = 1[pre-activation > 0]
+        AW3 = self.A.weight @ l3.weight                                   # (dA, h2)
+        J2 = torch.einsum("ak,...k,kj->...aj", AW3, (p2 > 0).to(DTYPE), l2.weight)  # (..., dA, h1)
+        J = torch.einsum("...aj,...j,jx->...ax", J2, (p1 > 0).to(DTYPE), l1.weight)  # (..., dA, dX)
+        return r, J
+
+    def extra_spec(self) -> dict[str, Any]:
+        return {"hidden": list(self.hidden), "features": self.features}
+
+
+class AffineCost(SquaredResidualCost):
+    """Eq. 2 with y = x̃ (paper §6.2): c = ‖A x̃ + b‖² + w_u ‖u‖²."""
+
+    kind = "affine"
+
+    def __init__(self, dX: int, dU: int, action_weight: float) -> None:
+        super().__init__(dX, dU, action_weight)
+        self.A = nn.Linear(dX, dX, dtype=DTYPE)
+
+    def residual(self, Xn: torch.Tensor) -> torch.Tensor:
+        return self.A(Xn)
+
+    def residual_jacobian(self, Xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.A(Xn), self.A.weight.expand(*Xn.shape[:-1], *self.A.weight.shape)
+
+
+class QuadraticCost(Cost):
+    """c = ½ z̃ᵀ P z̃ + pᵀ z̃ + w_u ‖u‖², z̃ = [x̃; u], P = L Lᵀ (L lower triangular): a convex
+    quadratic in (x, u) with learned cross terms."""
+
+    kind = "quadratic"
+
+    def __init__(self, dX: int, dU: int, action_weight: float) -> None:
+        super().__init__(dX, dU, action_weight)
+        n = dX + dU
+        self.L = nn.Parameter(torch.eye(n, dtype=DTYPE) + 0.1 * torch.randn(n, n, dtype=DTYPE).tril(-1))
+        self.p = nn.Parameter(torch.zeros(n, dtype=DTYPE))
+
+    def _P(self) -> torch.Tensor:
+        L = self.L.tril()
+        return L @ L.T
+
+    def forward(self, X: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
+        z = torch.cat([self.normaliser(X), U], dim=-1)
+        quad = 0.5 * torch.einsum("...i,ij,...j->...", z, self._P(), z)
+        return quad + z @ self.p + self.action_weight * (U * U).sum(-1)
+
+    def state_cost(self, X: torch.Tensor) -> torch.Tensor:
+        xn = self.normaliser(X)
+        Pxx = self._P()[: self.dX, : self.dX]
+        return 0.5 * torch.einsum("...i,ij,...j->...", xn, Pxx, xn) + xn @ self.p[: self.dX]
+
+    def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
+        dX = self.dX
+        z = torch.cat([self.normaliser(X), U], dim=-1)
+        s = torch.cat([self.normaliser.scale, torch.ones(self.dU, dtype=DTYPE)])
+        P = self._P()
+        g = (z @ P + self.p) * s                       # ∇_z of the quadratic part in raw units
+        H = (s[:, None] * P * s[None, :]).expand(*z.shape[:-1], *P.shape)
+        lu_a, luu_a, _ = self._action_derivatives(U)
+        l = self.forward(X, U)
+        return Derivatives(l, g[..., :dX], g[..., dX:] + lu_a, H[..., :dX, :dX], H[..., dX:, dX:] + luu_a,
+                           H[..., dX:, :dX])
+
+
+def build_cost(kind: str, dX: int, dU: int, settings: IOCSettings) -> Cost:
+    """The cost of ``kind`` ("nn" | "affine" | "quadratic"), initialised from ``settings.seed``."""
+    if kind not in COST_KINDS:
+        raise UserError(f"ioc settings: cost: must be one of {', '.join(COST_KINDS)}, got {kind!r}")
+    if dX < 1 or dU < 1:
+        raise UserError(f"ioc settings: dX/dU: must be positive, got {dX}, {dU}")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(settings.seed)
+        if kind == "nn":
+            return NeuralCost(dX, dU, settings.hidden, settings.features, settings.action_weight)
+        if kind == "affine":
+            return AffineCost(dX, dU, settings.action_weight)
+        return QuadraticCost(dX, dU, settings.action_weight)
+
+
+def cost_from_spec(spec: dict[str, Any]) -> Cost:
+    """Rebuild the architecture described by :meth:`Cost.spec` (weights to be loaded after)."""
+    try:
+        settings = IOCSettings(hidden=tuple(spec.get("hidden", (42, 42))), features=spec.get("features", 20),
+                               action_weight=spec["action_weight"])
+        return build_cost(spec["kind"], spec["dX"], spec["dU"], settings)
+    except KeyError as e:
+        raise UserError(f"cost metadata: {e.args[0]}: missing") from None
+
+
+def cost_state_arrays(cost: Cost) -> dict[str, torch.Tensor]:
+    """The cost's weights and normaliser as a dict of tensors (for safetensors)."""
+    return {name: t.detach().clone().contiguous() for name, t in cost.state_dict().items()}
+
+
+def restore_cost(arrays: dict[str, torch.Tensor], spec: dict[str, Any]) -> Cost:
+    """Inverse of (:func:`cost_state_arrays`, :meth:`Cost.spec`)."""
+    cost = cost_from_spec(spec)
+    try:
+        cost.load_state_dict({k: v.to(DTYPE) for k, v in arrays.items()}, strict=True)
+    except RuntimeError as e:
+        raise UserError(f"cost weights: {str(e).splitlines()[0]}") from None
+    return cost

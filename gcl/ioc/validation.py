@@ -1,0 +1,28 @@
+"""Checks of trajectory arrays handed to the cost learner."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcl.errors import UserError
+
+
+def check_trajectories(X: np.ndarray, U: np.ndarray, where: str, dX: int | None = None,
+                       dU: int | None = None, T: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Return X (N,T,dX), U (N,T,dU) as float64, or raise UserError naming ``where``, episode and field."""
+    X = np.asarray(X, dtype=np.float64)
+    U = np.asarray(U, dtype=np.float64)
+    if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2]:
+        raise UserError(f"{where}: states/actions: expected (N,T,dX) and (N,T,dU) with equal N and T, "
+                        f"got {X.shape} and {U.shape}")
+    if X.shape[0] == 0:
+        raise UserError(f"{where}: states: no trajectories")
+    for field, want, got in (("states", dX, X.shape[2]), ("actions", dU, U.shape[2]), ("states", T, X.shape[1])):
+        if want is not None and got != want:
+            raise UserError(f"{where}: {field}: shape {X.shape if field == 'states' else U.shape} does not match "
+                            f"the learner's (T={T}, dX={dX}, dU={dU})")
+    for field, a in (("states", X), ("actions", U)):
+        bad = ~np.isfinite(a).reshape(a.shape[0], -1).all(axis=1)
+        if bad.any():
+            raise UserError(f"{where}: episode {int(np.flatnonzero(bad)[0])}: {field}: contains NaN or inf")
+    return X, U
