@@ -1,1 +1,44 @@
-"""gcl.perception"""
+"""gcl.perception: deep spatial autoencoder feature points from camera frames (Finn et al. 2016).
+
+Public API: :class:`SpatialSoftmax`, :class:`SpatialAutoencoder`, :func:`train_autoencoder`,
+:func:`g_slow`, :func:`prune_points`, :class:`FeatureEncoder`, :func:`save_encoder`,
+:func:`load_feature_encoder` (alias :func:`load_encoder`), :class:`FeatureTracker`, and the
+``features`` stage body :func:`extract_features` with :func:`read_features`.
+"""
+
+from gcl.perception.encoder import FeatureEncoder, load_encoder, load_feature_encoder, save_encoder
+from gcl.perception.losses import g_slow, reconstruction_error
+from gcl.perception.model import SpatialAutoencoder, SpatialEncoder, SpatialSoftmax
+from gcl.perception.pruning import PruningResult, prune_points
+from gcl.perception.settings import (
+    AutoencoderSettings,
+    FeatureSettings,
+    PruningSettings,
+    TrainSettings,
+    parse_image_size,
+)
+from gcl.perception.tracker import FeatureTracker, finite_difference
+from gcl.perception.training import TrainingHistory, train_autoencoder
+
+__all__ = [
+    "AutoencoderSettings",
+    "FeatureEncoder",
+    "FeatureSettings",
+    "FeatureTracker",
+    "PruningResult",
+    "PruningSettings",
+    "SpatialAutoencoder",
+    "SpatialEncoder",
+    "SpatialSoftmax",
+    "TrainSettings",
+    "TrainingHistory",
+    "finite_difference",
+    "g_slow",
+    "load_encoder",
+    "load_feature_encoder",
+    "parse_image_size",
+    "prune_points",
+    "reconstruction_error",
+    "save_encoder",
+    "train_autoencoder",
+]

@@ -1,0 +1,126 @@
+"""Training of the deep spatial autoencoder on the frames of a set of episodes (Finn et al. 2016,
+Sec. IV-A): minibatches of short windows of consecutive frames, so that g_slow sees f_{t-1}, f_t,
+f_{t+1} of one episode, and Adam on L_DSAE."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gcl.perception.frames import prepare_frames, reconstruction_target, to_input
+from gcl.perception.losses import g_slow, reconstruction_error
+from gcl.perception.model import SpatialAutoencoder
+from gcl.perception.settings import AutoencoderSettings, TrainSettings
+
+
+@dataclass
+class TrainingHistory:
+    """Per-epoch means: reconstruction error per frame, g_slow per triplet, and the total loss."""
+
+    reconstruction: list[float] = field(default_factory=list)
+    slowness: list[float] = field(default_factory=list)
+    loss: list[float] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, list[float]]:
+        return {"reconstruction": self.reconstruction, "slowness": self.slowness, "loss": self.loss}
+
+
+@dataclass(frozen=True)
+class FrameSet:
+    """All frames of the episodes, prepared once: uint8 images, targets and row indices."""
+
+    images: torch.Tensor  # (N,3,h,w) uint8
+    targets: torch.Tensor  # (N,dh,dw) float32
+    episode_index: torch.Tensor  # (N,) int64, position of the episode in the input list
+    frame_index: torch.Tensor  # (N,) int64
+    lengths: tuple[int, ...]
+
+
+@contextlib.contextmanager
+def deterministic(seed: int) -> Iterator[None]:
+    """Seeded torch RNG and deterministic algorithms inside the block; the caller's state is restored."""
+    previous = torch.are_deterministic_algorithms_enabled()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        torch.use_deterministic_algorithms(True)
+        try:
+            yield
+        finally:
+            torch.use_deterministic_algorithms(previous)
+
+
+def prepare_frame_set(frames_per_episode: Sequence[np.ndarray], settings: AutoencoderSettings) -> FrameSet:
+    """Resize every episode's frames to the encoder input and compute the decoder targets."""
+    images, targets, eps, idx, lengths = [], [], [], [], []
+    for e, frames in enumerate(frames_per_episode):
+        prepared = prepare_frames(frames, settings.image_size)
+        images.append(prepared)
+        targets.append(reconstruction_target(prepared, settings.resolved_decoder_size()))
+        eps.append(torch.full((len(prepared),), e, dtype=torch.int64))
+        idx.append(torch.arange(len(prepared), dtype=torch.int64))
+        lengths.append(len(prepared))
+    return FrameSet(torch.cat(images), torch.cat(targets), torch.cat(eps), torch.cat(idx), tuple(lengths))
+
+
+def epoch_batches(lengths: Sequence[int], window: int, batch_size: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Row indices of one epoch's minibatches: every frame once, in windows of ``window``
+    consecutive frames of one episode (a random phase per epoch), windows shuffled."""
+    phase = int(rng.integers(window))
+    windows: list[np.ndarray] = []
+    start = 0
+    for n in lengths:
+        for s in range(-phase, n, window):
+            lo, hi = max(s, 0), min(s + window, n)
+            if hi > lo:
+                windows.append(np.arange(start + lo, start + hi))
+        start += n
+    order = rng.permutation(len(windows))
+    per_batch = max(1, batch_size // window)
+    return [np.concatenate([windows[i] for i in order[b : b + per_batch]]) for b in range(0, len(order), per_batch)]
+
+
+def train_autoencoder(
+    frames_per_episode: Sequence[np.ndarray],
+    settings: AutoencoderSettings,
+    seed: int,
+    train: TrainSettings = TrainSettings(),
+    progress: bool = True,
+) -> tuple[SpatialAutoencoder, TrainingHistory]:
+    """Fit the spatial autoencoder by Adam on L_DSAE = mean_t ||I_t - h_dec(f_t)||^2 +
+    w_slow * mean_t g_slow(f_t). Same frames + settings + seed give the same weights."""
+    if train.window < 3 and train.slowness_weight > 0:
+        raise ValueError("g_slow needs windows of at least 3 frames")
+    data = prepare_frame_set(frames_per_episode, settings)
+    rng = np.random.default_rng(seed)
+    history = TrainingHistory()
+    with deterministic(seed):
+        model = SpatialAutoencoder(settings)
+        optimizer = torch.optim.Adam(model.parameters(), lr=train.lr)
+        model.train()
+        bar = tqdm(range(train.epochs), desc="features: training", unit="epoch", disable=not progress)
+        for _ in bar:
+            sums = np.zeros(3)
+            counts = np.zeros(2)
+            for rows in epoch_batches(data.lengths, train.window, train.batch_size, rng):
+                r = torch.from_numpy(rows)
+                points, recon = model(to_input(data.images[r]))
+                rec = reconstruction_error(recon, data.targets[r])
+                slow = g_slow(points, data.episode_index[r], data.frame_index[r])
+                slow_mean = slow.mean() if slow.numel() else points.new_zeros(())
+                loss = rec.mean() + train.slowness_weight * slow_mean
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                sums += [rec.sum().item(), slow.sum().item(), loss.item() * len(rows)]
+                counts += [len(rows), slow.numel()]
+            history.reconstruction.append(sums[0] / counts[0])
+            history.slowness.append(sums[1] / max(counts[1], 1))
+            history.loss.append(sums[2] / counts[0])
+            bar.set_postfix(recon=f"{history.reconstruction[-1]:.4g}", slow=f"{history.slowness[-1]:.3g}")
+    model.eval()
+    return model, history

@@ -1,0 +1,125 @@
+"""Spatial soft arg-max, g_slow, determinism, the tracker's velocities and the encoder files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from gcl.errors import UserError
+from gcl.perception import (
+    AutoencoderSettings,
+    FeatureTracker,
+    SpatialAutoencoder,
+    SpatialSoftmax,
+    TrainSettings,
+    g_slow,
+    load_feature_encoder,
+    save_encoder,
+    train_autoencoder,
+)
+from gcl.perception.encoder import encoder_from_model, presence
+from gcl.perception.settings import check_image_size, min_image_side, parse_image_size
+
+from perception_blobs import blob_episodes
+
+
+def test_spatial_softmax_finds_peak_in_image_coordinates() -> None:
+    ss = SpatialSoftmax(temperature=0.01)
+    a = torch.zeros(1, 2, 5, 9)
+    a[0, 0, 0, 8] = 10.0  # top-right corner: x=+1, y=-1
+    a[0, 1, 2, 4] = 10.0  # centre
+    points, attention = ss(a)
+    assert torch.allclose(points[0, 0], torch.tensor([1.0, -1.0]), atol=1e-4)
+    assert torch.allclose(points[0, 1], torch.tensor([0.0, 0.0]), atol=1e-4)
+    assert torch.allclose(attention.sum(dim=(2, 3)), torch.ones(1, 2))
+    mass = presence(points, attention)
+    assert mass.min() > 0.99
+    uniform_points, uniform_att = SpatialSoftmax(1.0)(torch.zeros(1, 1, 9, 9))
+    assert presence(uniform_points, uniform_att).item() == pytest.approx(9 / 81)
+
+
+def test_temperature_is_learned() -> None:
+    model = SpatialAutoencoder(AutoencoderSettings(image_size=(32, 32), points=4, channels=(8, 8)))
+    names = [n for n, p in model.named_parameters() if p.requires_grad]
+    assert "encoder.softmax.log_temperature" in names
+    points, recon = model(torch.rand(2, 3, 32, 32))
+    assert points.shape == (2, 4, 2) and recon.shape == (2, 8, 8)
+    (recon.sum() + points.sum()).backward()
+    assert model.encoder.softmax.log_temperature.grad is not None
+
+
+def test_g_slow_zero_for_constant_velocity_and_positive_otherwise() -> None:
+    t = torch.arange(6, dtype=torch.float64)
+    constant = torch.stack([0.1 * t - 0.3, -0.05 * t], dim=1)
+    ep = torch.zeros(6, dtype=torch.int64)
+    fr = torch.arange(6)
+    g = g_slow(constant, ep, fr)
+    assert g.shape == (4,)
+    assert torch.allclose(g, torch.zeros(4, dtype=torch.float64), atol=1e-24)
+    accelerating = torch.stack([0.02 * t**2, torch.zeros(6, dtype=torch.float64)], dim=1)
+    g = g_slow(accelerating, ep, fr)
+    assert torch.allclose(g, torch.full((4,), 0.04**2, dtype=torch.float64))
+
+
+def test_g_slow_never_spans_two_episodes_or_a_gap() -> None:
+    # Two episodes, each at constant velocity, with a jump between them: a term across the
+    # boundary would be large. The last episode is sampled with a gap in frame indices.
+    pts = torch.tensor([[0.0], [0.1], [0.2], [5.0], [5.1], [5.2], [9.0], [9.1], [9.3]], dtype=torch.float64)
+    ep = torch.tensor([0, 0, 0, 1, 1, 1, 2, 2, 2])
+    fr = torch.tensor([0, 1, 2, 0, 1, 2, 0, 1, 3])
+    g = g_slow(pts, ep, fr)
+    assert g.shape == (2,)  # one centre per full episode, none in the gapped one
+    assert torch.allclose(g, torch.zeros(2, dtype=torch.float64), atol=1e-20)
+    assert g_slow(pts[:2], ep[:2], fr[:2]).numel() == 0
+
+
+def _small_training(seed: int):
+    frames, _ = blob_episodes(n=2, length=12, size=32)
+    settings = AutoencoderSettings(image_size=(32, 32), points=4, channels=(8, 8))
+    return frames, train_autoencoder(frames, settings, seed, TrainSettings(epochs=2, batch_size=8), progress=False)
+
+
+def test_same_seed_same_weights_and_features_different_seed_differs() -> None:
+    frames, (m1, h1) = _small_training(3)
+    _, (m2, h2) = _small_training(3)
+    _, (m3, _) = _small_training(4)
+    s1, s2, s3 = m1.state_dict(), m2.state_dict(), m3.state_dict()
+    assert all(torch.equal(s1[k], s2[k]) for k in s1)
+    assert not all(torch.equal(s1[k], s3[k]) for k in s1 if s1[k].is_floating_point())
+    assert h1.loss == h2.loss
+    kept = np.ones(4, dtype=bool)
+    f1 = encoder_from_model(m1, kept, {}).encode(frames[0])
+    f2 = encoder_from_model(m2, kept, {}).encode(frames[0])
+    assert np.array_equal(f1, f2)
+
+
+def test_tracker_velocities_and_saved_encoder_round_trip(tmp_path) -> None:
+    frames, (model, _) = _small_training(0)
+    kept = np.array([True, False, True, True])
+    save_encoder(tmp_path, model, kept, {"fps": 10})
+    encoder = load_feature_encoder(tmp_path)
+    assert encoder.kept_indices == [0, 2, 3]
+    tracker = FeatureTracker(encoder, dt=0.1)
+    live = [tracker(f) for f in frames[0]]
+    pts = np.stack([p for p, _ in live])
+    vel = np.stack([v for _, v in live])
+    assert pts.shape == (12, 6) and pts.dtype == np.float64
+    assert np.array_equal(vel[0], np.zeros(6))
+    np.testing.assert_allclose(vel[1:], (pts[1:] - pts[:-1]) / 0.1, rtol=1e-12)
+    all_points = encoder_from_model(model, np.ones(4, bool), {}).encode(frames[0])
+    np.testing.assert_allclose(pts, all_points[:, np.repeat(kept, 2)], atol=1e-6)
+    tracker.reset()
+    batch_pts, batch_vel = tracker.track(frames[0])
+    np.testing.assert_allclose(batch_pts, pts, atol=1e-6)
+    np.testing.assert_allclose(batch_vel, vel, atol=1e-4)
+
+
+def test_image_size_checks() -> None:
+    assert parse_image_size("48x64") == (48, 64)
+    with pytest.raises(UserError, match="HxW"):
+        parse_image_size("48")
+    side = min_image_side()
+    check_image_size((side, side), "x")
+    with pytest.raises(UserError, match="too small"):
+        check_image_size((side - 1, 64), "x")
