@@ -1,0 +1,232 @@
+"""The KL-constrained trajectory update (Levine & Abbeel 2014; the paper's §4.2 and Appendix A).
+
+minimise E_q[c] (− H(q) in the max-ent variant)  s.t.  KL(q ‖ q̄) ≤ ε
+Lagrangian, divided by η + ω (ω = 1 max-ent, else 0):  c/(η+ω) − η/(η+ω) log q̄ − H(q).
+The dual variable η is found by a bracketing search in log η so that KL ≈ ε; η is raised when Q_uu
+is not positive definite; ε = kl_step · step_mult · T, and step_mult is adapted from the predicted
+vs the actual improvement of the last update (the GPS step-size rule).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gcl.errors import UserError
+from gcl.policy.controller import LinearGaussianController
+from gcl.policy.dynamics import LinearDynamics
+from gcl.policy.expansion import CostExpansion
+from gcl.policy.lqr import (NotPositiveDefinite, QuadraticCost, backward, check_inputs, forward,
+                            kl_cost_terms, kl_divergence)
+
+
+@dataclass
+class TrajOptSettings:
+    """Trajectory-update settings (defaults after cbfinn/gps TRAJ_OPT_LQR and ALG)."""
+
+    kl_step: float = 0.2           # ε per time step (before step_mult)
+    min_step_mult: float = 0.01
+    max_step_mult: float = 10.0
+    max_ent: bool = False          # the paper's max-entropy objective: optimum q ∝ exp(−c)
+    adapt_step: bool = True
+    kl_tolerance: float = 0.1      # |KL − ε| ≤ tol·ε counts as converged
+    min_eta: float = 1e-8
+    max_eta: float = 1e16
+    max_dual_iterations: int = 50
+    pd_eta_step: float = 1e-4      # first increment of η when Q_uu is not PD (doubled each time)
+
+    def __post_init__(self) -> None:
+        if not (self.kl_step > 0 and 0 < self.min_step_mult <= self.max_step_mult
+                and 0 < self.min_eta < self.max_eta and 0 < self.kl_tolerance < 1):
+            raise UserError(f"trajectory optimiser settings: kl_step/step_mult/eta/kl_tolerance: "
+                            f"invalid values {vars(self)}")
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """One trajectory update: the new controller and what the dual search found."""
+
+    controller: LinearGaussianController
+    eta: float
+    kl: float
+    kl_target: float
+    kl_tolerance: float            # relative; the update satisfies kl ≤ kl_target·(1 + kl_tolerance)
+    predicted_cost: float          # E[Σ_t c_t] of the new controller under the fitted dynamics
+    converged: bool                # |kl − ε| ≤ tol·ε, or the constraint is inactive at the lowest η
+    eta_raised_for_pd: bool        # η had to be raised because Q_uu was not positive definite
+    dual_iterations: int
+    step_mult: float               # the step multiplier used for kl_target
+    improvement: dict[str, float] = field(default_factory=dict)  # previous/predicted/actual costs
+
+
+def step_multiplier_change(predicted_improvement: float, actual_improvement: float) -> float:
+    """GPS step-size rule: pred / (2·max(1e-4, pred − actual)), clipped to [0.1, 5]."""
+    new_mult = predicted_improvement / (2.0 * max(1e-4, predicted_improvement - actual_improvement))
+    return float(np.clip(new_mult, 0.1, 5.0))
+
+
+def _next_eta(lo: float, hi: float, kl_lo: float | None, kl_hi: float | None, target: float) -> float:
+    """Next η of the dual search in log η: below the target with the lower end unevaluated, try the
+    lowest admissible η (the constraint may be inactive there); above it with the upper end open,
+    step up at most ×10; once bracketed, interpolate log KL linearly in log η (kept inside the
+    middle 80 % of the bracket)."""
+    if kl_hi is not None and kl_lo is None:
+        return lo
+    if kl_lo is not None and kl_hi is None:
+        return min(math.sqrt(lo * hi), 10.0 * lo)
+    if kl_lo is None:  # pragma: no cover - both ends unevaluated only before the first evaluation
+        return math.sqrt(lo * hi)
+    a, b = math.log(lo), math.log(hi)
+    fa, fb = math.log(kl_lo) - math.log(target), math.log(max(kl_hi, 1e-300)) - math.log(target)
+    x = a + (b - a) * fa / (fa - fb) if fa != fb else 0.5 * (a + b)
+    return math.exp(min(max(x, a + 0.1 * (b - a)), b - 0.1 * (b - a)))
+
+
+def expected_cost(controller: LinearGaussianController, dynamics: LinearDynamics,
+                  x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost) -> float:
+    """E[Σ_t c_t] under the forward pass of the controller through the dynamics (Laplace estimate)."""
+    mu, sigma = forward(controller, dynamics, x0_mean, x0_cov)
+    return float(cost.expected(mu, sigma).sum())
+
+
+class TrajectoryOptimizer:
+    """Per-condition step state (η, step_mult, the last update's inputs) and the trajectory update."""
+
+    def __init__(self, settings: TrajOptSettings | None = None) -> None:
+        self.settings = settings if settings is not None else TrajOptSettings()
+        self.eta = 1.0
+        self.step_mult = 1.0
+        self._prev: tuple[LinearGaussianController, LinearDynamics, np.ndarray, np.ndarray] | None = None
+
+    # ---- the η-parameterised pieces -------------------------------------------------------------
+
+    def _solve(self, eta: float, cost: QuadraticCost, Pzz: np.ndarray, pz: np.ndarray,
+               dynamics: LinearDynamics, dX: int) -> tuple[LinearGaussianController, float, bool]:
+        """Backward pass at η, raising η (η + δ, δ doubling) until every Q_uu is PD."""
+        s = self.settings
+        omega = 1.0 if s.max_ent else 0.0
+        eta0, delta, raised = eta, s.pd_eta_step, False
+        while True:
+            a, b = 1.0 / (eta + omega), eta / (eta + omega)
+            try:
+                return backward(a * cost.Czz + b * Pzz, a * cost.cz + b * pz, dynamics, dX), eta, raised
+            except NotPositiveDefinite:
+                raised = True
+                eta = eta0 + delta
+                delta *= 2.0
+                if eta > s.max_eta:
+                    raise UserError(f"trajectory update: Q_uu: no positive-definite solution even for "
+                                    f"eta={eta:.3g}") from None
+
+    # ---- step-size adaptation -------------------------------------------------------------------
+
+    def _adapt_step(self, controller: LinearGaussianController, dynamics: LinearDynamics,
+                    x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost) -> dict[str, float]:
+        if self._prev is None or not self.settings.adapt_step:
+            return {}
+        prev_ctrl, prev_dyn, prev_m, prev_S = self._prev
+        if prev_ctrl.K.shape != controller.K.shape:
+            return {}
+        previous = expected_cost(prev_ctrl, prev_dyn, prev_m, prev_S, cost)
+        predicted = expected_cost(controller, prev_dyn, prev_m, prev_S, cost)
+        actual = expected_cost(controller, dynamics, x0_mean, x0_cov, cost)
+        change = step_multiplier_change(previous - predicted, previous - actual)
+        s = self.settings
+        self.step_mult = float(np.clip(self.step_mult * change, s.min_step_mult, s.max_step_mult))
+        return {"previous": previous, "predicted": predicted, "actual": actual, "multiplier_change": change}
+
+    # ---- the update -----------------------------------------------------------------------------
+
+    def update(self, controller: LinearGaussianController, dynamics: LinearDynamics,
+               x0_mean: np.ndarray, x0_cov: np.ndarray, expansion: CostExpansion) -> UpdateResult:
+        """One KL-constrained update of q̄ = ``controller`` under the expanded cost (Appendix A)."""
+        x0_mean = np.asarray(x0_mean, dtype=np.float64)
+        x0_cov = np.asarray(x0_cov, dtype=np.float64)
+        check_inputs(controller, dynamics, x0_mean, x0_cov, expansion)
+        s = self.settings
+        cost = QuadraticCost.from_expansion(expansion)
+        improvement = self._adapt_step(controller, dynamics, x0_mean, x0_cov, cost)
+        self._prev = (controller, dynamics, x0_mean.copy(), x0_cov.copy())
+        T, dX = controller.horizon, controller.dX
+        target = s.kl_step * self.step_mult * T
+        tol = s.kl_tolerance
+        Pzz, pz = kl_cost_terms(controller)
+
+        def evaluate(eta: float) -> tuple[LinearGaussianController, float, bool, float]:
+            new, eta_used, raised = self._solve(eta, cost, Pzz, pz, dynamics, dX)
+            mu, sigma = forward(new, dynamics, x0_mean, x0_cov)
+            return new, eta_used, raised, float(kl_divergence(new, controller, mu, sigma).sum())
+
+        lo, hi = s.min_eta, s.max_eta
+        kl_lo = kl_hi = None  # KL at the bracket ends once evaluated
+        eta = float(np.clip(self.eta, lo, hi))
+        tried: list[tuple[float, float, LinearGaussianController]] = []
+        any_raised, converged, iterations = False, False, 0
+        for iterations in range(1, s.max_dual_iterations + 1):
+            new, eta, raised, kl = evaluate(eta)
+            tried.append((eta, kl, new))
+            if raised:
+                any_raised = True
+                if eta > lo:
+                    lo, kl_lo = eta, None  # smaller η gave a non-PD Q_uu
+            if abs(kl - target) <= tol * target:
+                converged = True
+                break
+            if kl < target:  # too conservative: lower η
+                if eta <= lo * (1.0 + 1e-9):
+                    converged = True  # the constraint is inactive at the smallest admissible η
+                    break
+                hi, kl_hi = eta, kl
+            else:  # too far from q̄: raise η
+                lo, kl_lo = eta, kl
+            if hi <= lo * (1.0 + 1e-9):
+                break
+            eta = _next_eta(lo, hi, kl_lo, kl_hi, target)
+        eta_best, kl_best, best = tried[-1]
+        if kl_best > target * (1.0 + tol):
+            feasible = [r for r in tried if r[1] <= target * (1.0 + tol)]
+            if feasible:
+                eta_best, kl_best, best = max(feasible, key=lambda r: r[1])
+            else:  # raise η until the constraint holds (q → q̄ as η → ∞)
+                eta_best = max(r[0] for r in tried)
+                while kl_best > target * (1.0 + tol) and eta_best < s.max_eta:
+                    best, eta_best, raised, kl_best = evaluate(min(10.0 * eta_best, s.max_eta))
+                    any_raised |= raised
+                    iterations += 1
+        self.eta = eta_best
+        predicted = expected_cost(best, dynamics, x0_mean, x0_cov, cost)
+        return UpdateResult(best, eta_best, kl_best, target, tol, predicted, converged, any_raised,
+                            iterations, self.step_mult, improvement)
+
+    # ---- state ----------------------------------------------------------------------------------
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The last update's controller, dynamics and x0 distribution (for the step adaptation)."""
+        if self._prev is None:
+            return {}
+        ctrl, dyn, m, S = self._prev
+        out = {"prev." + key: val for key, val in ctrl.to_arrays().items()}
+        out.update(dyn.to_arrays("prev.dynamics."))
+        out["prev.x0_mean"], out["prev.x0_cov"] = m.copy(), S.copy()
+        return out
+
+    def state_json(self) -> dict[str, Any]:
+        return {"settings": dict(vars(self.settings)), "eta": self.eta, "step_mult": self.step_mult}
+
+    @classmethod
+    def restore(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "TrajectoryOptimizer":
+        """Inverse of :meth:`state_arrays` / :meth:`state_json` (exact)."""
+        try:
+            opt = cls(TrajOptSettings(**meta["settings"]))
+            opt.eta, opt.step_mult = float(meta["eta"]), float(meta["step_mult"])
+        except (KeyError, TypeError) as e:
+            raise UserError(f"trajectory optimiser state: settings/eta/step_mult: invalid ({e})") from None
+        if "prev.K" in arrays:
+            ctrl = LinearGaussianController.from_arrays({n: arrays["prev." + n] for n in ("K", "k", "cov")})
+            dyn = LinearDynamics.from_arrays(arrays, "prev.dynamics.")
+            opt._prev = (ctrl, dyn, np.asarray(arrays["prev.x0_mean"], dtype=np.float64),
+                         np.asarray(arrays["prev.x0_cov"], dtype=np.float64))
+        return opt
