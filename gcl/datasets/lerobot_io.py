@@ -101,8 +101,10 @@ def write_dataset(
     renamed into place, so a failure leaves nothing at ``root``. Returns a summary dict
     (episodes, frames, seconds, encode_seconds).
     """
+    from datasets.utils.logging import disable_progress_bar
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    disable_progress_bar()  # lerobot's per-episode "Map" bars; ours counts episodes
     start = time.perf_counter()
     cameras = list(cameras)
     dims = (len(state_names), len(action_names))
@@ -141,6 +143,7 @@ def write_dataset(
                         frame[image_key(c)] = ep.images[c][t]
                     ds.add_frame(frame)
                 t0 = time.perf_counter()
+                _quiet_libav()
                 ds.save_episode(parallel_encoding=False)
                 summary["encode_seconds"] += time.perf_counter() - t0
                 episode_meta.append(dict(ep.meta, length=ep.length, task=task))
@@ -157,6 +160,14 @@ def write_dataset(
         (target / SOURCE_META).write_text(json.dumps(meta, indent=1, default=_json_default))
     summary["seconds"] = time.perf_counter() - start
     return summary
+
+
+def _quiet_libav() -> None:
+    """Keep libx264's per-file statistics off stderr (lerobot restores FFmpeg's verbose default)."""
+    import av
+
+    av.logging.set_level(av.logging.ERROR)
+    av.logging.set_libav_level(av.logging.ERROR)
 
 
 def _json_default(value: Any) -> Any:

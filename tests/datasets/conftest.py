@@ -75,3 +75,121 @@ def write_robomimic(path, lengths=(6, 4), size=32, nan_in=None, short_obs=None, 
             f.create_dataset("mask/train", data=np.array([b"demo_0"]))
             f.create_dataset("mask/valid", data=np.array([b"demo_1"]))
     return content
+
+
+def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compressed=True, action_type="array"):
+    """A bag written with rosbags' own writers: joint states ~50 Hz, actions ~10 Hz, images ~15 Hz.
+
+    Every topic has its own jittered timestamps. Returns what was written, per topic:
+    ``{"state": (t_ns, rows), "action": (t_ns, rows), "/cam/rgb": (t_ns, frames), ...}``.
+    """
+    import cv2
+    from rosbags.typesys import Stores, get_typestore
+
+    rng = np.random.default_rng(seed)
+    ros1 = kind == "ros1"
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = ts.types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    base = 1_700_000_000 * 10**9
+
+    def stamps(rate):
+        n = int(seconds * rate) + 1
+        t = base + (np.arange(n) * 1e9 / rate + rng.uniform(-0.2, 0.2, n) * 1e9 / rate).astype(np.int64)
+        return np.sort(t) + int(rng.integers(0, 5_000_000))
+
+    def header(t, seq):
+        stamp = Time(sec=int(t // 10**9), nanosec=int(t % 10**9))
+        return Header(seq=seq, stamp=stamp, frame_id="base") if ros1 else Header(stamp=stamp, frame_id="base")
+
+    if ros1:
+        from rosbags.rosbag1 import Writer
+
+        writer = Writer(path)
+        ser = ts.serialize_ros1
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer(path, version=9, storage_plugin=plugin)
+        ser = ts.serialize_cdr
+    written = {}
+    JS, Arr, Twist, Vec = (T[n] for n in ("sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray",
+                                           "geometry_msgs/msg/Twist", "geometry_msgs/msg/Vector3"))
+    Img, CImg = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CompressedImage"]
+    Layout = T["std_msgs/msg/MultiArrayLayout"]
+    with writer:
+        cj = writer.add_connection("/joint_states", JS.__msgtype__, typestore=ts)
+        atype = {"array": Arr, "twist": Twist}[action_type]
+        ca = writer.add_connection("/cmd", atype.__msgtype__, typestore=ts)
+        ci = writer.add_connection("/cam/rgb", Img.__msgtype__, typestore=ts)
+        cc = writer.add_connection("/wrist/compressed", CImg.__msgtype__, typestore=ts) if compressed else None
+        t_j = stamps(50)
+        rows = np.stack([np.sin(t_j * 1e-9 * 3 + k) for k in range(2)] + [np.cos(t_j * 1e-9 * 3 + k) for k in range(2)], 1)
+        for i, t in enumerate(t_j):
+            msg = JS(header(t, i), ["j1", "j2"], rows[i, :2].copy(), rows[i, 2:].copy(), np.zeros(0))
+            writer.write(cj, int(t), ser(msg, JS.__msgtype__))
+        written["state"] = (t_j, rows)
+        t_a = stamps(10)
+        width = 3 if action_type == "array" else 6
+        acts = rng.normal(size=(len(t_a), width))
+        for i, t in enumerate(t_a):
+            if action_type == "array":
+                msg = Arr(Layout(dim=[], data_offset=0), acts[i].copy())
+            else:
+                msg = Twist(Vec(*acts[i, :3]), Vec(*acts[i, 3:]))
+            writer.write(ca, int(t), ser(msg, atype.__msgtype__))
+        written["action"] = (t_a, acts)
+        t_i = stamps(15)
+        frames = np.stack([moving_square(1, 32, 32, phase=i)[0] for i in range(len(t_i))])
+        for i, t in enumerate(t_i):
+            f = frames[i]
+            if encoding == "bgr8":
+                data = f[..., ::-1]
+            elif encoding == "mono8":
+                data = f[..., 1]
+            elif encoding == "16UC1":
+                data = f[..., :2]
+            else:
+                data = f
+            data = np.ascontiguousarray(data).reshape(-1)
+            step = data.size // 32
+            writer.write(ci, int(t), ser(Img(header(t, i), 32, 32, encoding, 0, step, data), Img.__msgtype__))
+        written["/cam/rgb"] = (t_i, frames if encoding != "mono8" else np.repeat(frames[..., 1:2], 3, -1))
+        if compressed:
+            t_c = stamps(10)
+            cframes = np.stack([moving_square(1, 32, 32, phase=2 * i)[0] for i in range(len(t_c))])
+            for i, t in enumerate(t_c):
+                ok, png = cv2.imencode(".png", cframes[i][..., ::-1])
+                msg = CImg(header(t, i), "png", np.asarray(png, dtype=np.uint8).reshape(-1))
+                writer.write(cc, int(t), ser(msg, CImg.__msgtype__))
+            written["/wrist/compressed"] = (t_c, cframes)
+    return written
+
+
+def resample_expected(written, fps):
+    """The clock and values the bag reader must produce (interpolation / latest-at-or-before)."""
+    image_topics = [k for k in written if k.startswith("/")]
+    t0 = max(written[k][0][0] for k in written)
+    t1 = min(written["state"][0][-1], written["action"][0][-1])
+    n = int(np.floor((t1 - t0) * 1e-9 * fps + 1e-6)) + 1
+    ticks = t0 + np.round(np.arange(n) * 1e9 / fps).astype(np.int64)
+    out = {}
+    for key in ("state", "action"):
+        t, rows = written[key]
+        out[key] = np.stack([np.interp((ticks - t0) * 1e-9, (t - t0) * 1e-9, rows[:, j]) for j in range(rows.shape[1])], 1)
+    for key in image_topics:
+        t, frames = written[key]
+        out[key] = frames[np.searchsorted(t, ticks, side="right") - 1]
+    return out
+
+
+def assert_frames_match(got, want, tol=6.0):
+    """Decoded frames equal ``want`` within h264 loss, and each is nearest to its own source frame."""
+    got = np.asarray(got).astype(np.int16)
+    want = np.asarray(want).astype(np.int16)
+    assert got.shape == want.shape, (got.shape, want.shape)
+    dist = np.abs(got[:, None] - want[None]).mean(axis=(2, 3, 4))
+    own = np.diag(dist)
+    assert own.max() < tol, own.max()
+    assert np.all(own <= dist.min(axis=1) + 1e-9), "a decoded frame is closer to another source frame"

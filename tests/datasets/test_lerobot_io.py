@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import assert_frames_match
 
 from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
 from gcl.errors import UserError
@@ -34,8 +35,8 @@ def test_round_trip(tmp_path, two_episodes):
     assert ds.source_meta["source"] == "unit"
     frames = ds.load_frames("front")
     for got, want in zip(frames, two_episodes, strict=True):
-        assert got.shape == want.images["front"].shape and got.dtype == np.uint8
-        assert np.abs(got.astype(int) - want.images["front"]).mean() < 3.0
+        assert got.dtype == np.uint8
+        assert_frames_match(got, want.images["front"])
     second = ds.load_frames("front", episodes=[1])[0]
     np.testing.assert_array_equal(second, frames[1])
 

@@ -7,7 +7,7 @@ import json
 import h5py
 import numpy as np
 import pytest
-from conftest import write_robomimic
+from conftest import assert_frames_match, write_robomimic
 
 from gcl.datasets import IngestOptions, detect_format, ingest, load_dataset
 from gcl.errors import UserError
@@ -29,7 +29,7 @@ def test_robomimic_round_trip(tmp_path):
         np.testing.assert_array_equal(ep.states, x.astype(np.float32))
         np.testing.assert_array_equal(ep.actions, want["actions"].astype(np.float32))
         assert ep.task == "lift the cube"
-        assert np.abs(got.astype(int) - want["obs/agentview_image"]).mean() < 3.0
+        assert_frames_match(got, want["obs/agentview_image"])
     meta = json.loads((tmp_path / "out/meta/gcl_source.json").read_text())
     assert meta["masks"] == {"train": ["demo_0"], "valid": ["demo_1"]}
     assert [e["masks"] for e in meta["episodes"]] == [["train"], ["valid"]]
