@@ -1,0 +1,124 @@
+"""LeRobot datasets as input: a folder, or a repo id (``user/name``) in the local hub cache.
+
+The dataset is checked with lerobot's own metadata loader (network off), then copied as
+v3.0 through :func:`~gcl.datasets.lerobot_io.write_dataset`: ``observation.state``, ``action``,
+every camera (video or PNG ``image`` features) and each frame's task text.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+
+from gcl.datasets.lerobot_io import IMAGE_PREFIX, DemoDataset, Episode, load_dataset
+from gcl.datasets.options import IngestOptions
+from gcl.datasets.sources.base import SourceData, resize_frames
+from gcl.errors import UserError
+
+REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
+
+
+def hub_cache() -> Path:
+    """Where lerobot 0.4.4 keeps downloaded datasets: ``$HF_LEROBOT_HOME`` (``$HF_HOME/lerobot``)."""
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    return Path(os.environ.get("HF_LEROBOT_HOME", HF_LEROBOT_HOME)).expanduser()
+
+
+def resolve_root(input: Path | str) -> tuple[Path, str]:
+    """(dataset folder, repo id) for a folder or a cached repo id."""
+    p = Path(str(input)).expanduser()
+    if p.is_dir():
+        return p, f"local/{p.name}"
+    if REPO_ID.match(str(input)):
+        cached = hub_cache() / str(input)
+        if (cached / "meta/info.json").is_file():
+            return cached, str(input)
+        raise UserError(f"{input}: repo id: not in the local hub cache {hub_cache()} (ingest works offline)")
+    raise UserError(f"{p}: input: no such file or directory")
+
+
+def _validate(root: Path, repo_id: str) -> dict[str, Any]:
+    info_path = root / "meta/info.json"
+    if not info_path.is_file():
+        raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
+    try:
+        info = json.loads(info_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{root}: meta/info.json: not valid JSON ({exc.msg})") from None
+    version = info.get("codebase_version")
+    if version != "v3.0":
+        raise UserError(f"{root}: meta/info.json: codebase_version {version!r} is not supported, only 'v3.0' "
+                        f"(convert with python -m lerobot.datasets.v30.convert_dataset_v21_to_v30)")
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    try:
+        meta = LeRobotDatasetMetadata(repo_id, root=root)
+    except Exception as exc:  # lerobot raises many kinds (hub, parquet, json) for a broken folder
+        raise UserError(f"{root}: meta: lerobot cannot load the metadata ({type(exc).__name__})") from None
+    for key in meta.video_keys:
+        for ep in range(meta.total_episodes):
+            video = root / meta.get_video_file_path(ep, key)
+            if not video.is_file():
+                raise UserError(f"{root}: episode {ep}: {key}: video file {video.relative_to(root)} missing")
+    return info
+
+
+def _png_frames(root: Path, ds: DemoDataset, key: str, episode: int) -> np.ndarray:
+    """Frames of an ``image``-dtype feature (PNG bytes inside the data parquet files)."""
+    rows = []
+    for f in sorted((root / "data").glob("*/*.parquet")):
+        table = pq.read_table(f, columns=[key, "episode_index", "frame_index"], filters=[("episode_index", "==", episode)])
+        rows += table.to_pylist()
+    rows.sort(key=lambda r: r["frame_index"])
+    frames = []
+    for r in rows:
+        img = cv2.imdecode(np.frombuffer(r[key]["bytes"], np.uint8), cv2.IMREAD_COLOR)
+        if img is None:
+            raise UserError(f"{root}: episode {episode}: {key}: frame {r['frame_index']} is not a decodable image")
+        frames.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+    return np.stack(frames)
+
+
+def open_lerobot(input: Path | str, options: IngestOptions) -> SourceData:
+    """Open and validate a LeRobot v3.0 dataset for copying."""
+    root, repo_id = resolve_root(input)
+    info = _validate(root, repo_id)
+    ds = load_dataset(root)
+    feats = info["features"]
+    image_keys = sorted(k[len(IMAGE_PREFIX):] for k, v in feats.items()
+                        if k.startswith(IMAGE_PREFIX) and v["dtype"] == "image")
+    available = ds.cameras + image_keys
+    cameras = list(options.cameras) if options.cameras else available
+    missing = [c for c in cameras if c not in available]
+    if missing:
+        raise UserError(f"{root}: meta/info.json: {IMAGE_PREFIX}{missing[0]}: no such camera "
+                        f"(has: {', '.join(available) or 'none'})")
+    meta = {"format": "lerobot", "source_file": str(root), "repo_id": repo_id,
+            "codebase_version": info.get("codebase_version"), "source_episodes": len(ds.episodes),
+            "source_meta": ds.source_meta or None}
+    return SourceData(
+        format="lerobot", fps=ds.fps, state_names=ds.state_names, action_names=ds.action_names,
+        cameras=cameras, task=options.task or "", episodes=_episodes(root, ds, cameras, image_keys, options),
+        meta=meta, robot_type=info.get("robot_type"),
+    )
+
+
+def _episodes(root: Path, ds: DemoDataset, cameras: list[str], image_keys: list[str],
+              options: IngestOptions) -> Iterator[Episode]:
+    for i, ep in enumerate(ds.episodes):
+        images = {}
+        for cam in cameras:
+            frames = (_png_frames(root, ds, IMAGE_PREFIX + cam, i) if cam in image_keys
+                      else ds.load_frames(cam, episodes=[i])[0])
+            images[cam] = resize_frames(frames, options.image_size)
+        meta = {"episode": i, "source_file": str(root), "source_episode_index": i}
+        yield Episode(ep.states, ep.actions, images, options.task or ep.task, meta)

@@ -1,0 +1,98 @@
+"""LeRobot folders and cached repo ids (written by lerobot's own writer) → a v3.0 copy."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import assert_frames_match, moving_square
+
+from gcl.datasets import IngestOptions, detect_format, ingest, load_dataset
+from gcl.errors import UserError
+
+
+def _lerobot_dataset(root: Path) -> dict:
+    """Two episodes via LeRobotDataset.create/add_frame/save_episode/finalize: a video and a PNG camera."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (2,), "names": {"axes": ["q0", "q1"]}},
+        "action": {"dtype": "float32", "shape": (2,), "names": ["a0", "a1"]},
+        "observation.images.top": {"dtype": "video", "shape": (32, 32, 3), "names": ["height", "width", "channels"]},
+        "observation.images.hand": {"dtype": "image", "shape": (32, 32, 3), "names": ["height", "width", "channels"]},
+        "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+    }
+    ds = LeRobotDataset.create("user/pushT", fps=15, features=features, root=root, use_videos=True,
+                               vcodec="h264", video_backend="pyav")
+    rng = np.random.default_rng(3)
+    written = []
+    for e, T in enumerate((5, 4)):
+        ep = {"x": rng.normal(size=(T, 2)).astype(np.float32), "u": rng.normal(size=(T, 2)).astype(np.float32),
+              "top": moving_square(T, phase=e), "hand": moving_square(T, phase=3 + e), "task": f"push {e}"}
+        for t in range(T):
+            ds.add_frame({"observation.state": ep["x"][t], "action": ep["u"][t], "observation.images.top": ep["top"][t],
+                          "observation.images.hand": ep["hand"][t], "next.reward": np.zeros(1, np.float32),
+                          "task": ep["task"]})
+        ds.save_episode()
+        written.append(ep)
+    ds.finalize()
+    return written
+
+
+def test_lerobot_folder_copy(tmp_path):
+    written = _lerobot_dataset(tmp_path / "src")
+    assert detect_format(tmp_path / "src") == "lerobot"
+    summary = ingest(tmp_path / "src", tmp_path / "out", IngestOptions())
+    assert summary["episodes"] == 2 and summary["frames"] == 9
+    ds = load_dataset(tmp_path / "out")
+    assert ds.state_names == ["q0", "q1"] and ds.action_names == ["a0", "a1"] and ds.fps == 15
+    assert ds.cameras == ["hand", "top"]
+    for e, ep in enumerate(ds.episodes):
+        np.testing.assert_array_equal(ep.states, written[e]["x"])
+        np.testing.assert_array_equal(ep.actions, written[e]["u"])
+        assert ep.task == written[e]["task"]
+        assert_frames_match(ds.load_frames("hand", [e])[0], written[e]["hand"])
+        assert_frames_match(ds.load_frames("top", [e])[0], written[e]["top"], tol=8.0)  # encoded twice
+    meta = json.loads((tmp_path / "out/meta/gcl_source.json").read_text())
+    assert meta["format"] == "lerobot" and meta["codebase_version"] == "v3.0"
+
+
+def test_repo_id_from_cache(tmp_path):
+    cache = Path(os.environ["HF_LEROBOT_HOME"])
+    root = cache / "user" / "pushT"
+    shutil.rmtree(root, ignore_errors=True)
+    written = _lerobot_dataset(root)
+    try:
+        assert detect_format("user/pushT") == "lerobot"
+        ingest("user/pushT", tmp_path / "out", IngestOptions(cameras=["top"], task="push it"))
+        ds = load_dataset(tmp_path / "out")
+        assert ds.cameras == ["top"] and ds.episodes[1].task == "push it"
+        np.testing.assert_array_equal(ds.episodes[1].actions, written[1]["u"])
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_repo_id_not_cached(tmp_path):
+    with pytest.raises(UserError) as err:
+        ingest("nobody/nothing", tmp_path / "out", IngestOptions())
+    assert str(err.value).startswith("nobody/nothing: repo id: not in the local hub cache")
+    assert not (tmp_path / "out").exists()
+
+
+def test_old_version_and_missing_video(tmp_path):
+    _lerobot_dataset(tmp_path / "src")
+    info_path = tmp_path / "src/meta/info.json"
+    video = next((tmp_path / "src/videos").rglob("*.mp4"))
+    video.rename(video.with_suffix(".bak"))
+    with pytest.raises(UserError, match=r"src: episode 0: observation.images.top: video file .* missing"):
+        ingest(tmp_path / "src", tmp_path / "out", IngestOptions())
+    info = json.loads(info_path.read_text())
+    info["codebase_version"] = "v2.1"
+    info_path.write_text(json.dumps(info))
+    with pytest.raises(UserError, match=r"meta/info.json: codebase_version 'v2.1' is not supported"):
+        ingest(tmp_path / "src", tmp_path / "out", IngestOptions(format="lerobot"))
+    assert not (tmp_path / "out").exists()
