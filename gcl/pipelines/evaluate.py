@@ -1,0 +1,210 @@
+"""Evaluation of a GCL run (paper §6.1 Fig. 2, §6.2 Table 1): report.json, learning curves, videos.
+
+Variants scored on the chosen conditions, with the ground-truth cost the learner never saw:
+
+- ``initial``: the controller q_0 the run started from, so improvement is visible;
+- ``policy``: the learned controllers q(u_t|z_t) ("GCL q(u_t|x_t)" in Table 1; for a test
+  condition, the controller of the nearest training condition by initial state);
+- ``reopt`` (``reoptimize``): controllers optimised from q_0 under the *learned* cost, fixed
+  ("GCL reopt." in Table 1).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gcl.envs import Condition, Task, get_task
+from gcl.errors import UserError
+from gcl.pipelines import checkpoint as ckpt
+from gcl.pipelines import gcl_loop
+from gcl.pipelines.demos import load_vision
+from gcl.pipelines.media import draw_points, plot_learning_curves, upscale, write_video
+from gcl.pipelines.policy_step import improve, load_cost, new_condition_policy, random_initial_controller
+from gcl.pipelines.rollouts import Vision, initial_state, sample_condition, sample_trajectory, score
+from gcl.policy import LinearGaussianController
+
+REPORT = "report.json"
+SPLITS = ("train", "test")
+VIDEO_SIDE = 256
+
+__all__ = ["EvalSettings", "evaluate", "fields", "learning_curves"]
+
+
+@dataclass
+class EvalSettings:
+    """Settings of ``gcl-pipeline eval``."""
+
+    conditions: str = "train"
+    video: bool = False
+    reoptimize: bool = False
+    reopt_iterations: int = 5
+    rollouts: int = 5
+    seed: int = 0
+
+    def validate(self) -> None:
+        if self.conditions not in SPLITS:
+            raise UserError(f"eval: conditions: {self.conditions!r} is not one of {', '.join(SPLITS)}")
+        for name in ("reopt_iterations", "rollouts"):
+            if int(getattr(self, name)) < 1:
+                raise UserError(f"eval: {name}: must be at least 1, got {getattr(self, name)}")
+
+
+@dataclass
+class _Run:
+    """A trained run directory, loaded."""
+
+    path: Path
+    meta: dict[str, Any]
+    settings: gcl_loop.TrainSettings
+    task: Task
+    vision: Vision | None
+    costs: dict[int, Any]
+    final: dict[int, LinearGaussianController]
+    initial: dict[int, LinearGaussianController]
+    history: list[dict[str, Any]]
+
+
+def _load_run(run_dir: Path) -> _Run:
+    run_dir = Path(run_dir)
+    meta = ckpt.read_json(run_dir / gcl_loop.RUN_JSON)
+    try:
+        task = get_task(meta["task"])
+        settings = gcl_loop.TrainSettings.from_json(meta["settings"])
+        trained = [int(c) for c in meta["conditions"]]
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{run_dir / gcl_loop.RUN_JSON}: {exc}: missing or invalid") from None
+    vision = load_vision(run_dir / gcl_loop.FEATURES_DIR, task) if meta.get("vision") else None
+    arrays = ckpt.read_arrays(run_dir / gcl_loop.CONTROLLERS)
+    final = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"final/{c}", arrays)) for c in trained}
+    initial = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"initial/{c}", arrays)) for c in trained}
+    history = ckpt.read_json(run_dir / gcl_loop.HISTORY_JSON)
+    costs = {c: load_cost(run_dir / gcl_loop.COSTS_DIR, str(c)) for c in trained}
+    return _Run(run_dir, meta, settings, task, vision, costs, final, initial, history)
+
+
+def _nearest_trained(run: _Run, cond: Condition, starts: dict[int, np.ndarray]) -> int:
+    """The training condition whose initial state is nearest to ``cond``'s (itself when trained)."""
+    if cond.split == "train" and cond.index in run.final:
+        return cond.index
+    z0 = initial_state(run.task, cond, run.vision)
+    return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
+
+
+def _reoptimize(run: _Run, cond: Condition, source: int, settings: EvalSettings,
+                rng: np.random.Generator) -> tuple[LinearGaussianController, int]:
+    """Optimise a controller from q_0 under the learned cost of ``source`` (fixed), ``reopt_iterations`` steps."""
+    if run.settings.init == "random":
+        q0 = random_initial_controller(run.task, cond, run.settings, run.vision)
+    else:
+        q0 = run.initial[source]
+    pol = new_condition_policy(cond, q0, run.settings)
+    M = run.settings.samples_per_iter
+    for _ in range(settings.reopt_iterations):
+        samples = sample_condition(run.task, cond, pol.controller, M, rng, run.vision)
+        improve(pol, run.costs[source], samples)
+    return pol.controller, settings.reopt_iterations * M
+
+
+def _score_variant(run: _Run, cond: Condition, controller: LinearGaussianController, n: int,
+                   rng: np.random.Generator) -> dict[str, float]:
+    samples = sample_condition(run.task, cond, controller, n, rng, run.vision)
+    return score(run.task, cond, samples)
+
+
+def _video(run: _Run, cond: Condition, controller: LinearGaussianController, out: Path,
+           rng: np.random.Generator) -> Path | None:
+    """One rollout of ``controller`` on ``cond`` as mp4 (OSMesa frames; feature points drawn)."""
+    if not run.task.cameras:
+        return None
+    if run.vision is not None:
+        _, _, _, frames, points = sample_trajectory(run.task, cond, controller, rng, run.vision)
+        factor = max(1, VIDEO_SIDE // max(run.vision.image_size))
+        frames = draw_points(upscale(frames, factor), points, radius=max(1, factor // 2))
+    else:
+        _, _, _, frames, _ = sample_trajectory(run.task, cond, controller, rng, None, camera=run.task.cameras[0],
+                                               image_size=(VIDEO_SIDE, VIDEO_SIDE))
+    return write_video(out / f"{cond.split}_{cond.index}.mp4", frames, run.task.fps)
+
+
+def _aggregate(per_condition: list[dict[str, Any]]) -> dict[str, float]:
+    return {k: float(np.mean([p[k] for p in per_condition]))
+            for k in ("success_rate", "true_cost", "final_distance")}
+
+
+def learning_curves(history: list[dict[str, Any]], metric: str) -> list[tuple[float, float]]:
+    """(samples, metric) per iteration of a run's history (one line of paper Fig. 2)."""
+    return [(float(h["samples"]), float(h[metric])) for h in history]
+
+
+def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
+    """Score the run's controllers on ``settings.conditions``; write report.json, PNG curves, videos."""
+    settings.validate()
+    run = _load_run(run_dir)
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    task = run.task
+    conds = ([task.condition("train", c) for c in sorted(run.final)] if settings.conditions == "train"
+             else task.conditions("test"))
+    starts = {c: initial_state(task, task.condition("train", c), run.vision) for c in sorted(run.final)}
+    variants = ["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
+    per: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
+    reopt_controllers: dict[int, LinearGaussianController] = {}
+    ioc_samples = int(run.meta.get("samples_used", 0))
+    bar = tqdm(total=len(conds) * len(variants), desc=f"eval {task.name}", file=sys.stderr, unit="ctrl",
+               disable=None)
+    for ci, cond in enumerate(conds):
+        source = _nearest_trained(run, cond, starts)
+        for vi, variant in enumerate(variants):
+            rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
+            extra = 0
+            if variant == "initial":
+                controller = run.initial[source]
+            elif variant == "policy":
+                controller = run.final[source]
+            else:
+                controller, extra = _reoptimize(run, cond, source, settings, rng)
+                reopt_controllers[cond.index] = controller
+            record = {"condition": cond.index, "source_condition": source,
+                      **_score_variant(run, cond, controller, settings.rollouts, rng),
+                      "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra}
+            per[variant].append(record)
+            bar.update(1)
+    bar.close()
+    records = [{"task": task.name, "method": run.settings.method, "cost": run.settings.cost,
+                "init": run.settings.init, "variant": v, "split": settings.conditions,
+                **_aggregate(per[v]), "samples": 0 if v == "initial" else ioc_samples,
+                "per_condition": per[v]} for v in variants]
+    label = f"{run.settings.method} ({run.settings.init} init)"
+    curves = {}
+    for metric, ylabel in (("true_cost", "true cost"), ("final_distance", "final distance")):
+        path = output / f"curve_{metric}.png"
+        plot_learning_curves({label: learning_curves(run.history, metric)}, path, ylabel,
+                             f"{task.name}: training conditions",
+                             reference=_aggregate(per["initial"])[metric] if settings.conditions == "train" else None,
+                             reference_label="initial controller")
+        curves[metric] = path.name
+    videos: dict[str, str] = {}
+    if settings.video:
+        video_dir = output / "videos"
+        video_dir.mkdir(exist_ok=True)
+        for cond in conds:
+            source = _nearest_trained(run, cond, starts)
+            rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, 99])
+            path = _video(run, cond, run.final[source], video_dir, rng)
+            if path is not None:
+                videos[cond.name] = str(path.relative_to(output))
+    report = {"task": task.name, "run": str(Path(run_dir)), "split": settings.conditions,
+              "settings": {f.name: getattr(settings, f.name) for f in fields(settings)},
+              "records": records, "curves": curves, "videos": videos,
+              "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}
+    ckpt.write_json(output / REPORT, report)
+    return {"report": str(output / REPORT),
+            "success_rate": {r["variant"]: r["success_rate"] for r in records},
+            "true_cost": {r["variant"]: r["true_cost"] for r in records},
+            "videos": [str(output / v) for v in videos.values()]}

@@ -1,0 +1,311 @@
+"""Guided cost learning, Algorithm 1 of Finn, Levine & Abbeel (ICML 2016), with checkpoint/resume.
+
+Per training condition a time-varying linear-Gaussian controller q_k(u_t|z_t) is initialised
+(fitted to that condition's demos, or random around z_0), and one IOC problem is run on it, as in
+paper Fig. 2 ("4 runs of IOC on 4 different initial conditions"; cbfinn/gps ``global_cost=False``):
+the cost c_θ of condition c learns from all demos and from the samples of condition c, so the
+fusion distribution's members share p(x_1) and the dynamics, whose terms cancel in q(τ). Each
+iteration, on every condition:
+
+1. sample M trajectories D_traj from q_k (line 3);
+2. GCL: append them to D_samp with q_k, the fusion distribution's new member (line 4);
+3. run K steps of Algorithm 2 on c_θ (line 5);
+4. one KL-constrained LQR step of q_k on dynamics fitted to D_traj, under the current c_θ (line 6,
+   Levine & Abbeel 2014; max-ent objective when ``maxent``).
+
+The baselines of §6.1 (``relent``, ``piirl``) learn the cost from samples of the *fixed* initial
+controller q_0 (so their sample count is what IOC saw) and optimise a separate controller under the
+cost learned so far with additional samples that IOC never sees, so all methods are scored alike.
+
+The run directory holds what ``evaluate`` needs: ``run.json`` (task, settings, conditions, state
+layout), ``controllers.safetensors`` (final and initial q per condition), ``costs/<c>.safetensors``
++ ``costs/<c>.json`` (learned cost per condition), ``features/`` (a copy of the encoder when vision was used) and ``history.json``.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gcl.envs import Condition, Task, get_task
+from gcl.errors import UserError
+from gcl.pipelines import checkpoint as ckpt
+from gcl.pipelines.demos import DemoSet, copy_encoder, load_demos, load_vision
+from gcl.pipelines.policy_step import (ConditionPolicy, improve, initial_controller, new_condition_policy,
+                                       save_cost)
+from gcl.pipelines.rollouts import Vision, sample_condition, score
+
+METHODS = ("gcl", "relent", "piirl")
+COSTS = ("nn", "affine")
+INITS = ("demo", "random")
+RUN_JSON = "run.json"
+HISTORY_JSON = "history.json"
+CONTROLLERS = "controllers.safetensors"
+FEATURES_DIR = "features"
+COSTS_DIR = "costs"
+
+__all__ = ["TrainSettings", "train", "fields"]
+
+
+@dataclass
+class TrainSettings:
+    """Settings of ``gcl-pipeline train`` (names as in the paper: M, I, K, ε; §4, §6.1, App. C)."""
+
+    task: str = "nav2d"
+    method: str = "gcl"
+    cost: str = "nn"
+    init: str = "demo"
+    samples_per_iter: int = 5
+    iterations: int = 10
+    ioc_steps: int = 100
+    kl_step: float = 0.5
+    maxent: bool = False
+    conditions: list[int] | None = None
+    seed: int = 0
+    hidden_units: int = 42
+    feature_size: int = 20
+    wu: float = 1e-2
+    lr: float = 1e-2
+    lcr_weight: float = 0.1
+    mono_weight: float = 1.0
+    demo_batch: int = 5
+    sample_batch: int = 5
+    init_variance: float = 1.0
+
+    def validate(self) -> None:
+        """Raise :class:`UserError` on a bad value (one line naming the setting)."""
+        for name, allowed in (("method", METHODS), ("cost", COSTS), ("init", INITS)):
+            if getattr(self, name) not in allowed:
+                raise UserError(f"train: {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        for name in ("samples_per_iter", "iterations", "ioc_steps", "hidden_units", "feature_size",
+                     "demo_batch", "sample_batch"):
+            if int(getattr(self, name)) < 1:
+                raise UserError(f"train: {name}: must be at least 1, got {getattr(self, name)}")
+        for name in ("kl_step", "lr", "init_variance"):
+            if not float(getattr(self, name)) > 0:
+                raise UserError(f"train: {name}: must be positive, got {getattr(self, name)}")
+
+    def to_json(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "TrainSettings":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+@dataclass
+class _State:
+    """Everything that changes from iteration to iteration (what a checkpoint holds)."""
+
+    iteration: int
+    policies: list[ConditionPolicy]
+    learners: list[Any]
+    rng: np.random.Generator
+    history: list[dict[str, Any]] = field(default_factory=list)
+    samples_used: int = 0
+
+
+# -- rng state <-> JSON / arrays --------------------------------------------------------------
+def _rng_json(rng: np.random.Generator) -> dict[str, Any]:
+    state = rng.bit_generator.state
+    return {"bit_generator": state["bit_generator"],
+            "state": {k: str(v) for k, v in state["state"].items()},
+            "has_uint32": state["has_uint32"], "uinteger": str(state["uinteger"])}
+
+
+def _rng_from_json(d: dict[str, Any]) -> np.random.Generator:
+    rng = np.random.Generator(getattr(np.random, d["bit_generator"])())
+    rng.bit_generator.state = {"bit_generator": d["bit_generator"],
+                               "state": {k: int(v) for k, v in d["state"].items()},
+                               "has_uint32": d["has_uint32"], "uinteger": int(d["uinteger"])}
+    return rng
+
+
+# -- building the run ---------------------------------------------------------------------------
+def _train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
+    available = task.conditions("train")
+    if settings.conditions is None:
+        wanted = sorted(set(demos.conditions))
+    else:
+        wanted = [int(c) for c in settings.conditions]
+    for c in wanted:
+        if not 0 <= c < len(available):
+            raise UserError(f"train: conditions: {c} is not a training condition of {task.name} "
+                            f"(0..{len(available) - 1})")
+    if settings.init == "demo":
+        missing = [c for c in wanted if c not in demos.conditions]
+        if missing:
+            raise UserError(f"{demos.root}: conditions: no demonstrations for training condition(s) "
+                            f"{missing} (init=demo needs them; use init=random)")
+    return [available[c] for c in wanted]
+
+
+def ioc_settings(settings: TrainSettings) -> Any:
+    """The cost learner's settings (Algorithm 2; Eq. 2 sizes; lcr/mono weights, §5)."""
+    from gcl.ioc import IOCSettings
+
+    return IOCSettings(method=settings.method, learning_rate=float(settings.lr),
+                       demo_batch_size=int(settings.demo_batch), sample_batch_size=int(settings.sample_batch),
+                       lcr_weight=float(settings.lcr_weight), mono_weight=float(settings.mono_weight),
+                       hidden=(int(settings.hidden_units), int(settings.hidden_units)),
+                       features=int(settings.feature_size), action_weight=float(settings.wu),
+                       seed=int(settings.seed), progress=False)
+
+
+def _build_learner(settings: TrainSettings, demos: DemoSet) -> Any:
+    from gcl.ioc import CostLearner, build_cost
+
+    ioc = ioc_settings(settings)
+    return CostLearner(build_cost(settings.cost, demos.dZ, demos.dU, ioc), demos.Z, demos.U, ioc)
+
+
+def _restore_learner(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Any:
+    from gcl.ioc import CostLearner
+
+    return CostLearner.restore({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()}, meta)
+
+
+def _fresh_state(task: Task, settings: TrainSettings, demos: DemoSet, conds: list[Condition],
+                 vision: Vision | None) -> _State:
+    rng = np.random.default_rng(settings.seed)
+    torch.manual_seed(settings.seed)
+    learners = [_build_learner(settings, demos) for _ in conds]
+    policies = [new_condition_policy(cond, initial_controller(task, cond, settings, demos, vision), settings)
+                for cond in conds]
+    return _State(iteration=0, policies=policies, learners=learners, rng=rng)
+
+
+def _resume_key(settings: TrainSettings) -> dict[str, Any]:
+    """The settings a checkpoint must match to be resumed (all but the iteration count)."""
+    return {k: v for k, v in settings.to_json().items() if k != "iterations"}
+
+
+def _save(work_dir: Path, state: _State, settings: TrainSettings) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    meta: dict[str, Any] = {"iteration": state.iteration, "rng": _rng_json(state.rng),
+                            "settings": _resume_key(settings),
+                            "history": state.history, "samples_used": state.samples_used,
+                            "policies": []}
+    meta["learners"] = []
+    for i, (pol, learner) in enumerate(zip(state.policies, state.learners, strict=True)):
+        a, m = pol.state()
+        arrays |= ckpt.prefixed(f"policy{i}", a)
+        meta["policies"].append(m)
+        arrays |= ckpt.prefixed(f"learner{i}", {k: v.numpy() for k, v in learner.state_arrays().items()})
+        meta["learners"].append(learner.state_json())
+    arrays["torch_rng"] = torch.get_rng_state().numpy()
+    ckpt.save_checkpoint(work_dir, state.iteration, arrays, meta)
+
+
+def _load(work_dir: Path, task: Task, settings: TrainSettings, demos: DemoSet, conds: list[Condition],
+          vision: Vision | None) -> _State | None:
+    found = ckpt.load_latest_checkpoint(work_dir)
+    if found is None:
+        return None
+    iteration, arrays, meta = found
+    if meta.get("settings") != _resume_key(settings):
+        raise UserError(f"{work_dir}: checkpoint: settings: the checkpoint was made with other settings "
+                        "(start a fresh run instead of resuming)")
+    policies = [ConditionPolicy.restore(cond, ckpt.unprefixed(f"policy{i}", arrays), meta["policies"][i])
+                for i, cond in enumerate(conds)]
+    learners = [_restore_learner(ckpt.unprefixed(f"learner{i}", arrays), meta["learners"][i])
+                for i in range(len(conds))]
+    torch.set_rng_state(torch.from_numpy(np.array(arrays["torch_rng"], dtype=np.uint8)))
+    return _State(iteration=iteration, policies=policies, learners=learners, rng=_rng_from_json(meta["rng"]),
+                  history=list(meta["history"]), samples_used=int(meta["samples_used"]))
+
+
+# -- one iteration of Algorithm 1 ---------------------------------------------------------------
+def _iteration(task: Task, settings: TrainSettings, state: _State, vision: Vision | None) -> dict[str, Any]:
+    """Lines 3-6 of Algorithm 1 on every condition; returns the history record."""
+    M = settings.samples_per_iter
+    record: dict[str, Any] = {"iteration": state.iteration + 1, "samples": state.samples_used + M,
+                              "conditions": []}
+    for pol, learner in zip(state.policies, state.learners, strict=True):
+        samples = sample_condition(task, pol.condition, pol.controller, M, state.rng, vision)
+        if settings.method == "gcl":
+            learner.add_samples(samples.Z, samples.U, pol.controller)
+        else:  # §6.1 baselines: IOC only ever sees samples of the fixed initial controller q_0
+            fixed = sample_condition(task, pol.condition, pol.initial, M, state.rng, vision)
+            learner.add_samples(fixed.Z, fixed.U, pol.initial)
+        ioc = learner.update(settings.ioc_steps)
+        scores = score(task, pol.condition, samples)
+        step = improve(pol, learner.cost, samples)
+        record["conditions"].append({"condition": pol.condition.index, **scores, **step,
+                                     "ioc_loss": float(ioc["loss"]), "ess": float(ioc.get("ess", float("nan")))})
+    state.samples_used += M
+    for key in ("true_cost", "success_rate", "final_distance", "kl", "ioc_loss"):
+        record[key] = float(np.mean([c[key] for c in record["conditions"]]))
+    return record
+
+
+# -- the stage body ------------------------------------------------------------------------------
+def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
+          resume: bool = False) -> dict:
+    """Run Algorithm 1 into ``work_dir`` (checkpoint per iteration; ``resume`` continues the last one)."""
+    settings.validate()
+    task = get_task(settings.task)
+    vision = load_vision(Path(features), task) if features is not None else None
+    demo_set = load_demos(Path(demos), task, vision, Path(features) if features is not None else None)
+    conds = _train_conditions(task, settings, demo_set)
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    state = _load(work_dir, task, settings, demo_set, conds, vision) if resume else None
+    if state is None:
+        state = _fresh_state(task, settings, demo_set, conds, vision)
+    bar = tqdm(total=settings.iterations, initial=state.iteration, desc=f"train {task.name} {settings.method}",
+               file=sys.stderr, unit="it", dynamic_ncols=True, disable=None)
+    try:
+        while state.iteration < settings.iterations:
+            record = _iteration(task, settings, state, vision)
+            state.iteration += 1
+            state.history.append(record)
+            _save(work_dir, state, settings)
+            ckpt.write_json(work_dir / HISTORY_JSON, state.history)
+            bar.update(1)
+            bar.set_postfix(samples=record["samples"], ioc=f"{record['ioc_loss']:.3g}",
+                            kl=f"{record['kl']:.3g}", cost=f"{record['true_cost']:.4g}")
+    finally:
+        bar.close()
+    summary = _write_run(work_dir, task, settings, state, conds, demo_set, features)
+    ckpt.remove_checkpoints(work_dir)
+    return summary
+
+
+def _write_run(work_dir: Path, task: Task, settings: TrainSettings, state: _State, conds: list[Condition],
+               demos: DemoSet, features: Path | None) -> dict[str, Any]:
+    arrays: dict[str, np.ndarray] = {}
+    for pol in state.policies:
+        arrays |= ckpt.prefixed(f"final/{pol.condition.index}", pol.controller.to_arrays())
+        arrays |= ckpt.prefixed(f"initial/{pol.condition.index}", pol.initial.to_arrays())
+    ckpt.write_arrays(work_dir / CONTROLLERS, arrays)
+    (work_dir / COSTS_DIR).mkdir(exist_ok=True)
+    for pol, learner in zip(state.policies, state.learners, strict=True):
+        save_cost(work_dir / COSTS_DIR, str(pol.condition.index), learner.cost)
+    if features is not None:
+        dest = work_dir / FEATURES_DIR
+        if dest.exists():
+            shutil.rmtree(dest)
+        copy_encoder(Path(features), dest)
+    last = state.history[-1] if state.history else {}
+    run = {
+        "task": task.name, "settings": settings.to_json(), "method": settings.method,
+        "conditions": [c.index for c in conds], "state_names": list(task.state_names),
+        "action_names": list(task.action_names), "dZ": demos.dZ, "dU": demos.dU,
+        "vision": features is not None, "demos": str(demos.root), "num_demos": int(demos.Z.shape[0]),
+        "samples_used": state.samples_used, "iterations": state.iteration,
+    }
+    ckpt.write_json(work_dir / RUN_JSON, run)
+    ckpt.write_json(work_dir / HISTORY_JSON, state.history)
+    return {"task": task.name, "method": settings.method, "iterations": state.iteration,
+            "samples_used": state.samples_used, "conditions": run["conditions"],
+            "true_cost": last.get("true_cost"), "success_rate": last.get("success_rate"),
+            "final_distance": last.get("final_distance")}

@@ -1,0 +1,112 @@
+"""The policy side of Algorithm 1 per condition: q_0, and the update q_k → q_{k+1} (line 6).
+
+q_0 is fitted to the condition's demos or random around z_0 (line 1). The update fits
+time-varying linear dynamics to the new samples with the GMM prior, expands the current learned
+cost c_θ about the samples, and takes one KL-constrained LQR step (Levine & Abbeel 2014; the
+max-ent variant when ``maxent``), adapting ε from predicted vs actual improvement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcl.envs import Condition, Task
+from gcl.pipelines import checkpoint as ckpt
+from gcl.pipelines.rollouts import Samples, Vision, initial_state
+from gcl.policy import (DynamicsPrior, DynamicsPriorSettings, LinearGaussianController, TrajectoryOptimizer,
+                        TrajOptSettings, fit_dynamics, init_demo_controller, init_random_controller,
+                        initial_state_distribution)
+
+
+def traj_opt_settings(settings: Any) -> TrajOptSettings:
+    """The trajectory-update settings of a run (ε per step, max-ent objective)."""
+    return TrajOptSettings(kl_step=float(settings.kl_step), max_ent=bool(settings.maxent))
+
+
+@dataclass
+class ConditionPolicy:
+    """Per-condition policy state: q_0, the current q_k, the ε/η step state and the dynamics prior."""
+
+    condition: Condition
+    initial: LinearGaussianController
+    controller: LinearGaussianController
+    optimizer: TrajectoryOptimizer
+    prior: DynamicsPrior
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Arrays (safetensors) and JSON that restore this state exactly."""
+        arrays = (ckpt.prefixed("initial", self.initial.to_arrays())
+                  | ckpt.prefixed("controller", self.controller.to_arrays())
+                  | ckpt.prefixed("optimizer", self.optimizer.state_arrays())
+                  | ckpt.prefixed("prior", self.prior.state_arrays()))
+        meta = {"condition": self.condition.index, "optimizer": self.optimizer.state_json(),
+                "prior": self.prior.state_json()}
+        return arrays, meta
+
+    @classmethod
+    def restore(cls, condition: Condition, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "ConditionPolicy":
+        """Inverse of :meth:`state`."""
+        return cls(condition=condition,
+                   initial=LinearGaussianController.from_arrays(ckpt.unprefixed("initial", arrays)),
+                   controller=LinearGaussianController.from_arrays(ckpt.unprefixed("controller", arrays)),
+                   optimizer=TrajectoryOptimizer.restore(ckpt.unprefixed("optimizer", arrays), meta["optimizer"]),
+                   prior=DynamicsPrior.restore(ckpt.unprefixed("prior", arrays), meta["prior"]))
+
+
+def random_initial_controller(task: Task, condition: Condition, settings: Any,
+                              vision: Vision | None) -> LinearGaussianController:
+    """Random exploration around z_0 (Algorithm 1, line 1; §6.1 "random")."""
+    z0 = initial_state(task, condition, vision)
+    return init_random_controller(z0, task.dU, task.horizon, variance=float(settings.init_variance))
+
+
+def initial_controller(task: Task, condition: Condition, settings: Any, demos: Any,
+                       vision: Vision | None) -> LinearGaussianController:
+    """q_0 of a condition: fitted to its demos (``init="demo"``, §6.1 "demo") or random."""
+    if settings.init == "demo":
+        Z, U = demos.of_condition(condition.index)
+        return init_demo_controller(Z, U, variance=float(settings.init_variance))
+    return random_initial_controller(task, condition, settings, vision)
+
+
+def new_condition_policy(condition: Condition, initial: LinearGaussianController, settings: Any) -> ConditionPolicy:
+    """Fresh per-condition state starting at q_0 = ``initial``."""
+    return ConditionPolicy(condition=condition, initial=initial, controller=initial,
+                           optimizer=TrajectoryOptimizer(traj_opt_settings(settings)),
+                           prior=DynamicsPrior(DynamicsPriorSettings(seed=int(settings.seed))))
+
+
+def improve(policy: ConditionPolicy, cost: Any, samples: Samples) -> dict[str, float]:
+    """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6)."""
+    policy.prior.update(samples.Z, samples.U)
+    dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
+    x0_mean, x0_cov = initial_state_distribution(samples.Z)
+    expansion = cost.expand(samples.Z, samples.U)
+    result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion)
+    policy.controller = result.controller
+    return {"kl": float(result.kl), "kl_target": float(result.kl_target), "eta": float(result.eta),
+            "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost)}
+
+
+def save_cost(directory: Path, name: str, cost: Any) -> None:
+    """A learned cost: weights in ``name.safetensors``, architecture (``Cost.spec``) in ``name.json``."""
+    from gcl.ioc import cost_state_arrays
+
+    ckpt.write_arrays(Path(directory) / f"{name}.safetensors",
+                      {k: v.numpy() for k, v in cost_state_arrays(cost).items()})
+    ckpt.write_json(Path(directory) / f"{name}.json", cost.spec())
+
+
+def load_cost(directory: Path, name: str) -> Any:
+    """Inverse of :func:`save_cost`."""
+    import torch
+
+    from gcl.ioc import restore_cost
+
+    arrays = ckpt.read_arrays(Path(directory) / f"{name}.safetensors")
+    return restore_cost({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()},
+                        ckpt.read_json(Path(directory) / f"{name}.json"))

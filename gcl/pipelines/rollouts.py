@@ -1,0 +1,118 @@
+"""Sampling trajectories from linear-Gaussian controllers (Algorithm 1, line 3: D_traj ~ q_k(τ)).
+
+The controller and the cost see the *augmented* state z_t = [x_t, f_t, ḟ_t]: the task state plus,
+when the run uses vision, the feature points f_t of the spatial autoencoder and their velocities
+(paper §6.2, Finn et al. 2016), computed from the live camera frame by the same
+:class:`gcl.perception.FeatureTracker` code that produced the demo features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gcl.envs import Condition, Task, rollout
+from gcl.policy import LinearGaussianController
+
+
+@dataclass
+class Vision:
+    """The live feature-point pipeline: an encoder, the camera it was trained on and its image size."""
+
+    encoder: Any
+    camera: str
+    image_size: tuple[int, int]
+    dt: float
+
+    def tracker(self) -> Any:
+        """A fresh :class:`gcl.perception.FeatureTracker` (velocities restart at each rollout)."""
+        from gcl.perception import FeatureTracker
+
+        return FeatureTracker(self.encoder, self.dt)
+
+
+@dataclass
+class Samples:
+    """M trajectories of one condition: Z (M,T,dZ) augmented states, U (M,T,dU), X (M,T,dX) task states."""
+
+    Z: np.ndarray
+    U: np.ndarray
+    X: np.ndarray
+    frames: list[np.ndarray] | None = None
+    points: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.U.shape[0])
+
+
+def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussianController,
+                      rng: np.random.Generator, vision: Vision | None = None,
+                      stochastic: bool = True, camera: str | None = None,
+                      image_size: tuple[int, int] = (64, 64)) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                        np.ndarray | None, np.ndarray | None]:
+    """One rollout of u_t = K_t z_t + k_t + chol(Σ_t) ε_t: (Z, U, X, frames | None, points | None).
+
+    With ``vision`` the frames come from its camera at its image size; otherwise ``camera`` (if given)
+    only records frames (for videos) and the controller sees the task state alone.
+    """
+    tracker = vision.tracker() if vision is not None else None
+    if tracker is not None:
+        tracker.reset()
+        camera, image_size = vision.camera, vision.image_size
+    T, dU = controller.horizon, controller.dU
+    Z = np.zeros((T, controller.dX))
+    U = np.zeros((T, dU))
+    points: list[np.ndarray] = []
+
+    def policy(t: int, x: np.ndarray, frame: np.ndarray | None) -> np.ndarray:
+        if tracker is not None:
+            f, fdot = tracker(frame)
+            points.append(np.asarray(f, dtype=np.float64))
+            z = np.concatenate([np.asarray(x, dtype=np.float64), f, fdot])
+        else:
+            z = np.asarray(x, dtype=np.float64)
+        Z[t] = z
+        noise = rng.standard_normal(dU) if stochastic else None
+        U[t] = controller.action(t, z, noise)
+        return U[t]
+
+    result = rollout(task, condition, policy, camera=camera, image_size=image_size, rng=rng)
+    pts = np.stack(points) if points else None
+    return Z, U, result.X, result.frames, pts
+
+
+def sample_condition(task: Task, condition: Condition, controller: LinearGaussianController, n: int,
+                     rng: np.random.Generator, vision: Vision | None = None,
+                     stochastic: bool = True) -> Samples:
+    """Draw ``n`` trajectories from q(τ) = p(x_1) Π_t p(x_{t+1}|x_t,u_t) q(u_t|z_t) on ``condition``."""
+    out = [sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)]
+    return Samples(Z=np.stack([o[0] for o in out]), U=np.stack([o[1] for o in out]),
+                   X=np.stack([o[2] for o in out]))
+
+
+def initial_state(task: Task, condition: Condition, vision: Vision | None = None) -> np.ndarray:
+    """The augmented z_0 of a condition: x_0 and the tracker's output on the first frame."""
+    env = task.make_env(condition)
+    try:
+        x0 = np.asarray(env.reset(), dtype=np.float64)
+        if vision is None:
+            return x0
+        frame = env.render(vision.camera, vision.image_size[0], vision.image_size[1])
+    finally:
+        env.close()
+    tracker = vision.tracker()
+    tracker.reset()
+    f, fdot = tracker(frame)
+    return np.concatenate([x0, f, fdot])
+
+
+def score(task: Task, condition: Condition, samples: Samples) -> dict[str, float]:
+    """Ground-truth scores of samples (never shown to the learner): mean Σ_t c(x_t,u_t), success, distance."""
+    cost = task.true_cost(samples.X, samples.U, condition).sum(axis=1)
+    return {
+        "true_cost": float(np.mean(cost)),
+        "success_rate": float(np.mean(task.success(samples.X, condition))),
+        "final_distance": float(np.mean(task.final_distance(samples.X, condition))),
+    }
