@@ -6,6 +6,7 @@ Public API: :class:`SpatialSoftmax`, :class:`SpatialAutoencoder`, :func:`train_a
 ``features`` stage body :func:`extract_features` with :func:`read_features`.
 """
 
+from gcl.perception.artifacts import read_features
 from gcl.perception.encoder import FeatureEncoder, load_encoder, load_feature_encoder, save_encoder
 from gcl.perception.losses import g_slow, reconstruction_error
 from gcl.perception.model import SpatialAutoencoder, SpatialEncoder, SpatialSoftmax
@@ -17,6 +18,7 @@ from gcl.perception.settings import (
     TrainSettings,
     parse_image_size,
 )
+from gcl.perception.stage import extract_features
 from gcl.perception.tracker import FeatureTracker, finite_difference
 from gcl.perception.training import TrainingHistory, train_autoencoder
 
@@ -32,12 +34,14 @@ __all__ = [
     "SpatialSoftmax",
     "TrainSettings",
     "TrainingHistory",
+    "extract_features",
     "finite_difference",
     "g_slow",
     "load_encoder",
     "load_feature_encoder",
     "parse_image_size",
     "prune_points",
+    "read_features",
     "reconstruction_error",
     "save_encoder",
     "train_autoencoder",

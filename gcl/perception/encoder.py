@@ -161,12 +161,17 @@ def load_autoencoder(directory: Path) -> tuple[SpatialAutoencoder, dict[str, Any
 def load_feature_encoder(directory: Path) -> FeatureEncoder:
     """Load a trained encoder (and its kept point set) from a features directory."""
     model, config = load_autoencoder(directory)
-    kept = np.zeros(model.settings.points, dtype=bool)
-    indices = config.get("kept", [])
-    if not all(isinstance(i, int) and 0 <= i < model.settings.points for i in indices):
-        raise UserError(f"{Path(directory) / CONFIG_FILE}: kept: indices outside 0..{model.settings.points - 1}")
+    return encoder_from_model(model, kept_mask(config, model.settings.points, directory), config)
+
+
+def kept_mask(config: dict[str, Any], points: int, directory: Path) -> np.ndarray:
+    """(K,) bool mask of the kept points listed in a features config."""
+    indices = config.get("kept")
+    if not isinstance(indices, list) or not all(isinstance(i, int) and 0 <= i < points for i in indices):
+        raise UserError(f"{Path(directory) / CONFIG_FILE}: kept: expected a list of indices in 0..{points - 1}")
+    kept = np.zeros(points, dtype=bool)
     kept[indices] = True
-    return encoder_from_model(model, kept, config)
+    return kept
 
 
 #: Name used in docs/contracts.md.

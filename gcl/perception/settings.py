@@ -27,6 +27,24 @@ def feature_map_size(image_size: tuple[int, int]) -> tuple[int, int]:
     return side(image_size[0]), side(image_size[1])
 
 
+def feature_pixels(points, image_size: tuple[int, int], frame_size: tuple[int, int]):
+    """Map feature points (..., 2) in [-1, 1] (cell centres of the last feature map) to pixel
+    coordinates (x, y) in a frame of ``frame_size`` (h, w) that was resized to ``image_size``.
+
+    A last-map cell m is centred on input pixel ``offset + stride * m`` (the receptive field centre).
+    """
+    import numpy as np
+
+    k1, k2, k3 = CONV_KERNELS
+    offset = (k1 - 1) / 2 + CONV1_STRIDE * ((k2 - 1) / 2 + (k3 - 1) / 2)
+    fh, fw = feature_map_size(image_size)
+    p = np.asarray(points, dtype=np.float64)
+    u = offset + CONV1_STRIDE * (p[..., 0] + 1.0) / 2.0 * (fw - 1)
+    v = offset + CONV1_STRIDE * (p[..., 1] + 1.0) / 2.0 * (fh - 1)
+    sx, sy = frame_size[1] / image_size[1], frame_size[0] / image_size[0]
+    return np.stack([(u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5], axis=-1)
+
+
 def min_image_side() -> int:
     """Smallest input side the encoder takes (its last feature map is at least MIN_FEATURE_MAP)."""
     n = 1
@@ -158,7 +176,7 @@ class FeatureSettings:
         unknown = sorted(set(d) - known)
         if unknown:
             raise UserError(f"features settings: unknown key(s) {', '.join(unknown)}")
-        return cls(**{k: v for k, v in d.items() if v is not None or k in ("camera", "image_size", "encoder")})
+        return cls(**{k: v for k, v in d.items() if v is not None})  # None: the default
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)

@@ -41,17 +41,31 @@ class FeatureTracker:
         """Length of the points vector (2 K_kept); velocities have the same length."""
         return int(self._mask.sum())
 
+    @property
+    def names(self) -> tuple[list[str], list[str]]:
+        """Names of the points and velocity coordinates: fp{i}_x, fp{i}_y and fp{i}_vx, fp{i}_vy."""
+        idx = self.encoder.kept_indices
+        return (
+            [f"fp{i}_{a}" for i in idx for a in ("x", "y")],
+            [f"fp{i}_{a}" for i in idx for a in ("vx", "vy")],
+        )
+
     def reset(self) -> None:
         """Forget the previous frame: the next velocity is zero."""
         self._previous = None
 
-    def track(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Points and velocities (N, 2K_kept) for the next N frames (N,H,W,3) uint8 of the episode."""
-        points = self.encoder.encode(np.asarray(frames))[:, self._mask]
+    def track_all(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All 2K points and velocities (N, 2K) for the next N frames (N,H,W,3) uint8 of the episode."""
+        points = self.encoder.encode(np.asarray(frames))
         velocities = finite_difference(points, self.dt, self._previous)
         if len(points):
             self._previous = points[-1].copy()
         return points, velocities
+
+    def track(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Kept points and velocities (N, 2K_kept) for the next N frames of the episode."""
+        points, velocities = self.track_all(frames)
+        return points[:, self._mask], velocities[:, self._mask]
 
     def __call__(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points and velocities (2K_kept,) of one live frame uint8 (H,W,3)."""
