@@ -63,7 +63,12 @@ class Cost(nn.Module):
     # -- shared -----------------------------------------------------------------------------------
     def forward(self, X: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
         """Per-step cost c_θ(x_t, u_t), (N, T); X (N,T,dX), U (N,T,dU) float64 tensors."""
-        return self.state_cost(X) + self.action_weight * (U * U).sum(-1)
+        return self.step_and_state_costs(X, U)[0]
+
+    def step_and_state_costs(self, X: torch.Tensor, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(c_θ(x_t, u_t), c_θ(x_t)), both (N, T), from one pass through the network."""
+        state = self.state_cost(X)
+        return state + self.action_weight * (U * U).sum(-1), state
 
     def evaluate(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Per-step costs (N, T) for numpy trajectories, without gradients."""
@@ -197,10 +202,10 @@ class QuadraticCost(Cost):
         L = self.L.tril()
         return L @ L.T
 
-    def forward(self, X: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
+    def step_and_state_costs(self, X: torch.Tensor, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = torch.cat([self.normaliser(X), U], dim=-1)
         quad = 0.5 * torch.einsum("...i,ij,...j->...", z, self._P(), z)
-        return quad + z @ self.p + self.action_weight * (U * U).sum(-1)
+        return quad + z @ self.p + self.action_weight * (U * U).sum(-1), self.state_cost(X)
 
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
         xn = self.normaliser(X)

@@ -48,7 +48,7 @@ class CostLearner:
         self._refresh_sample_tensors()
         T, dX, dU = store.demo_X.shape[1], cost.dX, cost.dU
         self.unbounded_threshold = (settings.unbounded_threshold if settings.unbounded_threshold is not None
-                                    else 50.0 * T * (dX + dU))
+                                    else 20.0 * T * (dX + dU))
 
     def _refresh_sample_tensors(self) -> None:
         self._samp_X = torch.from_numpy(self.store.X)
@@ -105,7 +105,8 @@ class CostLearner:
         s = self.settings
         X = torch.cat([self._demo_X[demo_idx], self._samp_X[sample_idx]])
         U = torch.cat([self._demo_U[demo_idx], self._samp_U[sample_idx]])
-        traj_cost = self.cost(X, U).sum(-1)
+        step_costs, state_costs = self.cost.step_and_state_costs(X, U)
+        traj_cost = step_costs.sum(-1)
         n_demo = len(demo_idx)
         demo_cost = traj_cost[:n_demo]
         background = traj_cost if s.demos_in_background else traj_cost[n_demo:]
@@ -114,16 +115,14 @@ class CostLearner:
         loss = terms.ioc
         parts = {"ioc": float(terms.ioc.detach()), "log_partition": terms.log_partition, "ess": terms.ess,
                  "lcr": 0.0, "mono": 0.0}
-        if s.lcr_weight > 0 or s.mono_weight > 0:
-            state_costs = self.cost.state_cost(X)
-            if s.lcr_weight > 0:
-                lcr = g_lcr(state_costs).mean()
-                loss = loss + s.lcr_weight * lcr
-                parts["lcr"] = float(lcr.detach())
-            if s.mono_weight > 0:
-                mono = g_mono(state_costs[:n_demo], s.mono_margin).mean()
-                loss = loss + s.mono_weight * mono
-                parts["mono"] = float(mono.detach())
+        if s.lcr_weight > 0:
+            lcr = g_lcr(state_costs).mean()
+            loss = loss + s.lcr_weight * lcr
+            parts["lcr"] = float(lcr.detach())
+        if s.mono_weight > 0:
+            mono = g_mono(state_costs[:n_demo], s.mono_margin).mean()
+            loss = loss + s.mono_weight * mono
+            parts["mono"] = float(mono.detach())
         parts["loss"] = float(loss.detach())
         return loss, parts
 

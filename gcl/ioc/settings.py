@@ -35,7 +35,7 @@ class IOCSettings:
     features: int = 20                # size of y_t (paper: 20 for 2D navigation, 100 otherwise)
     action_weight: float = 1e-2       # w_u of Eq. 2 (fixed)
     unbounded_threshold: float | None = None  # loss below −threshold ⇒ UnboundedObjectiveError;
-    #                                          None: 50 nats per trajectory dimension, 50·T·(dX+dU)
+    #                                          None: 20 nats per trajectory dimension, 20·T·(dX+dU)
     seed: int = 0
     progress: bool = True
 
