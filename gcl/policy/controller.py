@@ -6,6 +6,7 @@ the dynamics terms of q(τ) are the same under every controller and are left out
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,7 +101,8 @@ class LinearGaussianController:
         """(N,) array of Σ_t log N(u_t | K_t x_t + k_t, Σ_t) (the controller part of log q(τ))."""
         return self.log_prob_steps(X, U).sum(axis=1)
 
-    def sample(self, x_next, x0: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def sample(self, x_next: Callable[[int, np.ndarray, np.ndarray], np.ndarray], x0: np.ndarray,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Roll out one trajectory with a step function ``x_next(t, x, u) -> x``: (X (T,dX), U (T,dU))."""
         T = self.horizon
         X = np.empty((T, self.dX))

@@ -114,7 +114,7 @@ class DynamicsPrior:
         mu0 = w @ self.gmm.means
         diff = self.gmm.means[None] - mu0[:, None]  # (T-1, K, d)
         phi = (np.einsum("tk,kij->tij", w, self.gmm.covs)
-               + np.einsum("tk,tki,tkj->tij", w, diff, diff))
+               + np.swapaxes(diff * w[:, :, None], 1, 2) @ diff)
         m = n0 = float(self.settings.strength)
         return mu0, phi * m, m, n0
 
@@ -164,7 +164,7 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None = Non
     pts = np.swapaxes(transition_tuples(X, U), 0, 1)  # (T-1, N, d)
     mu = pts.mean(axis=1)
     diff = pts - mu[:, None]
-    emp = np.einsum("tni,tnj->tij", diff, diff) / N
+    emp = (np.swapaxes(diff, 1, 2) @ diff) / N
     if prior is not None:
         mu0, phi, m, n0 = prior.eval(pts)
         dm = mu - mu0
@@ -177,7 +177,7 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None = Non
     s_cross = sigma[:, :dXU, dXU:]
     F = np.swapaxes(np.linalg.solve(s_in, s_cross), 1, 2)  # (T-1, dX, dXU)
     f = mu[:, dXU:] - np.einsum("tij,tj->ti", F, mu[:, :dXU])
-    cov = sigma[:, dXU:, dXU:] - np.einsum("tij,tjk,tlk->til", F, s_in, F)
+    cov = sigma[:, dXU:, dXU:] - F @ s_in @ np.swapaxes(F, 1, 2)
     cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     if not (np.all(np.isfinite(F)) and np.all(np.isfinite(cov))):
         raise UserError("fit_dynamics: F/cov: NaN in the fitted dynamics")

@@ -83,7 +83,7 @@ def _m_step(points: np.ndarray, resp: np.ndarray, ridge: float) -> GaussianMixtu
     nk = resp.sum(axis=0) + 1e-10  # (K,)
     means = (resp.T @ points) / nk[:, None]
     diff = points[None, :, :] - means[:, None, :]  # (K, n, d)
-    covs = np.einsum("kn,kni,knj->kij", resp.T, diff, diff) / nk[:, None, None]
+    covs = (np.swapaxes(diff * resp.T[:, :, None], 1, 2) @ diff) / nk[:, None, None]
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2)) + ridge * np.eye(d)[None]
     return GaussianMixture(means, covs, np.log(nk / nk.sum()))
 

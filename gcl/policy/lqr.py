@@ -110,8 +110,9 @@ def kl_divergence(new: LinearGaussianController, old: LinearGaussianController,
     P = old.inv_cov
     dK = new.K - old.K
     dmean = np.einsum("tux,tx->tu", dK, mu[:, :dX]) + new.k - old.k
-    quad = (np.einsum("tu,tuv,tv->t", dmean, P, dmean)
-            + np.einsum("tux,tuv,tvy,txy->t", dK, P, dK, sigma[:, :dX, :dX]))
+    dKPdK = np.swapaxes(dK, 1, 2) @ P @ dK  # (T, dX, dX)
+    quad = (np.einsum("tu,tu->t", dmean, np.einsum("tuv,tv->tu", P, dmean))
+            + np.einsum("txy,tyx->t", dKPdK, sigma[:, :dX, :dX]))
     trace = np.einsum("tuv,tvu->t", P, new.cov)
     return 0.5 * (trace - dU + old._log_det - new._log_det + quad)
 
@@ -120,10 +121,10 @@ def kl_cost_terms(old: LinearGaussianController) -> tuple[np.ndarray, np.ndarray
     """−log q̄(u|x) up to a constant as (Pzz (T,d,d), pz (T,d)):  ½ zᵀ Pzz z + pzᵀ z."""
     K, k, P = old.K, old.k, old.inv_cov
     dX = old.dX
-    PK = np.einsum("tuv,tvx->tux", P, K)
+    PK = P @ K
     T, dU = k.shape
     Pzz = np.empty((T, dX + dU, dX + dU))
-    Pzz[:, :dX, :dX] = np.einsum("tux,tuy->txy", K, PK)
+    Pzz[:, :dX, :dX] = np.swapaxes(K, 1, 2) @ PK
     Pzz[:, :dX, dX:] = -np.swapaxes(PK, 1, 2)
     Pzz[:, dX:, :dX] = -PK
     Pzz[:, dX:, dX:] = P

@@ -105,10 +105,11 @@ class TrajectoryOptimizer:
 
     def _solve(self, eta: float, cost: QuadraticCost, Pzz: np.ndarray, pz: np.ndarray,
                dynamics: LinearDynamics, dX: int) -> tuple[LinearGaussianController, float, bool]:
-        """Backward pass at η, raising η (η + δ, δ doubling) until every Q_uu is PD."""
+        """Backward pass at η, raising η (η + δ, δ doubling from max(pd_eta_step, 1e-3 η)) until every
+        Q_uu is PD. Returns the controller, the η used and whether η had to be raised."""
         s = self.settings
         omega = 1.0 if s.max_ent else 0.0
-        eta0, delta, raised = eta, s.pd_eta_step, False
+        eta0, delta, raised = eta, max(s.pd_eta_step, 1e-3 * eta), False
         while True:
             a, b = 1.0 / (eta + omega), eta / (eta + omega)
             try:

@@ -82,3 +82,19 @@ def test_demo_controller_recovers_linear_feedback() -> None:
     np.testing.assert_allclose(c.cov[0], 0.05 * np.eye(dU))
     single = init_demo_controller(X[:1], U[:1], variance=0.05)
     np.testing.assert_allclose(single.k, U[0], atol=1e-12)
+
+
+def test_sample_uses_the_step_function_and_seeded_noise() -> None:
+    c = _random_controller(np.random.default_rng(7), T=5, dX=2, dU=2)
+    K = np.array([[1.0, 0.1], [0.0, 0.9]])
+
+    def x_next(t: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return K @ x + 0.1 * u
+
+    X, U = c.sample(x_next, np.ones(2), np.random.default_rng(8))
+    X2, U2 = c.sample(x_next, np.ones(2), np.random.default_rng(8))
+    np.testing.assert_array_equal(X, X2)
+    np.testing.assert_array_equal(U, U2)
+    np.testing.assert_allclose(X[1:], X[:-1] @ K.T + 0.1 * U[:-1])
+    eps = np.random.default_rng(8).standard_normal((5, 2))
+    np.testing.assert_allclose(U, [c.action(t, X[t], eps[t]) for t in range(5)])
