@@ -1,0 +1,190 @@
+"""train (Algorithm 1) → eval on small real runs: improvement, resume bit for bit, determinism, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcl.datasets import Episode, generate, write_dataset
+from gcl.errors import UserError
+from gcl.pipelines import gcl_loop
+from gcl.pipelines.checkpoint import load_latest_checkpoint, read_arrays
+from gcl.pipelines.evaluate import EvalSettings, evaluate
+from gcl.pipelines.gcl_loop import TrainSettings, train
+
+# one training condition of nav2d, 5 samples per iteration (paper §6.1), a short run
+SMALL = TrainSettings(task="nav2d", conditions=[0], init="random", iterations=4, samples_per_iter=5,
+                      ioc_steps=100, seed=3)
+
+
+@pytest.fixture(scope="module")
+def nav_demos(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Four expert demonstrations of nav2d (one per training condition), written by ingest --generate."""
+    root = tmp_path_factory.mktemp("demos") / "nav2d"
+    generate("nav2d", 4, root, seed=0)
+    return root
+
+
+@pytest.fixture(scope="module")
+def baseline_run(nav_demos: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted SMALL run."""
+    work = tmp_path_factory.mktemp("runs") / "baseline"
+    train(SMALL, nav_demos, None, work)
+    return work
+
+
+def _run_arrays(run: Path) -> dict[str, np.ndarray]:
+    arrays = {f"controllers/{k}": v for k, v in read_arrays(run / gcl_loop.CONTROLLERS).items()}
+    for path in sorted((run / gcl_loop.COSTS_DIR).glob("*.safetensors")):
+        arrays |= {f"{path.stem}/{k}": v for k, v in read_arrays(path).items()}
+    return arrays
+
+
+def _assert_same_run(a: Path, b: Path) -> None:
+    xa, xb = _run_arrays(a), _run_arrays(b)
+    assert sorted(xa) == sorted(xb)
+    for key in xa:
+        assert np.array_equal(xa[key], xb[key]), key
+    assert json.loads((a / "history.json").read_text()) == json.loads((b / "history.json").read_text())
+
+
+def _record(report: dict, variant: str) -> dict:
+    (rec,) = [r for r in report["records"] if r["variant"] == variant]
+    return rec
+
+
+def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_path: Path) -> None:
+    run = baseline_run
+    for name in ("run.json", "history.json", "controllers.safetensors", "costs/0.safetensors", "costs/0.json"):
+        assert (run / name).is_file(), name
+    assert not [p for p in run.iterdir() if p.name.startswith(("ckpt-", ".ckpt-"))]
+    history = json.loads((run / "history.json").read_text())
+    assert [h["samples"] for h in history] == [5, 10, 15, 20]
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["task"] == "nav2d" and meta["conditions"] == [0] and meta["samples_used"] == 20
+
+    out = tmp_path / "eval"
+    summary = evaluate(EvalSettings(rollouts=5, reoptimize=True, reopt_iterations=4), run, out)
+    report = json.loads((out / "report.json").read_text())
+    assert summary["report"] == str(out / "report.json")
+    initial, policy, reopt = (_record(report, v) for v in ("initial", "policy", "reopt"))
+    # the learned controller beats q_0 on the ground-truth cost it never saw
+    assert policy["true_cost"] < initial["true_cost"]
+    assert policy["final_distance"] < initial["final_distance"]
+    assert policy["samples"] == 20 and initial["samples"] == 0
+    assert reopt["per_condition"][0]["optimisation_samples"] == 20
+    assert np.isfinite(reopt["true_cost"])
+    for name in report["curves"].values():
+        png = (out / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert report["videos"] == {}
+
+
+def test_eval_on_test_conditions_uses_the_nearest_trained_controller(baseline_run: Path, tmp_path: Path) -> None:
+    report_a = evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "a")
+    report = json.loads(Path(report_a["report"]).read_text())
+    policy = _record(report, "policy")
+    assert [p["condition"] for p in policy["per_condition"]] == [0, 1, 2, 3]
+    assert {p["source_condition"] for p in policy["per_condition"]} == {0}
+    # same seed, same report
+    evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "b")
+    again = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert again["records"] == report["records"]
+
+
+def test_train_is_deterministic(nav_demos: Path, baseline_run: Path, tmp_path: Path) -> None:
+    train(SMALL, nav_demos, None, tmp_path / "same")
+    _assert_same_run(baseline_run, tmp_path / "same")
+    other = dataclasses.replace(SMALL, seed=SMALL.seed + 1, iterations=1)
+    train(other, nav_demos, None, tmp_path / "other")
+    first = json.loads((baseline_run / "history.json").read_text())[0]
+    assert json.loads((tmp_path / "other" / "history.json").read_text())[0]["true_cost"] != first["true_cost"]
+
+
+class _Killed(RuntimeError):
+    """Stands in for a kill right after the sampling of an iteration."""
+
+
+def _interrupting_sampler(monkeypatch: pytest.MonkeyPatch, after_calls: int) -> None:
+    real = gcl_loop.sample_condition
+    calls = {"n": 0}
+
+    def sample_then_die(*args, **kwargs):
+        samples = real(*args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == after_calls:
+            raise _Killed(f"killed after sampling call {after_calls}")
+        return samples
+
+    monkeypatch.setattr(gcl_loop, "sample_condition", sample_then_die)
+
+
+@pytest.mark.parametrize("method, calls_per_iteration", [("gcl", 1), ("relent", 2)])
+def test_resume_after_a_kill_mid_iteration_is_bit_identical(
+        nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str,
+        calls_per_iteration: int) -> None:
+    settings = dataclasses.replace(SMALL, method=method, iterations=3)
+    reference = tmp_path / "reference"
+    train(settings, nav_demos, None, reference)
+    work = tmp_path / "interrupted"
+    with monkeypatch.context() as m:
+        _interrupting_sampler(m, after_calls=2 * calls_per_iteration + 1)  # inside iteration 3
+        with pytest.raises(_Killed):
+            train(settings, nav_demos, None, work)
+    assert not (work / "run.json").exists()
+    iteration, _, state = load_latest_checkpoint(work)
+    assert iteration == 2 and len(state["history"]) == 2
+    assert not [p for p in work.iterdir() if p.name.endswith(".tmp")]
+    summary = train(settings, nav_demos, None, work, resume=True)
+    assert summary["iterations"] == 3
+    _assert_same_run(reference, work)
+
+
+def test_resume_with_other_settings_is_refused(nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    work = tmp_path / "run"
+    with monkeypatch.context() as m:
+        _interrupting_sampler(m, after_calls=2)
+        with pytest.raises(_Killed):
+            train(SMALL, nav_demos, None, work)
+    with pytest.raises(UserError, match="checkpoint: settings") as err:
+        train(dataclasses.replace(SMALL, kl_step=2.0), nav_demos, None, work, resume=True)
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_task_is_one_line_error(nav_demos: Path, tmp_path: Path) -> None:
+    with pytest.raises(UserError, match="task: 'nav3d'") as err:
+        train(dataclasses.replace(SMALL, task="nav3d"), nav_demos, None, tmp_path / "run")
+    assert "\n" not in str(err.value)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("field, value, words", [("method", "maxent-irl", "method"), ("cost", "gp", "cost"),
+                                                 ("samples_per_iter", 0, "samples_per_iter")])
+def test_bad_settings_are_one_line_errors(nav_demos: Path, tmp_path: Path, field: str, value, words: str) -> None:
+    with pytest.raises(UserError, match=words) as err:
+        train(dataclasses.replace(SMALL, **{field: value}), nav_demos, None, tmp_path / "run")
+    assert "\n" not in str(err.value)
+
+
+def test_demos_whose_state_size_does_not_match_the_task(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    episodes = [Episode(states=rng.normal(size=(60, 3)), actions=rng.normal(size=(60, 2)), task="nav",
+                        meta={"condition": 0})]
+    root = tmp_path / "wrong"
+    write_dataset(root, episodes, fps=20, task_text="nav", repo_id="local/wrong",
+                  state_names=["a", "b", "c"], action_names=["fx", "fy"], cameras=[])
+    with pytest.raises(UserError) as err:
+        train(SMALL, root, None, tmp_path / "run")
+    message = str(err.value)
+    assert "\n" not in message
+    assert str(root) in message and "episode 0" in message and "observation.state" in message
+    assert "size 3" in message and "4" in message
+
+
+def test_missing_demos_for_a_requested_condition(nav_demos: Path, tmp_path: Path) -> None:
+    with pytest.raises(UserError, match="conditions: 7"):
+        train(dataclasses.replace(SMALL, conditions=[7]), nav_demos, None, tmp_path / "run")
