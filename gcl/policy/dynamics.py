@@ -181,7 +181,15 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None = Non
     cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     if not (np.all(np.isfinite(F)) and np.all(np.isfinite(cov))):
         raise UserError("fit_dynamics: F/cov: NaN in the fitted dynamics")
-    return LinearDynamics(F, f, cov)
+    return LinearDynamics(F, f, _psd_floor(cov))
+
+
+def _psd_floor(cov: np.ndarray) -> np.ndarray:
+    """Clip negative eigenvalues (round-off of the conditional covariance) to zero."""
+    lam, vec = np.linalg.eigh(cov)
+    if lam.min() >= 0.0:
+        return cov
+    return (vec * np.maximum(lam, 0.0)[:, None, :]) @ np.swapaxes(vec, 1, 2)
 
 
 def initial_state_distribution(X: np.ndarray, min_variance: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
