@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute  # noqa: F401  (pa.compute)
 import pyarrow.parquet as pq
 
 from gcl.errors import UserError
@@ -56,9 +57,11 @@ def _matrix(table: pa.Table, column: str, path: Path) -> np.ndarray:
     return values.reshape(n, -1) if n else values.reshape(0, 0)
 
 
-def read_features(directory: Path | str) -> dict[int, np.ndarray]:
-    """Per episode (by episode_index, ascending), the kept feature points and their velocities
-    as one (T, 4 K_kept) float64 array [points_kept, velocities_kept], frames in order."""
+def read_features(
+    directory: Path | str, episode: int | None = None
+) -> dict[int, tuple[np.ndarray, np.ndarray]] | tuple[np.ndarray, np.ndarray]:
+    """Kept feature points and their velocities, each (T, 2 K_kept) float64, frames in order:
+    for every episode as {episode_index: (points, velocities)}, or for one ``episode``."""
     path = Path(directory) / FEATURES_FILE
     if not path.is_file():
         raise UserError(f"{path}: not found (run gcl-pipeline features first)")
@@ -69,6 +72,12 @@ def read_features(directory: Path | str) -> dict[int, np.ndarray]:
     missing = [c for c in COLUMNS if c not in table.column_names]
     if missing:
         raise UserError(f"{path}: {missing[0]}: column missing")
+    ep = table.column("episode_index").to_numpy()
+    if episode is not None:
+        if not (ep == episode).any():
+            raise UserError(f"{path}: episode {episode}: episode_index: not in the file")
+        table = table.filter(pa.compute.equal(table.column("episode_index"), episode))
+        ep = table.column("episode_index").to_numpy()
     points = _matrix(table, "feature_points", path)
     velocities = _matrix(table, "feature_velocities", path)
     kept = _matrix(table, "kept", path).astype(bool)
@@ -79,16 +88,15 @@ def read_features(directory: Path | str) -> dict[int, np.ndarray]:
     if not np.isfinite(points).all() or not np.isfinite(velocities).all():
         raise UserError(f"{path}: feature_points: contains NaN or inf")
     mask = kept[0] if len(table) else np.zeros(0, dtype=bool)
-    ep = table.column("episode_index").to_numpy()
     fr = table.column("frame_index").to_numpy()
-    out: dict[int, np.ndarray] = {}
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for e in np.unique(ep):
         rows = np.flatnonzero(ep == e)
         rows = rows[np.argsort(fr[rows], kind="stable")]
         if not np.array_equal(fr[rows], np.arange(len(rows))):
             raise UserError(f"{path}: episode {int(e)}: frame_index: not 0..{len(rows) - 1}")
-        out[int(e)] = np.concatenate([points[rows][:, mask], velocities[rows][:, mask]], axis=1)
-    return out
+        out[int(e)] = (points[rows][:, mask], velocities[rows][:, mask])
+    return out[int(episode)] if episode is not None else out
 
 
 def write_training_curve(path: Path, history: dict[str, list[float]], title: str) -> None:

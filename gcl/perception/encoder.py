@@ -104,6 +104,8 @@ def save_encoder(directory: Path, model: SpatialAutoencoder, kept: np.ndarray, m
     config = {
         "format": FORMAT,
         "autoencoder": model.settings.to_json(),
+        "image_size": list(model.settings.image_size),
+        "points": model.settings.points,
         "kept": [int(i) for i in np.flatnonzero(kept)],
         "kept_feature_names": point_names(np.flatnonzero(kept)),
         **meta,

@@ -85,9 +85,9 @@ def prune_points(
             kept[i] = True
     missing = min(settings.min_kept, k) - int(kept.sum())
     if missing > 0:
-        score = np.where(st.std >= settings.min_std, st.present_fraction / (1.0 + st.prediction_error), -1.0)
-        score = np.where(kept, -np.inf, score)
-        for i in np.argsort(-score, kind="stable")[:missing]:
+        # Rank the others: moving before static, then by prediction error, then by presence.
+        order = np.lexsort((-st.present_fraction, st.prediction_error, st.std < settings.min_std, kept))
+        for i in order[:missing]:
             kept[i] = True
             reasons[int(i)] = f"kept although {reasons[int(i)]} (min_kept={settings.min_kept})"
     return PruningResult(kept, reasons, st)

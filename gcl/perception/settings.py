@@ -4,7 +4,7 @@ Visuomotor Learning", Sec. IV) and of the ``features`` stage."""
 from __future__ import annotations
 
 import re
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -159,11 +159,16 @@ class FeatureSettings:
     overlay_max_frames: int = 600
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # a None from an unset flag means the default
+            if getattr(self, f.name) is None and f.default is not None and f.default is not MISSING:
+                object.__setattr__(self, f.name, f.default)
         object.__setattr__(self, "image_size", parse_image_size(self.image_size))
         if self.encoder is not None:
             object.__setattr__(self, "encoder", Path(self.encoder))
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
-        if isinstance(self.pruning, dict):
+        if self.pruning is None:
+            object.__setattr__(self, "pruning", PruningSettings())
+        elif isinstance(self.pruning, dict):
             object.__setattr__(self, "pruning", PruningSettings(**self.pruning))
         for name in ("points", "epochs", "batch_size"):
             if int(getattr(self, name)) < 1:

@@ -72,13 +72,18 @@ def test_trained_point_tracks_the_blob_and_loss_halves(blob_data) -> None:
     assert kept.shape == (16,) and kept.any()
     features = read_features(out)
     assert sorted(features) == list(range(EPISODES))
-    stacked = np.concatenate([features[e] for e in range(EPISODES)])
     n_kept = int(kept.sum())
-    assert stacked.shape == (EPISODES * LENGTH, 2 * n_kept)
-    points = stacked[:, :n_kept]
+    points = np.concatenate([features[e][0] for e in range(EPISODES)])
+    velocities = np.concatenate([features[e][1] for e in range(EPISODES)])
+    assert points.shape == velocities.shape == (EPISODES * LENGTH, n_kept)
+    one_points, one_velocities = read_features(out, 2)
+    assert np.array_equal(one_points, features[2][0]) and np.array_equal(one_velocities, features[2][1])
+    with pytest.raises(UserError, match="episode 9: episode_index"):
+        read_features(out, 9)
     corr = [abs(np.corrcoef(points[:, j], centres[:, j % 2])[0, 1]) for j in range(n_kept)]
     assert max(corr) >= 0.95, corr
     config = json.loads((out / "config.json").read_text())
+    assert config["image_size"] == [SIZE, SIZE] and config["camera"] == "top" and config["fps"] == FPS
     dropped = config["training"]["pruning"]["dropped"]
     assert set(map(int, dropped)) | set(config["kept"]) == set(range(8))
     assert all(r.split(":")[0] in {"static", "absent", "inconsistent"} for r in dropped.values())
@@ -97,9 +102,9 @@ def test_velocities_and_live_tracker_match_the_parquet(blob_data) -> None:
     for e in (0, 3):
         tracker.reset()
         live = np.stack([np.concatenate(tracker(f)) for f in frames[e]])
-        np.testing.assert_allclose(live[:, :d], features[e][:, :d], atol=1e-6)
-        np.testing.assert_allclose(live[:, d:], features[e][:, d:], atol=1e-4)
-        pts, vel = features[e][:, :d], features[e][:, d:]
+        pts, vel = features[e]
+        np.testing.assert_allclose(live[:, :d], pts, atol=1e-6)
+        np.testing.assert_allclose(live[:, d:], vel, atol=1e-4)
         assert np.array_equal(vel[0], np.zeros(d))
         np.testing.assert_allclose(vel[1:], (pts[1:] - pts[:-1]) * FPS, rtol=1e-9, atol=1e-12)
 
@@ -121,7 +126,8 @@ def test_applying_a_trained_encoder_reproduces_its_features(blob_data, tmp_path)
     assert not summary["trained"]
     assert summary["kept"] == json.loads((out / "config.json").read_text())["kept"]
     a, b = read_features(out), read_features(tmp_path / "applied")
-    assert all(np.array_equal(a[e], b[e]) for e in a)
+    assert sorted(a) == sorted(b)
+    assert all(np.array_equal(a[e][0], b[e][0]) and np.array_equal(a[e][1], b[e][1]) for e in a)
     w1, w2 = load_file(str(out / "encoder.safetensors")), load_file(str(tmp_path / "applied/encoder.safetensors"))
     assert all(np.array_equal(w1[k], w2[k]) for k in w1)
 

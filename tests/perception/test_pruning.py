@@ -1,0 +1,80 @@
+"""Feature pruning keeps present, consistent points and says why the others were dropped."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from gcl.perception import PruningSettings, prune_points
+from gcl.perception.frames import prepare_frames, reconstruction_target
+from gcl.perception.settings import feature_map_size, feature_pixels
+
+
+def _tracks(lengths: list[int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Four points over episodes: smooth and present, static, jittering, and diffuse (absent)."""
+    pts, pres = [], []
+    for e, n in enumerate(lengths):
+        t = np.linspace(0, 1, n)
+        smooth = np.stack([0.5 * np.sin(2 * np.pi * t + e), 0.4 * np.cos(2 * np.pi * t + e)], axis=1)
+        static = np.tile([0.2, -0.1], (n, 1))
+        jitter = rng.uniform(-0.8, 0.8, size=(n, 2))
+        diffuse = 0.3 * smooth + rng.normal(0.0, 0.02, size=(n, 2))
+        pts.append(np.stack([smooth, static, jitter, diffuse], axis=1))
+        pres.append(np.tile([0.95, 0.9, 0.9, 0.15], (n, 1)))
+    return np.concatenate(pts), np.concatenate(pres)
+
+
+def test_prune_points_keeps_smooth_present_points_with_reasons() -> None:
+    lengths = [30, 25, 40]
+    points, presence = _tracks(lengths, np.random.default_rng(0))
+    result = prune_points(points, presence, lengths, PruningSettings())
+    assert result.kept.tolist() == [True, False, False, False]
+    assert result.reasons[1].startswith("static")
+    assert result.reasons[2].startswith("inconsistent")
+    assert result.reasons[3].startswith("absent")
+    summary = result.to_json()
+    assert summary["kept"] == [0] and set(summary["dropped"]) == {"1", "2", "3"}
+    assert 0 not in result.reasons
+
+
+def test_prediction_error_ignores_episode_boundaries() -> None:
+    # Constant velocity inside each episode, jumps between episodes: perfectly predictable.
+    lengths = [10, 10]
+    t = np.arange(10.0)
+    track = np.concatenate([np.stack([0.01 * t, 0.02 * t], 1), np.stack([0.5 - 0.01 * t, -0.5 + 0.0 * t], 1)])
+    points = track[:, None, :]
+    result = prune_points(points, np.ones((20, 1)), lengths, PruningSettings())
+    assert result.kept.tolist() == [True]
+    assert result.statistics.prediction_error[0] < 1e-20
+
+
+def test_min_kept_keeps_the_best_when_none_pass() -> None:
+    lengths = [30]
+    points, presence = _tracks(lengths, np.random.default_rng(1))
+    presence[:, 0] = 0.1  # the smooth point is now absent too
+    result = prune_points(points, presence, lengths, PruningSettings(min_kept=1))
+    assert result.kept.tolist() == [True, False, False, False]
+    assert result.reasons[0].startswith("kept although absent")
+
+
+def test_frames_are_resized_and_target_is_downsampled_gray() -> None:
+    frames = np.zeros((2, 80, 80, 3), np.uint8)
+    frames[:, :40] = 255
+    prepared = prepare_frames(frames, (40, 40))
+    assert prepared.shape == (2, 3, 40, 40) and prepared.dtype == torch.uint8
+    assert prepared[:, :, :19].min() == 255 and prepared[:, :, 21:].max() == 0
+    assert prepare_frames(frames, (80, 80)).shape == (2, 3, 80, 80)
+    target = reconstruction_target(prepared, (10, 10))
+    assert target.shape == (2, 10, 10)
+    assert torch.allclose(target[:, :4], torch.ones(2, 4, 10), atol=1e-6)  # rows 19-20 are blended
+    assert torch.allclose(target[:, 6:], torch.zeros(2, 4, 10))
+    assert 0.0 < target[0, 4, 0] < 1.0 or 0.0 < target[0, 5, 0] < 1.0
+
+
+def test_feature_pixels_map_cell_centres_to_receptive_field_centres() -> None:
+    h, w = feature_map_size((40, 40))
+    assert (h, w) == (9, 9)
+    corners = np.array([[-1.0, -1.0], [1.0, 1.0]])
+    px = feature_pixels(corners, (40, 40), (40, 40))
+    np.testing.assert_allclose(px, [[11.0, 11.0], [11.0 + 2 * 8, 11.0 + 2 * 8]])
+    np.testing.assert_allclose(feature_pixels(corners, (40, 40), (80, 80)), 2 * px + 0.5)
