@@ -61,6 +61,11 @@ class LinearGaussianController:
         object.__setattr__(self, "_log_det", 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(-1))
 
     @property
+    def log_det_cov(self) -> np.ndarray:
+        """(T,) array of log det Σ_t."""
+        return self._log_det
+
+    @property
     def horizon(self) -> int:
         return int(self.K.shape[0])
 

@@ -114,7 +114,7 @@ def kl_divergence(new: LinearGaussianController, old: LinearGaussianController,
     quad = (np.einsum("tu,tu->t", dmean, np.einsum("tuv,tv->tu", P, dmean))
             + np.einsum("txy,tyx->t", dKPdK, sigma[:, :dX, :dX]))
     trace = np.einsum("tuv,tvu->t", P, new.cov)
-    return 0.5 * (trace - dU + old._log_det - new._log_det + quad)
+    return 0.5 * (trace - dU + old.log_det_cov - new.log_det_cov + quad)
 
 
 def kl_cost_terms(old: LinearGaussianController) -> tuple[np.ndarray, np.ndarray]:

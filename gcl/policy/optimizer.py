@@ -10,6 +10,7 @@ vs the actual improvement of the last update (the GPS step-size rule).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -124,43 +125,36 @@ class TrajectoryOptimizer:
 
     # ---- step-size adaptation -------------------------------------------------------------------
 
-    def _adapt_step(self, controller: LinearGaussianController, dynamics: LinearDynamics,
-                    x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost) -> dict[str, float]:
+    def _adapted_step_mult(self, controller: LinearGaussianController, dynamics: LinearDynamics,
+                           x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost
+                           ) -> tuple[float, dict[str, float]]:
+        """GPS step adjustment with the current cost: the last update went from q_prev to
+        ``controller`` predicting E[c] under the old dynamics; the new dynamics give the actual value."""
         if self._prev is None or not self.settings.adapt_step:
-            return {}
+            return self.step_mult, {}
         prev_ctrl, prev_dyn, prev_m, prev_S = self._prev
         if prev_ctrl.K.shape != controller.K.shape:
-            return {}
+            return self.step_mult, {}
         previous = expected_cost(prev_ctrl, prev_dyn, prev_m, prev_S, cost)
         predicted = expected_cost(controller, prev_dyn, prev_m, prev_S, cost)
         actual = expected_cost(controller, dynamics, x0_mean, x0_cov, cost)
         change = step_multiplier_change(previous - predicted, previous - actual)
         s = self.settings
-        self.step_mult = float(np.clip(self.step_mult * change, s.min_step_mult, s.max_step_mult))
-        return {"previous": previous, "predicted": predicted, "actual": actual, "multiplier_change": change}
+        step_mult = float(np.clip(self.step_mult * change, s.min_step_mult, s.max_step_mult))
+        return step_mult, {"previous": previous, "predicted": predicted, "actual": actual,
+                           "multiplier_change": change}
 
-    # ---- the update -----------------------------------------------------------------------------
+    # ---- the dual search on η -------------------------------------------------------------------
 
-    def update(self, controller: LinearGaussianController, dynamics: LinearDynamics,
-               x0_mean: np.ndarray, x0_cov: np.ndarray, expansion: CostExpansion) -> UpdateResult:
-        """One KL-constrained update of q̄ = ``controller`` under the expanded cost (Appendix A)."""
-        x0_mean = np.asarray(x0_mean, dtype=np.float64)
-        x0_cov = np.asarray(x0_cov, dtype=np.float64)
-        check_inputs(controller, dynamics, x0_mean, x0_cov, expansion)
+    def _dual_search(self, evaluate: Callable[[float], tuple[LinearGaussianController, float, bool, float]],
+                     target: float) -> tuple[LinearGaussianController, float, float, bool, bool, int]:
+        """Find η with |KL(η) − ε| ≤ tol·ε (KL falls as η grows), or the smallest η if KL < ε there.
+
+        Returns (controller, η, KL, converged, η raised for PD, iterations). The returned controller
+        always satisfies KL ≤ ε(1 + tol): failing that, η is raised ×10 until it does (q → q̄ as η → ∞).
+        """
         s = self.settings
-        cost = QuadraticCost.from_expansion(expansion)
-        improvement = self._adapt_step(controller, dynamics, x0_mean, x0_cov, cost)
-        self._prev = (controller, dynamics, x0_mean.copy(), x0_cov.copy())
-        T, dX = controller.horizon, controller.dX
-        target = s.kl_step * self.step_mult * T
         tol = s.kl_tolerance
-        Pzz, pz = kl_cost_terms(controller)
-
-        def evaluate(eta: float) -> tuple[LinearGaussianController, float, bool, float]:
-            new, eta_used, raised = self._solve(eta, cost, Pzz, pz, dynamics, dX)
-            mu, sigma = forward(new, dynamics, x0_mean, x0_cov)
-            return new, eta_used, raised, float(kl_divergence(new, controller, mu, sigma).sum())
-
         lo, hi = s.min_eta, s.max_eta
         kl_lo = kl_hi = None  # KL at the bracket ends once evaluated
         eta = float(np.clip(self.eta, lo, hi))
@@ -169,10 +163,9 @@ class TrajectoryOptimizer:
         for iterations in range(1, s.max_dual_iterations + 1):
             new, eta, raised, kl = evaluate(eta)
             tried.append((eta, kl, new))
-            if raised:
-                any_raised = True
-                if eta > lo:
-                    lo, kl_lo = eta, None  # smaller η gave a non-PD Q_uu
+            any_raised |= raised
+            if raised and eta > lo:
+                lo, kl_lo = eta, None  # smaller η gave a non-PD Q_uu
             if abs(kl - target) <= tol * target:
                 converged = True
                 break
@@ -186,21 +179,45 @@ class TrajectoryOptimizer:
             if hi <= lo * (1.0 + 1e-9):
                 break
             eta = _next_eta(lo, hi, kl_lo, kl_hi, target)
-        eta_best, kl_best, best = tried[-1]
-        if kl_best > target * (1.0 + tol):
+        eta, kl, best = tried[-1]
+        if kl > target * (1.0 + tol):
             feasible = [r for r in tried if r[1] <= target * (1.0 + tol)]
             if feasible:
-                eta_best, kl_best, best = max(feasible, key=lambda r: r[1])
-            else:  # raise η until the constraint holds (q → q̄ as η → ∞)
-                eta_best = max(r[0] for r in tried)
-                while kl_best > target * (1.0 + tol) and eta_best < s.max_eta:
-                    best, eta_best, raised, kl_best = evaluate(min(10.0 * eta_best, s.max_eta))
+                eta, kl, best = max(feasible, key=lambda r: r[1])
+            else:
+                eta = max(r[0] for r in tried)
+                while kl > target * (1.0 + tol) and eta < s.max_eta:
+                    best, eta, raised, kl = evaluate(min(10.0 * eta, s.max_eta))
                     any_raised |= raised
                     iterations += 1
-        self.eta = eta_best
+        return best, eta, kl, converged, any_raised, iterations
+
+    # ---- the update -----------------------------------------------------------------------------
+
+    def update(self, controller: LinearGaussianController, dynamics: LinearDynamics,
+               x0_mean: np.ndarray, x0_cov: np.ndarray, expansion: CostExpansion) -> UpdateResult:
+        """One KL-constrained update of q̄ = ``controller`` under the expanded cost (Appendix A):
+        ε = kl_step · step_mult · T (step_mult adapted first), then the dual search on η."""
+        x0_mean = np.asarray(x0_mean, dtype=np.float64)
+        x0_cov = np.asarray(x0_cov, dtype=np.float64)
+        check_inputs(controller, dynamics, x0_mean, x0_cov, expansion)
+        cost = QuadraticCost.from_expansion(expansion)
+        step_mult, improvement = self._adapted_step_mult(controller, dynamics, x0_mean, x0_cov, cost)
+        target = self.settings.kl_step * step_mult * controller.horizon
+        Pzz, pz = kl_cost_terms(controller)
+
+        def evaluate(eta: float) -> tuple[LinearGaussianController, float, bool, float]:
+            new, eta_used, raised = self._solve(eta, cost, Pzz, pz, dynamics, controller.dX)
+            mu, sigma = forward(new, dynamics, x0_mean, x0_cov)
+            return new, eta_used, raised, float(kl_divergence(new, controller, mu, sigma).sum())
+
+        best, eta, kl, converged, raised, iterations = self._dual_search(evaluate, target)
+        # commit the step state only once the update succeeded
+        self.eta, self.step_mult = eta, step_mult
+        self._prev = (controller, dynamics, x0_mean.copy(), x0_cov.copy())
         predicted = expected_cost(best, dynamics, x0_mean, x0_cov, cost)
-        return UpdateResult(best, eta_best, kl_best, target, tol, predicted, converged, any_raised,
-                            iterations, self.step_mult, improvement)
+        return UpdateResult(best, eta, kl, target, self.settings.kl_tolerance, predicted, converged, raised,
+                            iterations, step_mult, improvement)
 
     # ---- state ----------------------------------------------------------------------------------
 
