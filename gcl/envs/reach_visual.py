@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from gcl.envs.base import Condition, Expert, Task, grid_conditions
-from gcl.envs.robosuite_common import PandaSim, import_robosuite, panda_controller_config
+from gcl.envs.robosuite_common import PandaSim, import_robosuite, make_env, panda_controller_config
 from gcl.errors import UserError
 
 TABLE_TOP = 0.8
@@ -119,13 +119,12 @@ class ReachVisualTask(Task):
     def sim(self) -> PandaSim:
         """The one robosuite env of this task (built on first use, ~2 s); episodes share it."""
         if self._sim is None:
-            cls = _env_class()
-            env = cls(robots="Panda", controller_configs=panda_controller_config("OSC_POSITION"),
+            env = make_env(_env_class(), robots="Panda", controller_configs=panda_controller_config("OSC_POSITION"),
                       initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
                       use_camera_obs=False, control_freq=int(round(1 / self.dt)), horizon=10_000,
                       ignore_done=True, hard_reset=False)
-            env.reset()
             self._sim = PandaSim(env)
+            self._sim.reset()
         return self._sim
 
     def conditions(self, split: str) -> list[Condition]:
@@ -191,9 +190,8 @@ class ReachVisualEnv:
         return np.concatenate([self.sim.eef_pos(), self.sim.eef_vel()])
 
     def reset(self) -> np.ndarray:
-        env = self.sim.env
-        env.reset()
-        env.set_target(np.asarray(self.condition.params["target"], dtype=np.float64))
+        self.sim.reset()
+        self.sim.env.set_target(np.asarray(self.condition.params["target"], dtype=np.float64))
         return self._state()
 
     def step(self, u: np.ndarray) -> np.ndarray:

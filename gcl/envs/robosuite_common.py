@@ -7,12 +7,13 @@ convention (right side up); our own frames come from :class:`gcl.envs.render.Cam
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 import warnings
 from functools import lru_cache
 from types import ModuleType
-from typing import Any
+from typing import Any, Iterator
 
 import mujoco
 import numpy as np
@@ -58,6 +59,27 @@ def panda_controller_config(arm_type: str, **overrides: Any) -> dict:
     return cfg
 
 
+@contextlib.contextmanager
+def isolated_global_rng(seed: int = 0) -> Iterator[None]:
+    """Run robosuite code that draws from ``np.random`` (object sizes, placements) reproducibly
+    with ``seed``, restoring the caller's global RNG state afterwards."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def make_env(name_or_class: Any, seed: int = 0, **kwargs: Any) -> Any:
+    """``robosuite.make(name, **kwargs)`` (or ``cls(**kwargs)``) under :func:`isolated_global_rng`."""
+    rs = import_robosuite()
+    with isolated_global_rng(seed):
+        if isinstance(name_or_class, str):
+            return rs.make(name_or_class, **kwargs)
+        return name_or_class(**kwargs)
+
+
 class PandaSim:
     """A robosuite env with state read straight from MuJoCo and fast camera frames.
 
@@ -83,6 +105,11 @@ class PandaSim:
     def renderer(self, fast: bool = True) -> CameraRenderer:
         """A camera renderer on this sim; robosuite's collision geoms (group 0) are hidden."""
         return CameraRenderer(self.model, self.data, fast=fast, hide_groups=(0,))
+
+    def reset(self) -> None:
+        """robosuite's reset, deterministic and leaving the global RNG as it was."""
+        with isolated_global_rng(0):
+            self.env.reset()
 
     def step(self, action: np.ndarray) -> None:
         """One control step (control_freq) through robosuite's controller."""

@@ -1,0 +1,158 @@
+"""``lift``: robosuite's ``Lift`` with the Panda under OSC_POSE, fixed cube placement per condition.
+
+State x = gripper position (3) and velocity (3), finger joints (2), cube position (3), dX = 11;
+action u = OSC_POSE deltas (dx, dy, dz, droll, dpitch, dyaw) ∈ [−1, 1]⁶ and the gripper command
+(−1 open, +1 close), dU = 7; 20 Hz, T = 50; camera ``agentview``. Each condition places the cube
+at a fixed (x, y, yaw) after robosuite's reset (robosuite's global-RNG draws are undone, so the
+caller's ``np.random`` state is untouched). Success is robosuite's: cube 4 cm above the table.
+The expert is scripted: above the cube, down, close, lift.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcl.envs.base import Condition, Expert, Task, grid_conditions
+from gcl.envs.robosuite_common import PandaSim, make_env, panda_controller_config
+from gcl.errors import UserError
+
+TABLE_TOP = 0.8
+CUBE_HALF = 0.021
+LIFT_SUCCESS = 0.04
+LIFT_GOAL = 0.10
+W_REACH, W_LIFT, W_U = 10.0, 100.0, 0.01
+_TRAIN_CUBES = [(0.0, 0.0, 0.0), (0.05, -0.06, 0.4), (-0.04, 0.07, -0.3), (0.06, 0.05, 0.8)]
+_TEST_CUBES = [(-0.05, -0.05, 0.2), (0.03, 0.08, -0.6), (0.07, -0.02, 1.2), (-0.06, 0.02, 0.5)]
+
+
+class LiftTask(Task):
+    """Panda cube lift (dX = 11, dU = 7)."""
+
+    name = "lift"
+    state_names = ("eef_x", "eef_y", "eef_z", "eef_vx", "eef_vy", "eef_vz", "finger_l", "finger_r",
+                   "cube_x", "cube_y", "cube_z")
+    action_names = ("osc_dx", "osc_dy", "osc_dz", "osc_droll", "osc_dpitch", "osc_dyaw", "gripper")
+    horizon = 50
+    dt = 0.05
+    cameras = ("agentview",)
+    action_low = -np.ones(7)
+    action_high = np.ones(7)
+    demo_noise = 0.03
+
+    def __init__(self) -> None:
+        self._sim: PandaSim | None = None
+
+    def sim(self) -> PandaSim:
+        """The one robosuite ``Lift`` env of this task (built on first use); episodes share it."""
+        if self._sim is None:
+            env = make_env("Lift", robots="Panda", controller_configs=panda_controller_config("OSC_POSE"),
+                          initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
+                          use_camera_obs=False, use_object_obs=False, control_freq=int(round(1 / self.dt)),
+                          horizon=10_000, ignore_done=True, hard_reset=False)
+            self._sim = PandaSim(env)
+            self._sim.reset()
+        return self._sim
+
+    def conditions(self, split: str) -> list[Condition]:
+        self._check_split(split)
+        cubes = _TRAIN_CUBES if split == "train" else _TEST_CUBES
+        return grid_conditions(self.name, split, [{"cube": c} for c in cubes])
+
+    def make_env(self, condition: Condition) -> "LiftEnv":
+        self._check_condition(condition)
+        return LiftEnv(self, condition)
+
+    # -- ground truth ------------------------------------------------------------------------
+    def true_cost(self, X: np.ndarray, U: np.ndarray, condition: Condition) -> np.ndarray:
+        """c = 10 ‖eef − cube‖² + 100 (z_goal − z_cube)₊² + 0.01 ‖u‖², z_goal 10 cm up; (N, T)."""
+        self._check_condition(condition)
+        X = self._check_X(X)
+        U = self._check_U(U, X)
+        reach = np.sum((X[..., 0:3] - X[..., 8:11]) ** 2, -1)
+        short = np.maximum(0.0, TABLE_TOP + CUBE_HALF + LIFT_GOAL - X[..., 10])
+        return W_REACH * reach + W_LIFT * short**2 + W_U * np.sum(U**2, -1)
+
+    def final_distance(self, X: np.ndarray, condition: Condition) -> np.ndarray:
+        """How far (m) the cube's centre is below the success height at the end (0 once lifted)."""
+        self._check_condition(condition)
+        z = self._check_X(X)[:, -1, 10]
+        return np.maximum(0.0, TABLE_TOP + LIFT_SUCCESS - z)
+
+    def success(self, X: np.ndarray, condition: Condition) -> np.ndarray:
+        """robosuite's Lift test: the cube's centre ends more than 4 cm above the table top."""
+        self._check_condition(condition)
+        return self._check_X(X)[:, -1, 10] > TABLE_TOP + LIFT_SUCCESS
+
+    def expert(self, condition: Condition, rng: np.random.Generator, noise: float | None = None) -> Expert:
+        """Scripted grasp: approach above the cube, descend, close, lift (phases by time step)."""
+        self._check_condition(condition)
+        return _ScriptedLift(self, rng, self.demo_noise if noise is None else noise)
+
+
+class _ScriptedLift(Expert):
+    APPROACH, DESCEND, CLOSE = 16, 30, 38
+    GAIN = 1.0 / 0.05 * 0.6  # OSC input 1 = 5 cm
+
+    def act(self, t: int, x: np.ndarray) -> np.ndarray:
+        eef, cube = x[0:3], x[8:11]
+        if t < self.APPROACH:
+            target, grip = cube + [0.0, 0.0, 0.10], -1.0
+        elif t < self.DESCEND:
+            target, grip = cube + [0.0, 0.0, -0.005], -1.0
+        elif t < self.CLOSE:
+            target, grip = eef.copy(), 1.0
+        else:
+            target, grip = np.array([cube[0], cube[1], TABLE_TOP + 0.25]), 1.0
+        u = np.zeros(7)
+        u[:3] = np.clip(self.GAIN * (target - eef), -1.0, 1.0)
+        u[6] = grip
+        return u
+
+    def __call__(self, t: int, x: np.ndarray, frame: np.ndarray | None = None) -> np.ndarray:
+        u = super().__call__(t, x, frame)
+        u[6] = self.act(t, np.asarray(x, dtype=np.float64))[6]  # the gripper command stays binary
+        return u
+
+
+class LiftEnv:
+    """One episode of lift on the task's shared robosuite env."""
+
+    def __init__(self, task: LiftTask, condition: Condition):
+        self.task = task
+        self.condition = condition
+        self.sim = task.sim()
+        self._renderer = None
+        env = self.sim.env
+        self._cube_joint = env.cube.joints[0]
+
+    def _state(self) -> np.ndarray:
+        d = self.sim.env.sim.data
+        fingers = np.array([d.qpos[i] for i in self.sim.env.robots[0]._ref_gripper_joint_pos_indexes["right"]])
+        cube = np.array(d.body_xpos[self.sim.env.cube_body_id])
+        return np.concatenate([self.sim.eef_pos(), self.sim.eef_vel(), fingers, cube])
+
+    def reset(self) -> np.ndarray:
+        self.sim.reset()
+        x, y, yaw = self.condition.params["cube"]
+        quat = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        sim = self.sim.env.sim
+        half = float(self.sim.env.cube.size[2])
+        sim.data.set_joint_qpos(self._cube_joint, np.array([x, y, TABLE_TOP + half, *quat]))
+        sim.forward()
+        return self._state()
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        self.sim.step(self.task.check_action(u))
+        return self._state()
+
+    def render(self, camera: str, height: int, width: int) -> np.ndarray:
+        if camera not in self.task.cameras:
+            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        if self._renderer is None:
+            self._renderer = self.sim.renderer()
+        return self._renderer.render(camera, height, width)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
