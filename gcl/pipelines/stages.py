@@ -73,7 +73,8 @@ def plan_ingest(settings: Mapping[str, Any]) -> Plan:
     if source is not None:
         given, identity = _ingest_input(source)
         inputs["input"] = identity
-    spec = StageSpec("ingest", settings_dict(options), inputs)
+    # The worker count changes how fast, not what is written: keep it out of the key.
+    spec = StageSpec("ingest", settings_dict(options, exclude=("workers",)), inputs)
     return Plan(spec, lambda work: ingest(given, work, options))
 
 
