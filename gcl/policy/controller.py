@@ -141,21 +141,26 @@ def _variance_cov(variance: float | np.ndarray, T: int, dU: int) -> np.ndarray:
 
 
 def init_random_controller(x0: np.ndarray, dU: int, T: int, variance: float | np.ndarray = 1.0,
-                           gain: float = 0.0, u0: np.ndarray | None = None) -> LinearGaussianController:
-    """Random exploration around x0 (Algorithm 1, line 1): u_t ~ N(−gain·P(x_t − x0) + u0, variance·I).
+                           gain: float = 0.0, damping: float = 0.0,
+                           u0: np.ndarray | None = None) -> LinearGaussianController:
+    """Random exploration around x0 (Algorithm 1, line 1):
+    u_t ~ N(u0 − gain·(q_t − q0) − damping·(q̇_t − q̇0), variance·I).
 
-    ``gain`` = 0 gives pure Gaussian exploration; gain > 0 adds a PD-like pull back toward x0 on the
-    first min(dU, dX) state coordinates (P selects them), which keeps long rollouts near x0.
+    q are the first min(dU, dX) state coordinates and q̇ the next dU ones (the layout [q, q̇] of a
+    torque-controlled arm), so gain/damping > 0 give a PD pull back toward x0 that keeps long rollouts
+    near it; gain = damping = 0 is pure Gaussian exploration. ``variance`` is a scalar or per action.
     """
     x0 = np.asarray(x0, dtype=np.float64).reshape(-1)
     _check_finite("x0", x0, "controller init")
     dX = x0.shape[0]
     if T < 1 or dU < 1:
         raise UserError(f"controller init: T/dU: must be positive, got T={T}, dU={dU}")
-    P = np.zeros((dU, dX))
+    G = np.zeros((dU, dX))
     m = min(dU, dX)
-    P[np.arange(m), np.arange(m)] = 1.0
-    K = np.broadcast_to(-gain * P, (T, dU, dX)).copy()
+    G[np.arange(m), np.arange(m)] = gain
+    mv = max(0, min(dU, dX - dU))
+    G[np.arange(mv), dU + np.arange(mv)] = damping
+    K = np.broadcast_to(-G, (T, dU, dX)).copy()
     u_bias = np.zeros(dU) if u0 is None else np.asarray(u0, dtype=np.float64).reshape(dU)
     k = np.broadcast_to(u_bias - K[0] @ x0, (T, dU)).copy()
     return LinearGaussianController(K, k, _variance_cov(variance, T, dU))

@@ -67,6 +67,11 @@ def test_random_controller_explores_around_x0() -> None:
     np.testing.assert_allclose(c.mean_action(0, x0), 0.0)
     np.testing.assert_allclose(c.mean_action(3, x0 + np.array([1.0, 0.0, 0.0])), [-2.0, 0.0])
     np.testing.assert_allclose(c.cov, np.broadcast_to(0.3 * np.eye(2), (4, 2, 2)))
+    pd = init_random_controller(np.zeros(4), dU=2, T=3, variance=[0.1, 0.2], gain=3.0, damping=0.5,
+                                u0=np.array([1.0, 2.0]))
+    np.testing.assert_allclose(pd.K[1], [[-3.0, 0.0, -0.5, 0.0], [0.0, -3.0, 0.0, -0.5]])
+    np.testing.assert_allclose(pd.mean_action(2, np.zeros(4)), [1.0, 2.0])
+    np.testing.assert_allclose(pd.cov[0], np.diag([0.1, 0.2]))
 
 
 def test_demo_controller_recovers_linear_feedback() -> None:
