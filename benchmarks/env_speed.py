@@ -1,0 +1,127 @@
+"""Simulation and rendering speed of every gcl.envs task.
+
+Prints, per task: control steps/s without rendering (random actions inside the bounds, resets
+every T steps), and frames/s for each camera at 64x64 and 128x128 with MuJoCo's default visual
+settings (4x MSAA, 4096 shadow map, collision geoms drawn, shadows/reflections/skybox on) and
+with the fast settings ``gcl.envs.render`` uses. Also the batched nav2d dynamics rate.
+Writes the figures to benchmarks/results/env_speed.json (gitignored).
+
+    .venv/bin/python benchmarks/env_speed.py [--tasks nav2d,reach_visual] [--steps 200] [--frames 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import gcl  # noqa: F401  (sets MUJOCO_GL=osmesa before mujoco is imported)
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from gcl.envs import TASKS, get_task
+from gcl.envs.render import CameraRenderer
+
+
+def steps_per_second(task, steps: int, rng: np.random.Generator) -> float:
+    """Env steps/s (reset every horizon), actions uniform in 30 % of the bounds."""
+    env = task.make_env(task.conditions("train")[0])
+    env.reset()
+    lo, hi = task.action_low * 0.3, task.action_high * 0.3
+    U = rng.uniform(lo, hi, size=(steps, task.dU))
+    t0 = time.perf_counter()
+    for i in range(steps):
+        if i % task.horizon == task.horizon - 1:
+            env.reset()
+        else:
+            env.step(U[i])
+    dt = time.perf_counter() - t0
+    env.close()
+    return steps / dt
+
+
+def _model_data(env):
+    if hasattr(env, "model") and hasattr(env, "data"):
+        return env.model, env.data
+    return env.sim.model, env.sim.data
+
+
+def frames_per_second(task, camera: str, size: int, fast: bool, frames: int) -> float:
+    """Frames/s of one camera at size x size (the arm moved between frames)."""
+    env = task.make_env(task.conditions("train")[0])
+    env.reset()
+    model, data = _model_data(env)
+    saved = (model.vis.quality.offsamples, model.vis.quality.shadowsize)
+    if fast:
+        renderer = CameraRenderer(model, data, fast=True, hide_groups=(0,) if hasattr(env, "sim") else ())
+    else:
+        blank = mujoco.MjModel.from_xml_string("<mujoco/>")
+        model.vis.quality.offsamples = blank.vis.quality.offsamples
+        model.vis.quality.shadowsize = blank.vis.quality.shadowsize
+        renderer = CameraRenderer(model, data, fast=False)
+    u = task.action_high * 0.2
+    renderer.render(camera, size, size)
+    render_time = 0.0
+    for _ in range(frames):
+        env.step(u)
+        r0 = time.perf_counter()
+        renderer.render(camera, size, size)
+        render_time += time.perf_counter() - r0
+    renderer.close()
+    model.vis.quality.offsamples, model.vis.quality.shadowsize = saved
+    env.close()
+    return frames / render_time
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--tasks", default=",".join(TASKS))
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "env_speed.json"))
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(0)
+    results: dict = {"load_before": os.getloadavg(), "tasks": {}}
+    names = [n for n in args.tasks.split(",") if n]
+    for name in tqdm(names, desc="tasks", file=sys.stderr):
+        task = get_task(name)
+        t0 = time.perf_counter()
+        task.make_env(task.conditions("train")[0]).reset()  # builds robosuite envs once
+        entry: dict = {"build_s": time.perf_counter() - t0,
+                       "steps_per_s": steps_per_second(task, args.steps, rng), "frames_per_s": {}}
+        for cam in task.cameras:
+            for size in (64, 128):
+                for fast in (False, True):
+                    key = f"{cam} {size}x{size} {'fast' if fast else 'default'}"
+                    entry["frames_per_s"][key] = frames_per_second(task, cam, size, fast, args.frames)
+        if name == "nav2d":
+            X, U = rng.normal(size=(1000, 4)), rng.normal(size=(1000, 2))
+            t0 = time.perf_counter()
+            for _ in range(100):
+                X = task.dynamics(X, U)
+            entry["batched_steps_per_s (N=1000)"] = 1000 * 100 / (time.perf_counter() - t0)
+        results["tasks"][name] = entry
+    results["load_after"] = os.getloadavg()
+    print(f"load average before {results['load_before'][0]:.2f}, after {results['load_after'][0]:.2f} "
+          f"(1 min), {os.cpu_count()} CPUs")
+    for name, e in results["tasks"].items():
+        print(f"{name:13s} build {e['build_s']:.2f} s   steps/s (no render) {e['steps_per_s']:.0f}")
+        if "batched_steps_per_s (N=1000)" in e:
+            print(f"{'':13s} batched dynamics, N=1000: {e['batched_steps_per_s (N=1000)']:.3g} steps/s")
+        for key, fps in e["frames_per_s"].items():
+            print(f"{'':13s} {key:32s} {fps:8.1f} frames/s")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=2))
+    tmp.replace(out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
