@@ -129,8 +129,8 @@ class CostLearner:
     def _draw_batch(self) -> tuple[np.ndarray, np.ndarray]:
         s = self.settings
         N, M = self.num_demos, self.num_samples
-        bd = N if s.demo_batch_size in (0,) or s.demo_batch_size > N else s.demo_batch_size
-        bs = M if s.sample_batch_size in (0,) or s.sample_batch_size > M else s.sample_batch_size
+        bd = N if s.demo_batch_size == 0 else min(s.demo_batch_size, N)
+        bs = M if s.sample_batch_size == 0 else min(s.sample_batch_size, M)
         return self.rng.choice(N, size=bd, replace=False), self.rng.choice(M, size=bs, replace=False)
 
     def _check_bounded(self, parts: dict[str, float]) -> None:
@@ -206,8 +206,7 @@ class CostLearner:
             raise UserError(f"learner state: {e.args[0]}: missing") from None
         learner = cls.__new__(cls)
         learner._setup(cost, store, settings, rng, steps_done)
-        params = list(cost.parameters())
-        state = {}
+        state: dict[int, dict[str, torch.Tensor]] = {}
         for key, v in arrays.items():
             if key.startswith("adam."):
                 _, i, name = key.split(".", 2)
@@ -216,7 +215,8 @@ class CostLearner:
             opt_state = learner.optimizer.state_dict()
             opt_state["state"] = {i: {k: (v.to(DTYPE) if k != "step" else v) for k, v in d.items()}
                                   for i, d in state.items()}
-            learner.optimizer.load_state_dict(opt_state)
-        if len(params) != len(list(learner.cost.parameters())):
-            raise UserError("learner state: cost: parameter count does not match")
+            try:
+                learner.optimizer.load_state_dict(opt_state)
+            except (ValueError, KeyError) as e:
+                raise UserError(f"learner state: adam: {e}") from None
         return learner

@@ -10,7 +10,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from gcl.errors import UserError
-from gcl.ioc import CostLearner, IOCSettings, build_cost
+from gcl.ioc import CostLearner, IOCSettings, build_cost, fit_demo_density
 from gcl.policy import LinearGaussianController
 
 T, DX, DU = 6, 3, 2
@@ -122,3 +122,16 @@ def test_update_reports_and_regularisers_act() -> None:
     assert out["lcr"] > 0 and out["loss"] >= out["ioc"]
     plain = _learner(lcr_weight=0.0, mono_weight=0.0).update(5)
     assert plain["lcr"] == 0 and plain["mono"] == 0 and plain["loss"] == plain["ioc"]
+
+
+def test_single_demo_density_stays_broad() -> None:
+    """One demo: residuals vanish, so the covariance floor (ridge × pooled action variance) must carry it."""
+    X, U = _trajectories(0, 1)
+    density = fit_demo_density(X, U, 0.1)
+    floor = 0.1 * U.reshape(-1, DU).var(axis=0).mean()
+    assert np.linalg.eigvalsh(density.cov).min() >= 0.999 * floor
+    s = IOCSettings(hidden=(8, 8), features=5, learning_rate=1e-2, progress=False)
+    learner = CostLearner(build_cost("nn", DX, DU, s), X, U, s)
+    learner.add_samples(*_trajectories(1, 6), _controller(1))
+    out = learner.update(100)
+    assert np.isfinite(out["final_loss"]) and out["final_loss"] > -learner.unbounded_threshold
