@@ -25,6 +25,8 @@ class IngestOptions:
     episodes: int | None = None
     seed: int = 0
     keep_failures: bool = False
+    workers: int | None = None
+    fast_render: bool = True
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -36,5 +38,7 @@ class IngestOptions:
             self.image_size = (h, w)
         if self.episodes is not None and self.episodes <= 0:
             raise ValueError(f"episodes {self.episodes}: must be positive")
+        if self.workers is not None and self.workers <= 0:
+            raise ValueError(f"workers {self.workers}: must be positive")
         if self.fps is not None and self.fps <= 0:
             raise ValueError(f"fps {self.fps}: must be positive")

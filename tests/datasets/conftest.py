@@ -184,12 +184,76 @@ def resample_expected(written, fps):
     return out
 
 
-def assert_frames_match(got, want, tol=6.0):
-    """Decoded frames equal ``want`` within h264 loss, and each is nearest to its own source frame."""
+def assert_frames_match(got, want, tol=6.0, distinct=True):
+    """Decoded frames equal ``want`` within h264 loss and (``distinct``) each is nearest to its own source."""
     got = np.asarray(got).astype(np.int16)
     want = np.asarray(want).astype(np.int16)
     assert got.shape == want.shape, (got.shape, want.shape)
     dist = np.abs(got[:, None] - want[None]).mean(axis=(2, 3, 4))
     own = np.diag(dist)
     assert own.max() < tol, own.max()
-    assert np.all(own <= dist.min(axis=1) + 1e-9), "a decoded frame is closer to another source frame"
+    if distinct:
+        assert np.all(own <= dist.min(axis=1) + 1e-9), "a decoded frame is closer to another source frame"
+
+
+@pytest.fixture(scope="session")
+def robosuite_demo(tmp_path_factory):
+    """One native robosuite demo file for the session (recording it takes a while)."""
+    return collect_robosuite(tmp_path_factory.mktemp("robosuite"))
+
+
+def collect_robosuite(tmp_path, episodes=2, steps=4, size=32, camera="agentview"):
+    """Demos recorded with robosuite's DataCollectionWrapper on Lift (Panda), gathered into the
+    native HDF5 exactly as ``collect_human_demonstrations.gather_demonstrations_as_hdf5`` does
+    (minus its success filter: random actions never lift the cube).
+
+    Returns (hdf5 path, per-demo list of the live env's observations before each action).
+    """
+    import glob
+    import json
+    import os
+
+    import h5py
+    import robosuite
+    import robosuite.macros as macros
+    from robosuite.controllers import load_composite_controller_config
+    from robosuite.wrappers import DataCollectionWrapper
+
+    config = {"env_name": "Lift", "robots": "Panda",
+              "controller_configs": load_composite_controller_config(robot="Panda")}
+    env = robosuite.make(**config, has_renderer=False, has_offscreen_renderer=True, use_camera_obs=True,
+                         camera_names=[camera], camera_heights=size, camera_widths=size, ignore_done=True,
+                         reward_shaping=True, control_freq=20)
+    raw = tmp_path / "raw"
+    env = DataCollectionWrapper(env, str(raw))
+    rng = np.random.default_rng(0)
+    flip = macros.IMAGE_CONVENTION == "opengl"
+    seen = []
+    for _ in range(episodes):
+        obs = env.reset()
+        record = []
+        for _ in range(steps):
+            record.append({k: (v[::-1] if flip and k.endswith("_image") else v).copy() for k, v in obs.items()})
+            obs, _, _, _ = env.step(rng.uniform(-1, 1, size=env.action_dim))
+        seen.append(record)
+    env.close()
+    path = tmp_path / "demo.hdf5"
+    with h5py.File(path, "w") as f:
+        grp = f.create_group("data")
+        dirs = sorted(os.listdir(raw))
+        for num, ep_directory in enumerate(dirs, start=1):
+            states, actions = [], []
+            for state_file in sorted(glob.glob(os.path.join(raw, ep_directory, "state_*.npz"))):
+                dic = np.load(state_file, allow_pickle=True)  # our own fixture files, written just above
+                env_name = str(dic["env"])
+                states.extend(dic["states"])
+                actions.extend(ai["actions"] for ai in dic["action_infos"])
+            del states[-1]
+            ep = grp.create_group(f"demo_{num}")
+            ep.attrs["model_file"] = (raw / ep_directory / "model.xml").read_text()
+            ep.create_dataset("states", data=np.array(states))
+            ep.create_dataset("actions", data=np.array(actions))
+        grp.attrs["repository_version"] = robosuite.__version__
+        grp.attrs["env"] = env_name
+        grp.attrs["env_info"] = json.dumps(config)
+    return path, seen

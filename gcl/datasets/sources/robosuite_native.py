@@ -1,0 +1,228 @@
+"""robosuite's native demo HDF5 (``collect_human_demonstrations.py``: ``data/demo_N/{states, actions}``,
+``model_file``, ``env_info``), replayed state by state and rendered with OSMesa.
+
+Per episode: rebuild the env from ``env_info``, reset it from the demo's model XML
+(``edit_model_xml`` + ``reset_from_xml_string``), set each flattened MuJoCo state [time, qpos,
+qvel], ``forward``, and read the observations: every ``--camera`` at ``--image-size`` and the
+proprioceptive + object observables concatenated into ``observation.state``. Episodes are
+rendered in a spawned process pool, one env per worker. ``fast_render`` turns off MSAA and
+shadows in the model XML (rendering is the slow stage, DESIGN.md §4).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcl.datasets.lerobot_io import Episode
+from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestOptions
+from gcl.datasets.sources.base import SourceData, vector_names
+from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
+from gcl.datasets.validation import check_lengths, check_matrix
+from gcl.errors import UserError
+
+DEFAULT_CAMERA = "agentview"
+DEFAULT_FPS = 20.0
+
+
+@dataclass(frozen=True)
+class RenderJob:
+    """One episode to replay: file, demo group, env description, cameras and size."""
+
+    path: str
+    demo: str
+    env_info: str
+    cameras: tuple[str, ...]
+    size: tuple[int, int]
+    fast_render: bool
+
+
+def fast_render_xml(xml: str) -> str:
+    """The model XML with MSAA and shadows off (``<visual><quality offsamples=0 shadowsize=0>``)."""
+    root = ET.fromstring(xml)
+    visual = root.find("visual")
+    if visual is None:
+        visual = ET.SubElement(root, "visual")
+    quality = visual.find("quality")
+    if quality is None:
+        quality = ET.SubElement(visual, "quality")
+    quality.set("offsamples", "0")
+    quality.set("shadowsize", "0")
+    return ET.tostring(root, encoding="unicode")
+
+
+_ENVS: dict[tuple, Any] = {}
+
+
+def _env(job: RenderJob) -> Any:
+    """The worker's env for this job's description (built once per worker)."""
+    key = (job.env_info, job.cameras, job.size)
+    if key not in _ENVS:
+        import robosuite
+
+        info = json.loads(job.env_info)
+        try:
+            env = robosuite.make(
+                **info, has_renderer=False, has_offscreen_renderer=bool(job.cameras),
+                use_camera_obs=bool(job.cameras), camera_names=list(job.cameras) or None,
+                camera_heights=job.size[0], camera_widths=job.size[1], ignore_done=True, hard_reset=False,
+            )
+        except Exception as exc:  # robosuite raises bare Exception/ValueError/KeyError for bad configs
+            raise UserError(f"{job.path}: data: env_info: robosuite cannot build the env ({_first_line(exc)})") from None
+        env.reset()
+        _ENVS.clear()
+        _ENVS[key] = env
+    return _ENVS[key]
+
+
+def model_cameras(xml: str, path: Path, demo: str) -> list[str]:
+    """Camera names declared in a demo's model XML."""
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise UserError(f"{path}: episode {demo}: model_file: not valid XML ({exc})") from None
+    return [c.get("name") for c in root.iter("camera") if c.get("name")]
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _low_dim_keys(obs: dict[str, np.ndarray], cameras: tuple[str, ...]) -> list[str]:
+    images = {f"{c}_image" for c in cameras}
+    return [k for k in obs if k not in images and not k.endswith("-state") and not k.endswith("_depth")]
+
+
+def render_episode(job: RenderJob) -> dict[str, Any]:
+    """Replay one demo's states; return observation names/values and frames (runs in a worker)."""
+    import h5py
+    import robosuite.macros as macros
+
+    with h5py.File(job.path, "r") as f:
+        grp = f[f"data/{job.demo}"]
+        states = grp["states"][()]
+        xml = grp.attrs["model_file"]
+    xml = xml.decode() if isinstance(xml, bytes) else str(xml)
+    env = _env(job)
+    xml = env.edit_model_xml(xml)
+    if job.fast_render:
+        xml = fast_render_xml(xml)
+    try:
+        env.reset_from_xml_string(xml)
+    except Exception as exc:  # mujoco's XML errors
+        raise UserError(f"{job.path}: episode {job.demo}: model_file: cannot load ({_first_line(exc)})") from None
+    env.sim.reset()
+    width = 1 + env.sim.model.nq + env.sim.model.nv
+    if states.ndim != 2 or states.shape[1] != width:
+        raise UserError(f"{job.path}: episode {job.demo}: states: width {states.shape[-1]} does not fit the "
+                        f"model (1 + nq + nv = {width})")
+
+    flip = macros.IMAGE_CONVENTION == "opengl"
+    frames = {c: np.zeros((len(states), *job.size, 3), np.uint8) for c in job.cameras}
+    rows, keys = [], None
+    for t, state in enumerate(states):
+        env.sim.set_state_from_flattened(state)
+        env.sim.forward()
+        obs = env._get_observations(force_update=True)
+        if keys is None:
+            keys = _low_dim_keys(obs, job.cameras)
+        rows.append(np.concatenate([np.asarray(obs[k], dtype=np.float64).reshape(-1) for k in keys]))
+        for c in job.cameras:
+            img = obs[f"{c}_image"]
+            frames[c][t] = img[::-1] if flip else img
+    names = [n for k in keys for n in vector_names(k, int(np.asarray(obs[k]).size))]
+    return {"names": names, "states": np.stack(rows), "frames": frames}
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    import gcl  # noqa: F401  (process defaults)
+
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def open_robosuite(path: Path, options: IngestOptions) -> SourceData:
+    """Check the file (lengths, NaN) and plan one render job per demo."""
+    f = open_hdf5(path)
+    with f:
+        names = demo_names(f, path)
+        env_info = json_attr(f["data"], "env_info", path, "data")
+        if not isinstance(env_info, dict) or "env_name" not in env_info:
+            raise UserError(f"{path}: data: env_info: attribute missing or without env_name")
+        actions: dict[str, np.ndarray] = {}
+        for name in names:
+            grp = f["data"][name]
+            if "model_file" not in grp.attrs:
+                raise UserError(f"{path}: episode {name}: model_file: attribute missing")
+            xml = grp.attrs["model_file"]
+            have = model_cameras(xml.decode() if isinstance(xml, bytes) else str(xml), path, name)
+            for cam in options.cameras or [DEFAULT_CAMERA]:
+                if cam not in have:
+                    raise UserError(f"{path}: episode {name}: camera {cam}: not in the model (has: {', '.join(have)})")
+            states = check_matrix(read_array(grp, "states", path, name), str(path), name, "states")
+            acts = check_matrix(read_array(grp, "actions", path, name), str(path), name, "actions")
+            check_lengths({"states": len(states), "actions": len(acts)}, str(path), name)
+            actions[name] = acts
+        attrs = {k: (v.decode() if isinstance(v, bytes) else str(v)) for k, v in f["data"].attrs.items()
+                 if k in ("env", "repository_version", "date", "time")}
+    cameras = tuple(options.cameras or [DEFAULT_CAMERA])
+    size = tuple(options.image_size or DEFAULT_IMAGE_SIZE)
+    info_json = json.dumps(env_info, sort_keys=True)
+    jobs = [RenderJob(str(path), n, info_json, cameras, size, options.fast_render) for n in names]
+    results = _render_all(jobs, min(options.workers or os.cpu_count() or 1, len(jobs)))
+    first = next(results)
+    control_freq = env_info.get("control_freq", DEFAULT_FPS)
+    robots = env_info.get("robots")
+    meta = {"format": "robosuite", "source_file": str(path), "env_info": env_info, "attrs": attrs,
+            "cameras": list(cameras), "image_size": list(size), "fast_render": options.fast_render,
+            "demos": names, "state_keys": first["names"]}
+    return SourceData(
+        format="robosuite", fps=options.fps or float(control_freq), state_names=first["names"],
+        action_names=vector_names("action", actions[names[0]].shape[1]), cameras=list(cameras),
+        task=options.task or str(env_info["env_name"]), episodes=_episodes(jobs, actions, first, results),
+        meta=meta, robot_type=str(robots[0] if isinstance(robots, list) else robots) if robots else None,
+    )
+
+
+def _render_all(jobs: list[RenderJob], workers: int) -> Iterator[dict[str, Any]]:
+    """Render results in job order: in this process for one worker, else in a spawned pool."""
+    if workers <= 1:
+        for job in jobs:
+            yield render_episode(job)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    try:
+        futures = [pool.submit(render_episode, job) for job in jobs]
+        for future in futures:
+            yield future.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _episode(job: RenderJob, result: dict[str, Any], actions: dict[str, np.ndarray]) -> Episode:
+    meta = {"episode": job.demo, "source_file": job.path}
+    return Episode(result["states"], actions[job.demo], result["frames"], "", meta)
+
+
+def _episodes(jobs: list[RenderJob], actions: dict[str, np.ndarray], first: dict[str, Any],
+              results: Iterator[dict[str, Any]]) -> Iterator[Episode]:
+    yield _episode(jobs[0], first, actions)
+    for job, result in zip(jobs[1:], results, strict=True):
+        yield _episode(job, result, actions)
