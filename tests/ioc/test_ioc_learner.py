@@ -135,3 +135,15 @@ def test_single_demo_density_stays_broad() -> None:
     learner.add_samples(*_trajectories(1, 6), _controller(1))
     out = learner.update(100)
     assert np.isfinite(out["final_loss"]) and out["final_loss"] > -learner.unbounded_threshold
+
+
+def test_restore_of_incomplete_state_is_a_user_error() -> None:
+    learner = _learner()
+    learner.update(2)
+    arrays, meta = learner.state_arrays(), learner.state_json()
+    with pytest.raises(UserError, match="samples.X: missing"):
+        CostLearner.restore({k: v for k, v in arrays.items() if k != "samples.X"}, meta)
+    with pytest.raises(UserError, match="version"):
+        CostLearner.restore(arrays, {**meta, "version": 99})
+    with pytest.raises(UserError, match="unknown setting"):
+        CostLearner.restore(arrays, {**meta, "settings": {**meta["settings"], "temperature": 1.0}})
