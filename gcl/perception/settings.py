@@ -133,7 +133,7 @@ class PruningSettings:
     (the track is predicted from its past by constant velocity) on the training frames."""
 
     presence_threshold: float = 0.5  # softmax mass in the 3x3 cells around the expected point
-    min_present_fraction: float = 0.8  # of the training frames on which a point is present
+    min_present_fraction: float = 0.6  # of the training frames on which a point is present
     max_prediction_error: float = 1.0  # constant-velocity prediction MSE / track variance
     min_std: float = 1e-3  # a point that never moves (in [-1, 1] units) carries no information
     min_kept: int = 1  # if fewer pass, keep the best-scoring ones and say so

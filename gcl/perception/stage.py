@@ -120,7 +120,7 @@ def extract_features(dataset: Path | str, output: Path | str, settings: FeatureS
         kept = kept_mask(source[1], model.settings.points, settings.encoder)
         training = source[1].get("training", {})
     meta = {
-        "camera": camera, "fps": ds.fps, "dt": dt, "training": training,
+        "camera": camera, "fps": ds.fps, "dt": dt, "frame_size": list(frame_size), "training": training,
         "applied_to": {"dataset": str(dataset), "encoder": None if source is None else str(settings.encoder),
                        "statistics": pruning.to_json(), "frames": int(sum(lengths))},
         "package_version": gcl.__version__,
