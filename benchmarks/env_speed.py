@@ -3,7 +3,8 @@
 Prints, per task: control steps/s without rendering (random actions inside the bounds, resets
 every T steps), and frames/s for each camera at 64x64 and 128x128 with MuJoCo's default visual
 settings (4x MSAA, 4096 shadow map, collision geoms drawn, shadows/reflections/skybox on) and
-with the fast settings ``gcl.envs.render`` uses. Also the batched nav2d dynamics rate.
+with the fast settings ``gcl.envs.render`` uses (robosuite tasks: with visual meshes, and with the
+simple drawing of collision geoms that they use by default). Also the batched nav2d dynamics rate.
 Writes the figures to benchmarks/results/env_speed.json (gitignored).
 
     .venv/bin/python benchmarks/env_speed.py [--tasks nav2d,reach_visual] [--steps 200] [--frames 30]
@@ -51,19 +52,29 @@ def _model_data(env):
     return env.sim.model, env.sim.data
 
 
-def frames_per_second(task, camera: str, size: int, fast: bool, frames: int) -> float:
-    """Frames/s of one camera at size x size (the arm moved between frames)."""
+def frames_per_second(task, camera: str, size: int, setting: str, frames: int) -> float:
+    """Frames/s of one camera at size x size (the arm moved between frames).
+
+    ``setting``: "default" (MuJoCo's visual defaults, every geom group drawn), "fast" (the fast
+    settings; robosuite: visual meshes), "fast+simple" (robosuite: collision geoms drawn, the
+    tasks' default).
+    """
     env = task.make_env(task.conditions("train")[0])
     env.reset()
     model, data = _model_data(env)
     saved = (model.vis.quality.offsamples, model.vis.quality.shadowsize)
-    if fast:
-        renderer = CameraRenderer(model, data, fast=True, hide_groups=(0,) if hasattr(env, "sim") else ())
-    else:
+    robosuite = hasattr(env, "sim")
+    if setting == "default":
         blank = mujoco.MjModel.from_xml_string("<mujoco/>")
         model.vis.quality.offsamples = blank.vis.quality.offsamples
         model.vis.quality.shadowsize = blank.vis.quality.shadowsize
         renderer = CameraRenderer(model, data, fast=False)
+    elif robosuite:
+        renderer = CameraRenderer(model, data, fast=True, hide_groups=(0,) if setting == "fast" else (1,))
+        if setting == "fast+simple":
+            env.sim._recolour_collision_geoms()
+    else:
+        renderer = CameraRenderer(model, data, fast=True)
     u = task.action_high * 0.2
     renderer.render(camera, size, size)
     render_time = 0.0
@@ -94,11 +105,12 @@ def main(argv: list[str] | None = None) -> int:
         task.make_env(task.conditions("train")[0]).reset()  # builds robosuite envs once
         entry: dict = {"build_s": time.perf_counter() - t0,
                        "steps_per_s": steps_per_second(task, args.steps, rng), "frames_per_s": {}}
+        settings = ("default", "fast") + (("fast+simple",) if hasattr(task, "render_style") else ())
         for cam in task.cameras:
             for size in (64, 128):
-                for fast in (False, True):
-                    key = f"{cam} {size}x{size} {'fast' if fast else 'default'}"
-                    entry["frames_per_s"][key] = frames_per_second(task, cam, size, fast, args.frames)
+                for setting in settings:
+                    key = f"{cam} {size}x{size} {setting}"
+                    entry["frames_per_s"][key] = frames_per_second(task, cam, size, setting, args.frames)
         if name == "nav2d":
             X, U = rng.normal(size=(1000, 4)), rng.normal(size=(1000, 2))
             t0 = time.perf_counter()

@@ -118,8 +118,15 @@ class Task(abc.ABC):
         """Per-trajectory success test, shape (N,) bool."""
 
     @abc.abstractmethod
-    def expert(self, condition: Condition, rng: np.random.Generator) -> "Expert":
-        """A demonstrator for ``condition``: ``expert(t, x) -> u`` (``rng`` adds demo diversity)."""
+    def expert(self, condition: Condition, rng: np.random.Generator, noise: float | None = None) -> "Expert":
+        """A demonstrator for ``condition``: ``expert(t, x[, frame]) -> u``.
+
+        ``rng`` draws Gaussian action noise of ``noise`` × half the action range (the task's
+        ``demo_noise`` when None; 0 gives the noise-free expert) for demonstration diversity.
+        """
+
+    def close(self) -> None:
+        """Free what the task holds across episodes (robosuite tasks: their renderers)."""
 
     # -- shared helpers -------------------------------------------------------------------
     def condition(self, split: str, index: int) -> Condition:

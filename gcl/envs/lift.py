@@ -38,6 +38,9 @@ class LiftTask(Task):
     action_low = -np.ones(7)
     action_high = np.ones(7)
     demo_noise = 0.03
+    # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
+    # before any episode is made and keep it for demos and evaluation alike.
+    render_style = "simple"
 
     def __init__(self) -> None:
         self._sim: PandaSim | None = None
@@ -52,6 +55,11 @@ class LiftTask(Task):
             self._sim = PandaSim(env)
             self._sim.reset()
         return self._sim
+
+    def close(self) -> None:
+        """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""
+        if self._sim is not None:
+            self._sim.close()
 
     def conditions(self, split: str) -> list[Condition]:
         self._check_split(split)
@@ -133,6 +141,7 @@ class LiftEnv:
 
     def reset(self) -> np.ndarray:
         self.sim.reset()
+        self.sim.claim(self)
         x, y, yaw = self.condition.params["cube"]
         quat = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
         sim = self.sim.env.sim
@@ -142,17 +151,18 @@ class LiftEnv:
         return self._state()
 
     def step(self, u: np.ndarray) -> np.ndarray:
+        self.sim.check_owner(self, self.task.name)
         self.sim.step(self.task.check_action(u))
         return self._state()
 
     def render(self, camera: str, height: int, width: int) -> np.ndarray:
         if camera not in self.task.cameras:
             raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        self.sim.check_owner(self, self.task.name)
         if self._renderer is None:
-            self._renderer = self.sim.renderer()
+            self._renderer = self.sim.renderer(style=self.task.render_style)
         return self._renderer.render(camera, height, width)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        """Ends the episode; the renderer stays with the task's shared sim (``task.close()``)."""
+        self._renderer = None

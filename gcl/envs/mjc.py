@@ -28,22 +28,16 @@ class MujocoTask(Task):
     xml_name: str
     nq_arm: int
 
+    def __init__(self) -> None:
+        self.base_model = mujoco.MjModel.from_xml_path(str(ASSETS / self.xml_name))
+        self.frame_skip = max(1, int(round(self.dt / float(self.base_model.opt.timestep))))
+
     def load_model(self, condition: Condition) -> mujoco.MjModel:
-        """The MJCF model, configured for ``condition`` (see :meth:`configure_model`)."""
+        """A fresh copy of the MJCF model, configured for ``condition`` (:meth:`configure_model`)."""
         self._check_condition(condition)
         model = mujoco.MjModel.from_xml_path(str(ASSETS / self.xml_name))
         self.configure_model(model, condition)
         return model
-
-    @property
-    def frame_skip(self) -> int:
-        """Physics steps per control step."""
-        return max(1, int(round(self.dt / self._timestep())))
-
-    def _timestep(self) -> float:
-        if not hasattr(self, "_ts"):
-            self._ts = float(mujoco.MjModel.from_xml_path(str(ASSETS / self.xml_name)).opt.timestep)
-        return self._ts
 
     def configure_model(self, model: mujoco.MjModel, condition: Condition) -> None:
         """Move condition-dependent bodies/sites (default: nothing)."""

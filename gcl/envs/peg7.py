@@ -50,9 +50,8 @@ class Peg7Task(MujocoTask):
     move_time, insert_time = 1.3, 1.0
 
     def __init__(self) -> None:
-        from gcl.envs.mjc import ASSETS
-
-        model = mujoco.MjModel.from_xml_path(str(ASSETS / self.xml_name))
+        super().__init__()
+        model = self.base_model
         self._tip, self._top = model.site("peg_tip").id, model.site("peg_top").id
         self._hole = model.body("hole").id
         self._q0: np.ndarray | None = None

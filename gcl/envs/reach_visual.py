@@ -79,7 +79,7 @@ def _env_class() -> type:
             body = ET.SubElement(arena.worldbody, "body", name="gcl_target", pos=f"0 0 {TABLE_TOP + 0.001}")
             ET.SubElement(body, "geom", name="gcl_target_disk", type="cylinder",
                           size=f"{MARKER_RADIUS} 0.001", rgba=MARKER_RGBA, contype="0",
-                          conaffinity="0", group="1", mass="0.001")
+                          conaffinity="0", group="2", mass="0.001")
             self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot])
 
         def _setup_references(self) -> None:
@@ -111,6 +111,9 @@ class ReachVisualTask(Task):
     action_low = -np.ones(3)
     action_high = np.ones(3)
     demo_noise = 0.05
+    # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
+    # before any episode is made and keep it for demos and evaluation alike.
+    render_style = "simple"
     gripper_action = 1.0
 
     def __init__(self) -> None:
@@ -126,6 +129,11 @@ class ReachVisualTask(Task):
             self._sim = PandaSim(env)
             self._sim.reset()
         return self._sim
+
+    def close(self) -> None:
+        """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""
+        if self._sim is not None:
+            self._sim.close()
 
     def conditions(self, split: str) -> list[Condition]:
         self._check_split(split)
@@ -191,10 +199,12 @@ class ReachVisualEnv:
 
     def reset(self) -> np.ndarray:
         self.sim.reset()
+        self.sim.claim(self)
         self.sim.env.set_target(np.asarray(self.condition.params["target"], dtype=np.float64))
         return self._state()
 
     def step(self, u: np.ndarray) -> np.ndarray:
+        self.sim.check_owner(self, self.task.name)
         u = self.task.check_action(u)
         self.sim.step(np.concatenate([u, [self.task.gripper_action]]))
         return self._state()
@@ -202,11 +212,11 @@ class ReachVisualEnv:
     def render(self, camera: str, height: int, width: int) -> np.ndarray:
         if camera not in self.task.cameras:
             raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        self.sim.check_owner(self, self.task.name)
         if self._renderer is None:
-            self._renderer = self.sim.renderer(fast=self._fast)
+            self._renderer = self.sim.renderer(fast=self._fast, style=self.task.render_style)
         return self._renderer.render(camera, height, width)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        """Ends the episode; the renderer stays with the task's shared sim (``task.close()``)."""
+        self._renderer = None

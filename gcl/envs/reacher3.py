@@ -47,14 +47,9 @@ class Reacher3Task(MujocoTask):
     reach_time = 1.6
 
     def __init__(self) -> None:
-        model = mujoco.MjModel.from_xml_path(str(self._xml()))
-        self.goal = model.site("goal").pos[:2].copy()
-        self._tip = model.site("tip").id
-
-    def _xml(self):
-        from gcl.envs.mjc import ASSETS
-
-        return ASSETS / self.xml_name
+        super().__init__()
+        self.goal = self.base_model.site("goal").pos[:2].copy()
+        self._tip = self.base_model.site("tip").id
 
     def conditions(self, split: str) -> list[Condition]:
         self._check_split(split)

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from gcl.envs.render import CameraRenderer
+from gcl.errors import UserError
 
 
 def _below_error(record: logging.LogRecord) -> bool:
@@ -59,6 +60,14 @@ def panda_controller_config(arm_type: str, **overrides: Any) -> dict:
     return cfg
 
 
+SIMPLE_COLOURS = {
+    "robot": (0.65, 0.65, 0.7, 1.0),
+    "gripper": (0.15, 0.15, 0.2, 1.0),
+    "mount": (0.3, 0.3, 0.3, 1.0),
+    "table": (0.92, 0.9, 0.85, 1.0),
+}
+
+
 @contextlib.contextmanager
 def isolated_global_rng(seed: int = 0) -> Iterator[None]:
     """Run robosuite code that draws from ``np.random`` (object sizes, placements) reproducibly
@@ -94,6 +103,18 @@ class PandaSim:
         robot = env.robots[0]
         self.eef_site = int(robot.eef_site_id["right"])
         self._vel = np.zeros(6)
+        self.owner: object | None = None
+        self._renderers: dict[tuple[bool, str], CameraRenderer] = {}
+
+    def claim(self, episode: object) -> None:
+        """Mark ``episode`` as the one using this shared simulator (called by its reset)."""
+        self.owner = episode
+
+    def check_owner(self, episode: object, task: str) -> None:
+        """Refuse to step an episode whose simulator another episode has reset since."""
+        if self.owner is not episode:
+            raise UserError(f"task {task}: episode: another episode of this task was reset since this one; "
+                            "robosuite tasks share one simulator, run their episodes one at a time")
 
     def eef_pos(self) -> np.ndarray:
         return self.data.site_xpos[self.eef_site].copy()
@@ -102,9 +123,53 @@ class PandaSim:
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self.eef_site, self._vel, 0)
         return self._vel[3:].copy()
 
-    def renderer(self, fast: bool = True) -> CameraRenderer:
-        """A camera renderer on this sim; robosuite's collision geoms (group 0) are hidden."""
-        return CameraRenderer(self.model, self.data, fast=fast, hide_groups=(0,))
+    def renderer(self, fast: bool = True, style: str = "simple") -> CameraRenderer:
+        """The camera renderer of this sim for (fast, style), made once and kept (making one
+        uploads every mesh to a new OSMesa context: about a second for the Panda scene);
+        :meth:`close` frees them.
+
+        ``style="visual"`` draws robosuite's visual meshes (group 1; ~180k triangles for the Panda)
+        and hides the collision geoms (group 0). ``style="simple"`` draws the collision geoms
+        instead — boxes and coarse convex meshes, recoloured (robot grey, gripper dark, table
+        light; objects keep their colour) — about 10x faster at 64x64 and still showing the
+        gripper, the objects and the table the autoencoder needs. Group 2 (our markers) is drawn
+        in both styles.
+        """
+        key = (bool(fast), style)
+        if key not in self._renderers:
+            if style == "visual":
+                self._renderers[key] = CameraRenderer(self.model, self.data, fast=fast, hide_groups=(0,))
+            elif style == "simple":
+                self._recolour_collision_geoms()
+                self._renderers[key] = CameraRenderer(self.model, self.data, fast=fast, hide_groups=(1,))
+            else:
+                raise UserError(f"render: style: {style!r} is not one of 'simple', 'visual'")
+        return self._renderers[key]
+
+    def close(self) -> None:
+        """Free the OSMesa contexts of this sim's renderers."""
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
+
+    def _recolour_collision_geoms(self) -> None:
+        """Give group-0 geoms plain colours for the simple drawing (rendering only; no physics)."""
+        m = self.model
+        for g in range(m.ngeom):
+            if m.geom_group[g] != 0:
+                continue
+            body = m.body(m.geom_bodyid[g]).name
+            if body.startswith("gripper0"):
+                rgba = SIMPLE_COLOURS["gripper"]
+            elif body.startswith("robot0"):
+                rgba = SIMPLE_COLOURS["robot"]
+            elif body.startswith("fixed_mount") or body.startswith("mount"):
+                rgba = SIMPLE_COLOURS["mount"]
+            elif body == "table":
+                rgba = SIMPLE_COLOURS["table"]
+            else:
+                continue
+            m.geom_rgba[g] = rgba
 
     def reset(self) -> None:
         """robosuite's reset, deterministic and leaving the global RNG as it was."""

@@ -87,3 +87,37 @@ def test_frames_change_with_the_scene_and_show_the_target(task) -> None:
     assert ca[1] > cb[1] + 5
     # right side up: the table (and the disk on it) is in the lower part of the image
     assert ca[0] > 32 and cb[0] > 32
+
+
+def test_both_render_styles_show_the_target(task) -> None:
+    a, b = task.conditions("test")[0], task.conditions("test")[1]
+    frames = {}
+    try:
+        for style in ("visual", "simple"):
+            task.render_style = style
+            for cond in (a, b):
+                env = task.make_env(cond)
+                env.reset()
+                frames[style, cond.index] = env.render(CAMERA, 64, 64)
+                env.close()
+    finally:
+        task.render_style = "simple"
+    for style in ("visual", "simple"):
+        fa, fb = frames[style, a.index], frames[style, b.index]
+        assert _red_mask(fa).sum() >= 3 and _red_mask(fb).sum() >= 3
+        assert np.abs(fa.astype(int) - fb.astype(int)).sum() > 0
+    assert np.abs(frames["visual", a.index].astype(int) - frames["simple", a.index].astype(int)).sum() > 0
+
+
+def test_shared_simulator_refuses_interleaved_episodes(task) -> None:
+    from gcl.errors import UserError
+
+    first = task.make_env(task.conditions("train")[0])
+    first.reset()
+    second = task.make_env(task.conditions("train")[1])
+    second.reset()
+    with pytest.raises(UserError, match="one at a time"):
+        first.step(np.zeros(3))
+    second.step(np.zeros(3))
+    with pytest.raises(UserError, match="camera"):
+        second.render("nope", 64, 64)
