@@ -67,9 +67,9 @@ def prepare_frame_set(frames_per_episode: Sequence[np.ndarray], settings: Autoen
     return FrameSet(torch.cat(images), torch.cat(targets), torch.cat(eps), torch.cat(idx), tuple(lengths))
 
 
-def epoch_batches(lengths: Sequence[int], window: int, batch_size: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """Row indices of one epoch's minibatches: every frame once, in windows of ``window``
-    consecutive frames of one episode (a random phase per epoch), windows shuffled."""
+def epoch_windows(lengths: Sequence[int], window: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Row indices of one epoch's windows, shuffled: every frame once, each window at most
+    ``window`` consecutive frames of one episode, cut at a random phase per epoch."""
     phase = int(rng.integers(window))
     windows: list[np.ndarray] = []
     start = 0
@@ -79,9 +79,14 @@ def epoch_batches(lengths: Sequence[int], window: int, batch_size: int, rng: np.
             if hi > lo:
                 windows.append(np.arange(start + lo, start + hi))
         start += n
-    order = rng.permutation(len(windows))
+    return [windows[i] for i in rng.permutation(len(windows))]
+
+
+def epoch_batches(lengths: Sequence[int], window: int, batch_size: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Minibatches of one epoch: ``batch_size // window`` windows each (at least one)."""
+    windows = epoch_windows(lengths, window, rng)
     per_batch = max(1, batch_size // window)
-    return [np.concatenate([windows[i] for i in order[b : b + per_batch]]) for b in range(0, len(order), per_batch)]
+    return [np.concatenate(windows[b : b + per_batch]) for b in range(0, len(windows), per_batch)]
 
 
 def train_autoencoder(

@@ -123,3 +123,23 @@ def test_image_size_checks() -> None:
     check_image_size((side, side), "x")
     with pytest.raises(UserError, match="too small"):
         check_image_size((side - 1, 64), "x")
+
+
+def test_epoch_windows_cover_every_frame_once_within_episodes() -> None:
+    from gcl.perception.training import epoch_batches, epoch_windows
+
+    lengths = [7, 2, 11]
+    episode_of = np.repeat(np.arange(3), lengths)
+    rng = np.random.default_rng(0)
+    first_lengths = set()
+    for _ in range(8):
+        windows = epoch_windows(lengths, window=4, rng=rng)
+        rows = np.concatenate(windows)
+        assert sorted(rows.tolist()) == list(range(sum(lengths)))
+        for w in windows:
+            assert 1 <= len(w) <= 4 and len(set(episode_of[w])) == 1 and (np.diff(w) == 1).all()
+        first_lengths.add(len(next(w for w in windows if w[0] == 0)))
+    assert len(first_lengths) > 1  # the cut phase changes between epochs
+    batches = epoch_batches(lengths, window=4, batch_size=8, rng=np.random.default_rng(1))
+    assert sorted(np.concatenate(batches).tolist()) == list(range(sum(lengths)))
+    assert all(len(b) <= 8 for b in batches)
