@@ -2,7 +2,9 @@
 
 Adding samples computes their log-density under the existing samplers, and a new sampler's
 log-density for the stored trajectories, once; nothing is recomputed later, so the cost of the
-importance weights grows with the new data only.
+importance weights grows with the new data only. One store per condition (initial state): a sample
+is scored only under its own condition's samplers and demo density, since the dropped p(x_1) and
+dynamics terms cancel only within a condition.
 """
 
 from __future__ import annotations
@@ -72,28 +74,51 @@ class SampleStore:
             log_samp = np.log(n_samp / B) + np.log(counts / counts.sum())
         return np.concatenate([[log_demo], log_samp])
 
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        d = {"demos.X": self.demo_X, "demos.U": self.demo_U, "demos.log_q": self.demo_log_q,
-             "samples.X": self.X, "samples.U": self.U, "samples.source": self.source,
-             "samples.log_q": self.sample_log_q}
-        d.update({f"demo_density.{k}": v for k, v in self.demo_density.to_arrays().items()})
-        for i, c in enumerate(self.samplers):
-            d.update({f"sampler.{i}.{k}": v for k, v in c.to_arrays().items()})
-        return d
 
-    @classmethod
-    def from_arrays(cls, d: dict[str, np.ndarray], num_samplers: int) -> "SampleStore":
-        try:
-            density = LinearGaussianController.from_arrays(
-                {k: d[f"demo_density.{k}"] for k in ("K", "k", "cov")})
-            store = cls.__new__(cls)
-            store.demo_X, store.demo_U = d["demos.X"], d["demos.U"]
-            store.demo_density = density
-            store.samplers = [LinearGaussianController.from_arrays({k: d[f"sampler.{i}.{k}"] for k in ("K", "k", "cov")})
-                              for i in range(num_samplers)]
-            store.X, store.U = d["samples.X"], d["samples.U"]
-            store.source = d["samples.source"].astype(np.int64)
-            store.demo_log_q, store.sample_log_q = d["demos.log_q"], d["samples.log_q"]
-        except KeyError as e:
-            raise UserError(f"learner state: {e.args[0]}: missing") from None
-        return store
+_CONTROLLER_FIELDS = ("K", "k", "cov")
+
+
+def stores_to_arrays(stores: dict[int, SampleStore]) -> dict[str, np.ndarray]:
+    """Every condition's store as plain arrays: demos and samples concatenated over conditions (in
+    label order) with a ``.condition`` column; demo density, samplers and log q tables per condition."""
+    labels = sorted(stores)
+    parts = [stores[c] for c in labels]
+    d = {"demos.X": np.concatenate([s.demo_X for s in parts]), "demos.U": np.concatenate([s.demo_U for s in parts]),
+         "demos.condition": np.concatenate([np.full(s.demo_X.shape[0], c, dtype=np.int64)
+                                            for c, s in zip(labels, parts)]),
+         "samples.X": np.concatenate([s.X for s in parts]), "samples.U": np.concatenate([s.U for s in parts]),
+         "samples.condition": np.concatenate([np.full(s.num_samples, c, dtype=np.int64)
+                                              for c, s in zip(labels, parts)]),
+         "samples.source": np.concatenate([s.source for s in parts])}
+    for c, s in zip(labels, parts):
+        d.update({f"demo_density.{c}.{k}": v for k, v in s.demo_density.to_arrays().items()})
+        for i, q in enumerate(s.samplers):
+            d.update({f"sampler.{c}.{i}.{k}": v for k, v in q.to_arrays().items()})
+        d[f"log_q.{c}.demos"], d[f"log_q.{c}.samples"] = s.demo_log_q, s.sample_log_q
+    return d
+
+
+def stores_from_arrays(d: dict[str, np.ndarray], num_samplers: dict[int, int]) -> dict[int, SampleStore]:
+    """Inverse of :func:`stores_to_arrays` (exact); ``num_samplers[c]`` samplers of condition c."""
+
+    def controller(prefix: str) -> LinearGaussianController:
+        return LinearGaussianController.from_arrays({k: d[f"{prefix}.{k}"] for k in _CONTROLLER_FIELDS})
+
+    try:
+        demo_c, samp_c = d["demos.condition"].astype(np.int64), d["samples.condition"].astype(np.int64)
+        stores: dict[int, SampleStore] = {}
+        for c in sorted(num_samplers):
+            store = SampleStore.__new__(SampleStore)
+            store.demo_X, store.demo_U = d["demos.X"][demo_c == c], d["demos.U"][demo_c == c]
+            store.demo_density = controller(f"demo_density.{c}")
+            store.samplers = [controller(f"sampler.{c}.{i}") for i in range(num_samplers[c])]
+            store.X, store.U = d["samples.X"][samp_c == c], d["samples.U"][samp_c == c]
+            store.source = d["samples.source"][samp_c == c].astype(np.int64)
+            store.demo_log_q, store.sample_log_q = d[f"log_q.{c}.demos"], d[f"log_q.{c}.samples"]
+            stores[c] = store
+    except KeyError as e:
+        raise UserError(f"learner state: {e.args[0]}: missing") from None
+    if set(np.unique(demo_c).tolist()) != set(num_samplers):
+        raise UserError(f"learner state: demos.condition: labels {sorted(set(np.unique(demo_c).tolist()))} "
+                        f"do not match the conditions {sorted(num_samplers)}")
+    return stores
