@@ -13,6 +13,7 @@ camera image) need the condition to score a trajectory, so ``true_cost``, ``succ
 from __future__ import annotations
 
 import abc
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
@@ -129,6 +130,15 @@ class Task(abc.ABC):
         """Free what the task holds across episodes (robosuite tasks: their renderers)."""
 
     # -- shared helpers -------------------------------------------------------------------
+    def cached_plan(self, condition: Condition, plan: Callable[[Condition], Any]) -> Any:
+        """``plan(condition)``, computed once per distinct condition (its JSON) on this task."""
+        self._check_condition(condition)
+        cache = self.__dict__.setdefault("_plans", {})
+        key = json.dumps(condition.to_json(), sort_keys=True)
+        if key not in cache:
+            cache[key] = plan(condition)
+        return cache[key]
+
     def condition(self, split: str, index: int) -> Condition:
         """The condition ``index`` of ``split``."""
         conds = self.conditions(split)

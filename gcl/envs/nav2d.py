@@ -12,8 +12,6 @@ v' = v + dt (u − b v) / m,  p' = p + dt v'.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
 from gcl.envs.base import Condition, Expert, Task, gaussian_bump, grid_conditions
@@ -130,7 +128,7 @@ class Nav2DTask(Task):
 
     def plan(self, condition: Condition) -> ILQRSolution:
         """iLQR on the true cost from several initial guesses (straight, above, below); the best."""
-        return _plan_cached(self, condition.split, condition.index)
+        return self.cached_plan(condition, self._plan)
 
     def _plan(self, condition: Condition) -> ILQRSolution:
         x0 = self.initial_state(condition)
@@ -153,10 +151,6 @@ class Nav2DTask(Task):
         self._check_condition(condition)
         return _PlanExpert(self, self.plan(condition), rng, self.demo_noise if noise is None else noise)
 
-
-@lru_cache(maxsize=16)
-def _plan_cached(task: Nav2DTask, split: str, index: int) -> ILQRSolution:
-    return task._plan(task.condition(split, index))
 
 
 class _PlanExpert(Expert):

@@ -13,8 +13,6 @@ insertion line, and tracks the min-jerk joint path by computed torque.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import mujoco
 import numpy as np
 
@@ -108,7 +106,7 @@ class Peg7Task(MujocoTask):
     def plan(self, condition: Condition) -> list[np.ndarray]:
         """Joint waypoints: start, above the hole, then 4 points down the insertion line."""
         self._check_condition(condition)
-        return _plan_cached(self, condition.split, condition.index)
+        return self.cached_plan(condition, self._plan)
 
     def _plan(self, condition: Condition) -> list[np.ndarray]:
         model = self.load_model(condition)
@@ -132,10 +130,6 @@ class Peg7Task(MujocoTask):
 
 _NOMINAL = np.array([0.0, 0.4, 0.0, 1.2, 0.0, 1.5, 0.0])
 
-
-@lru_cache(maxsize=16)
-def _plan_cached(task: Peg7Task, split: str, index: int) -> list[np.ndarray]:
-    return task._plan(task.condition(split, index))
 
 
 def solve_ik(model: mujoco.MjModel, tip_site: int, top_site: int, tip: np.ndarray, top: np.ndarray,

@@ -12,8 +12,6 @@ MuJoCo's collision detection) and tracks it by computed torque.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import mujoco
 import numpy as np
 
@@ -84,7 +82,7 @@ class Reacher3Task(MujocoTask):
     def plan(self, condition: Condition) -> list[np.ndarray]:
         """Joint waypoints [q0, (via,) q_goal] of a collision-free path to the goal."""
         self._check_condition(condition)
-        return _plan_cached(self, condition.split, condition.index)
+        return self.cached_plan(condition, self._plan)
 
     def _path_clear(self, model: mujoco.MjModel, data: mujoco.MjData, path: list[np.ndarray]) -> bool:
         obstacles = {model.geom(f"obstacle{i}").id for i in range(2)}
@@ -126,10 +124,6 @@ class Reacher3Task(MujocoTask):
         return ComputedTorqueExpert(self, condition, path, [seg] * (len(path) - 1), rng,
                                     self.demo_noise if noise is None else noise)
 
-
-@lru_cache(maxsize=16)
-def _plan_cached(task: Reacher3Task, split: str, index: int) -> list[np.ndarray]:
-    return task._plan(task.condition(split, index))
 
 
 def ik_planar(goal: np.ndarray, phi: float) -> list[np.ndarray]:

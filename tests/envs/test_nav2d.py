@@ -93,3 +93,28 @@ def test_expert_is_seeded() -> None:
     c = rollout(task, cond, task.expert(cond, np.random.default_rng(4)))
     np.testing.assert_array_equal(a.U, b.U)
     assert not np.allclose(a.U, c.U)
+
+
+def test_demonstrations_use_both_gaps_of_the_multi_basin_cost() -> None:
+    task = get_task("nav2d")
+    crossings = []
+    for cond in task.conditions("train") + task.conditions("test"):
+        X = rollout(task, cond, task.expert(cond, None, noise=0.0)).X
+        crossings.append(X[np.argmin(np.abs(X[:, 0])), 1])
+    crossings = np.array(crossings)
+    gap = 0.65 / 2
+    # every path passes between two bumps, and both the upper and the lower gap are used
+    assert np.all(np.abs(np.abs(crossings) - gap) < 0.1)
+    assert (crossings > 0).any() and (crossings < 0).any()
+
+
+def test_expert_plans_for_the_condition_it_is_given() -> None:
+    from gcl.envs import Condition
+
+    task = get_task("nav2d")
+    base = task.conditions("train")[0]
+    moved = Condition(task="nav2d", split="train", index=0, params={"start": (-1.0, 0.5)})
+    a = rollout(task, base, task.expert(base, None, noise=0.0))
+    b = rollout(task, moved, task.expert(moved, None, noise=0.0))
+    np.testing.assert_array_equal(b.X[0, :2], [-1.0, 0.5])
+    assert task.success(b.X, moved)[0] and not np.allclose(a.X, b.X)
