@@ -183,7 +183,7 @@ class Task(abc.ABC):
         return f"<Task {self.name} dX={self.dX} dU={self.dU} T={self.horizon} dt={self.dt}>"
 
 
-class Expert:
+class Expert(abc.ABC):
     """A demonstrator ``u = expert(t, x[, frame])`` with optional Gaussian action noise.
 
     Subclasses implement :meth:`act`; ``noise_std`` (in action units, drawn from ``rng``) gives
@@ -202,7 +202,8 @@ class Expert:
     def __call__(self, t: int, x: np.ndarray, frame: np.ndarray | None = None) -> np.ndarray:
         u = np.asarray(self.act(t, np.asarray(x, dtype=np.float64)), dtype=np.float64)
         if self.noise_std > 0.0 and self.rng is not None:
-            u = u + self.noise_std * (self.task.action_high - self.task.action_low) / 2.0 * self.rng.standard_normal(u.shape)
+            half_range = (self.task.action_high - self.task.action_low) / 2.0
+            u = u + self.noise_std * half_range * self.rng.standard_normal(u.shape)
         return np.clip(u, self.task.action_low, self.task.action_high)
 
 
