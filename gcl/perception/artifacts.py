@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute  # noqa: F401  (pa.compute)
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from gcl.errors import UserError
@@ -76,7 +76,7 @@ def read_features(
     if episode is not None:
         if not (ep == episode).any():
             raise UserError(f"{path}: episode {episode}: episode_index: not in the file")
-        table = table.filter(pa.compute.equal(table.column("episode_index"), episode))
+        table = table.filter(pc.equal(table.column("episode_index"), episode))
         ep = table.column("episode_index").to_numpy()
     points = _matrix(table, "feature_points", path)
     velocities = _matrix(table, "feature_velocities", path)
