@@ -104,7 +104,7 @@ def ingest(input: Path | str | None, output: Path, options: IngestOptions) -> di
     return {
         "episodes": summary["episodes"], "frames": summary["frames"], "format": source.format,
         "cameras": source.cameras, "fps": source.fps, "seconds": seconds,
-        "encode_seconds": summary["encode_seconds"],
+        "encode_seconds": summary["encode_seconds"], "add_frame_seconds": summary["add_frame_seconds"],
         "encode_share": summary["encode_seconds"] / seconds if seconds > 0 else 0.0,
         **({"success_rate": meta["success_rate"]} if "success_rate" in meta else {}),
     }

@@ -10,6 +10,7 @@ that lerobot recorded in ``meta/episodes``. A demonstration is a trajectory
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -99,7 +100,8 @@ def write_dataset(
     each camera is taken from the first episode unless ``image_size`` is given. Per-episode
     ``meta`` dicts and ``source_meta`` go to ``meta/gcl_source.json``. Written in a temp dir and
     renamed into place, so a failure leaves nothing at ``root``. Returns a summary dict
-    (episodes, frames, seconds, encode_seconds).
+    (episodes, frames, seconds, encode_seconds = time in ``save_episode``: PNG → mp4 encoding,
+    parquet and stats; add_frame_seconds = time in ``add_frame``, mostly writing the PNG frames).
     """
     from datasets.utils.logging import disable_progress_bar
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -109,7 +111,7 @@ def write_dataset(
     cameras = list(cameras)
     dims = (len(state_names), len(action_names))
     iterator = iter(episodes)
-    summary = {"episodes": 0, "frames": 0, "encode_seconds": 0.0, "cameras": cameras}
+    summary = {"episodes": 0, "frames": 0, "encode_seconds": 0.0, "add_frame_seconds": 0.0, "cameras": cameras}
     with staged_directory(root) as target:
         first = next(iterator, None)
         if first is None:
@@ -137,11 +139,13 @@ def write_dataset(
                 states32 = ep.states.astype(np.float32)
                 actions32 = ep.actions.astype(np.float32)
                 task = ep.task or task_text
+                t0 = time.perf_counter()
                 for t in range(ep.length):
                     frame = {STATE_KEY: states32[t], ACTION_KEY: actions32[t], "task": task}
                     for c in cameras:
                         frame[image_key(c)] = ep.images[c][t]
                     ds.add_frame(frame)
+                summary["add_frame_seconds"] += time.perf_counter() - t0
                 t0 = time.perf_counter()
                 _quiet_libav()
                 ds.save_episode(parallel_encoding=False)
@@ -155,6 +159,7 @@ def write_dataset(
         finally:
             bar.close()
             ds.finalize()
+        shutil.rmtree(target / "images", ignore_errors=True)  # lerobot's per-frame PNG scratch space
         meta = dict(source_meta or {})
         meta["episodes"] = episode_meta
         (target / SOURCE_META).write_text(json.dumps(meta, indent=1, default=_json_default))
@@ -295,8 +300,9 @@ def load_dataset(root: Path | str) -> DemoDataset:
     table = pa.concat_tables([pq.read_table(f, columns=cols) for f in data_files])
     ep_idx = table.column("episode_index").to_numpy()
     order = np.lexsort((table.column("frame_index").to_numpy(), ep_idx))
-    states = np.asarray(table.column(STATE_KEY).to_pylist(), dtype=np.float64)[order]
-    actions = np.asarray(table.column(ACTION_KEY).to_pylist(), dtype=np.float64)[order]
+    n = table.num_rows  # shape-(1,) features are stored as scalars: keep them (T, 1)
+    states = np.asarray(table.column(STATE_KEY).to_pylist(), dtype=np.float64).reshape(n, -1)[order]
+    actions = np.asarray(table.column(ACTION_KEY).to_pylist(), dtype=np.float64).reshape(n, -1)[order]
     task_idx = table.column("task_index").to_numpy()[order]
     ep_idx = ep_idx[order]
     source_path = root / SOURCE_META

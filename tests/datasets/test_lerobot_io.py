@@ -23,6 +23,7 @@ def _write(tmp_path, episodes, **kw):
 def test_round_trip(tmp_path, two_episodes):
     root, summary = _write(tmp_path, two_episodes)
     assert summary["episodes"] == 2 and summary["frames"] == 12
+    assert sorted(p.name for p in root.iterdir()) == ["data", "meta", "videos"]  # no PNG scratch left
     ds = load_dataset(root)
     assert ds.fps == 10 and ds.cameras == ["front"]
     assert ds.state_names == ["s0", "s1", "s2"] and ds.action_names == ["u0", "u1"]

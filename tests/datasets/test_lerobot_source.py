@@ -91,8 +91,79 @@ def test_old_version_and_missing_video(tmp_path):
     with pytest.raises(UserError, match=r"src: episode 0: observation.images.top: video file .* missing"):
         ingest(tmp_path / "src", tmp_path / "out", IngestOptions())
     info = json.loads(info_path.read_text())
-    info["codebase_version"] = "v2.1"
+    info["codebase_version"] = "v2.1"  # but laid out as v3.0: lerobot's converter finds no total_chunks
     info_path.write_text(json.dumps(info))
-    with pytest.raises(UserError, match=r"meta/info.json: codebase_version 'v2.1' is not supported"):
+    with pytest.raises(UserError, match=r"src: meta: v2.1 → v3.0 conversion failed \(KeyError: 'total_chunks'\)"):
+        ingest(tmp_path / "src", tmp_path / "out", IngestOptions(format="lerobot"))
+    info["codebase_version"] = "v1.6"
+    info_path.write_text(json.dumps(info))
+    with pytest.raises(UserError, match=r"meta/info.json: codebase_version 'v1.6' is not supported"):
         ingest(tmp_path / "src", tmp_path / "out", IngestOptions(format="lerobot"))
     assert not (tmp_path / "out").exists()
+
+
+def _v21_dataset(root: Path) -> list[dict]:
+    """A LeRobot v2.1 folder (per-episode parquet/mp4, jsonl metadata) assembled from single-episode
+    datasets written by lerobot's own writer (lerobot 0.4.4 writes only v3.0)."""
+    import pandas as pd
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (2,), "names": ["q0", "q1"]},
+        "action": {"dtype": "float32", "shape": (1,), "names": ["a0"]},
+        "observation.images.top": {"dtype": "video", "shape": (32, 32, 3), "names": ["height", "width", "channels"]},
+    }
+    rng = np.random.default_rng(5)
+    written, offset = [], 0
+    (root / "meta").mkdir(parents=True)
+    for e, T in enumerate((4, 6)):
+        one = root.parent / f"one{e}"
+        ds = LeRobotDataset.create("user/old", fps=10, features=features, root=one, vcodec="h264", video_backend="pyav")
+        ep = {"x": rng.normal(size=(T, 2)).astype(np.float32), "u": rng.normal(size=(T, 1)).astype(np.float32),
+              "top": moving_square(T, phase=4 * e), "task": f"old task {e}"}
+        for t in range(T):
+            ds.add_frame({"observation.state": ep["x"][t], "action": ep["u"][t], "observation.images.top": ep["top"][t],
+                          "task": ep["task"]})
+        ds.save_episode()
+        ds.finalize()
+        df = pd.read_parquet(next((one / "data").rglob("*.parquet")))
+        df["episode_index"], df["index"], df["task_index"] = e, np.arange(offset, offset + T), e
+        (root / "data/chunk-000").mkdir(parents=True, exist_ok=True)
+        df.to_parquet(root / f"data/chunk-000/episode_{e:06d}.parquet", index=False)
+        video = root / f"videos/chunk-000/observation.images.top/episode_{e:06d}.mp4"
+        video.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(next((one / "videos").rglob("*.mp4")), video)
+        with open(root / "meta/episodes.jsonl", "a") as f:
+            f.write(json.dumps({"episode_index": e, "tasks": [ep["task"]], "length": T}) + "\n")
+        with open(root / "meta/tasks.jsonl", "a") as f:
+            f.write(json.dumps({"task_index": e, "task": ep["task"]}) + "\n")
+        with open(root / "meta/episodes_stats.jsonl", "a") as f:
+            stats = json.loads((one / "meta/stats.json").read_text())
+            f.write(json.dumps({"episode_index": e, "stats": stats}) + "\n")
+        info = json.loads((one / "meta/info.json").read_text())
+        offset += T
+        written.append(ep)
+    info.update(codebase_version="v2.1", total_episodes=2, total_frames=offset, total_tasks=2, total_chunks=1,
+                total_videos=2, splits={"train": "0:2"},
+                data_path="data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+                video_path="videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4")
+    (root / "meta/info.json").write_text(json.dumps(info))
+    return written
+
+
+def test_v21_folder_is_converted(tmp_path):
+    written = _v21_dataset(tmp_path / "old")
+    before = sorted(str(p) for p in (tmp_path / "old").rglob("*"))
+    ingest(tmp_path / "old", tmp_path / "out", IngestOptions())
+    assert sorted(str(p) for p in (tmp_path / "old").rglob("*")) == before  # the input is left alone
+    ds = load_dataset(tmp_path / "out")
+    assert [e.length for e in ds.episodes] == [4, 6] and ds.state_names == ["q0", "q1"]
+    frames = ds.load_frames("top")
+    for e, ep in enumerate(ds.episodes):
+        np.testing.assert_array_equal(ep.states, written[e]["x"])
+        np.testing.assert_array_equal(ep.actions, written[e]["u"])
+        assert ep.task == written[e]["task"]
+        assert_frames_match(frames[e], written[e]["top"], tol=8.0)
+    meta = json.loads((tmp_path / "out/meta/gcl_source.json").read_text())
+    assert meta["codebase_version"] == "v2.1" and meta["converted_from_v21"] is True

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -46,18 +48,40 @@ def resolve_root(input: Path | str) -> tuple[Path, str]:
     raise UserError(f"{p}: input: no such file or directory")
 
 
-def _validate(root: Path, repo_id: str) -> dict[str, Any]:
+def read_info(root: Path) -> dict[str, Any]:
+    """``meta/info.json`` of a LeRobot dataset folder."""
     info_path = root / "meta/info.json"
     if not info_path.is_file():
         raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
     try:
-        info = json.loads(info_path.read_text())
+        return json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
         raise UserError(f"{root}: meta/info.json: not valid JSON ({exc.msg})") from None
+
+
+def convert_v21(root: Path, new_root: Path) -> None:
+    """Convert a v2.1 folder into a v3.0 one at ``new_root`` with lerobot's converter steps
+    (info, tasks, data, videos, episodes metadata), leaving ``root`` untouched and the hub alone."""
+    from lerobot.datasets.utils import DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB
+    from lerobot.datasets.v30 import convert_dataset_v21_to_v30 as v30
+
+    try:
+        v30.convert_info(root, new_root, DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB)
+        v30.convert_tasks(root, new_root)
+        episodes = v30.convert_data(root, new_root, DEFAULT_DATA_FILE_SIZE_IN_MB)
+        videos = v30.convert_videos(root, new_root, DEFAULT_VIDEO_FILE_SIZE_IN_MB)
+        v30.convert_episodes_metadata(root, new_root, episodes, videos)
+    except Exception as exc:  # KeyError/ValueError/OSError from a malformed v2.1 layout
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UserError(f"{root}: meta: v2.1 → v3.0 conversion failed ({type(exc).__name__}: {text})") from None
+
+
+def _validate(root: Path, repo_id: str) -> dict[str, Any]:
+    info = read_info(root)
     version = info.get("codebase_version")
     if version != "v3.0":
-        raise UserError(f"{root}: meta/info.json: codebase_version {version!r} is not supported, only 'v3.0' "
-                        f"(convert with python -m lerobot.datasets.v30.convert_dataset_v21_to_v30)")
+        raise UserError(f"{root}: meta/info.json: codebase_version {version!r} is not supported, only "
+                        "'v3.0' and 'v2.1'")
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     try:
@@ -91,7 +115,22 @@ def _png_frames(root: Path, ds: DemoDataset, key: str, episode: int) -> np.ndarr
 def open_lerobot(input: Path | str, options: IngestOptions) -> SourceData:
     """Open and validate a LeRobot v3.0 dataset for copying."""
     root, repo_id = resolve_root(input)
-    info = _validate(root, repo_id)
+    original, scratch = root, None
+    version = read_info(root).get("codebase_version")
+    if version == "v2.1":
+        scratch = Path(tempfile.mkdtemp(prefix="gcl-v21-"))
+        try:
+            convert_v21(root, scratch / "v30")
+        except BaseException:
+            shutil.rmtree(scratch, ignore_errors=True)
+            raise
+        root = scratch / "v30"
+    try:
+        info = _validate(root, repo_id)
+    except BaseException:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+        raise
     ds = load_dataset(root)
     feats = info["features"]
     image_keys = sorted(k[len(IMAGE_PREFIX):] for k, v in feats.items()
@@ -102,23 +141,28 @@ def open_lerobot(input: Path | str, options: IngestOptions) -> SourceData:
     if missing:
         raise UserError(f"{root}: meta/info.json: {IMAGE_PREFIX}{missing[0]}: no such camera "
                         f"(has: {', '.join(available) or 'none'})")
-    meta = {"format": "lerobot", "source_file": str(root), "repo_id": repo_id,
-            "codebase_version": info.get("codebase_version"), "source_episodes": len(ds.episodes),
-            "source_meta": ds.source_meta or None}
+    meta = {"format": "lerobot", "source_file": str(original), "repo_id": repo_id,
+            "codebase_version": version, "converted_from_v21": scratch is not None,
+            "source_episodes": len(ds.episodes), "source_meta": ds.source_meta or None}
     return SourceData(
         format="lerobot", fps=ds.fps, state_names=ds.state_names, action_names=ds.action_names,
-        cameras=cameras, task=options.task or "", episodes=_episodes(root, ds, cameras, image_keys, options),
+        cameras=cameras, task=options.task or "",
+        episodes=_episodes(root, ds, cameras, image_keys, options, original, scratch),
         meta=meta, robot_type=info.get("robot_type"),
     )
 
 
 def _episodes(root: Path, ds: DemoDataset, cameras: list[str], image_keys: list[str],
-              options: IngestOptions) -> Iterator[Episode]:
-    for i, ep in enumerate(ds.episodes):
-        images = {}
-        for cam in cameras:
-            frames = (_png_frames(root, ds, IMAGE_PREFIX + cam, i) if cam in image_keys
-                      else ds.load_frames(cam, episodes=[i])[0])
-            images[cam] = resize_frames(frames, options.image_size)
-        meta = {"episode": i, "source_file": str(root), "source_episode_index": i}
-        yield Episode(ep.states, ep.actions, images, options.task or ep.task, meta)
+              options: IngestOptions, original: Path, scratch: Path | None) -> Iterator[Episode]:
+    try:
+        for i, ep in enumerate(ds.episodes):
+            images = {}
+            for cam in cameras:
+                frames = (_png_frames(root, ds, IMAGE_PREFIX + cam, i) if cam in image_keys
+                          else ds.load_frames(cam, episodes=[i])[0])
+                images[cam] = resize_frames(frames, options.image_size)
+            meta = {"episode": i, "source_file": str(original), "source_episode_index": i}
+            yield Episode(ep.states, ep.actions, images, options.task or ep.task, meta)
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
