@@ -2,6 +2,8 @@
 
 One objective for three methods: GCL (fusion importance weights over every sampler), RelEnt IRL
 (importance weights, one fixed sampler) and PI-IRL (no importance weights, one fixed sampler).
+One cost for several conditions (initial states): each condition has its own partition function
+Z_c, estimated from its own samples, samplers and demo density.
 """
 
 from __future__ import annotations
@@ -31,12 +33,13 @@ Batches = dict[int, tuple[np.ndarray, np.ndarray]]  # condition -> (demo indices
 
 
 def _check_conditions(demo_conditions: np.ndarray | None, n: int) -> np.ndarray:
+    """(N,) int64 condition labels of the demos (None: all condition 0)."""
     if demo_conditions is None:
         return np.zeros(n, dtype=np.int64)
     labels = np.asarray(demo_conditions)
-    if labels.shape != (n,) or not (np.issubdtype(labels.dtype, np.integer) or
-                                   (np.issubdtype(labels.dtype, np.floating) and
-                                    np.all(np.isfinite(labels)) and np.all(labels == np.round(labels)))):
+    integral = np.issubdtype(labels.dtype, np.integer) or (
+        np.issubdtype(labels.dtype, np.floating) and bool(np.all(labels == np.round(labels))))
+    if labels.shape != (n,) or not integral:
         raise UserError(f"demos: conditions: expected {n} integer condition labels (one per demo), "
                         f"got shape {labels.shape} of {labels.dtype}")
     return labels.astype(np.int64)
@@ -286,8 +289,10 @@ class CostLearner:
         try:
             settings = IOCSettings.from_json(meta["settings"])
             cost = restore_cost({k[5:]: v for k, v in arrays.items() if k.startswith("cost.")}, meta["cost"])
-            num_samplers = dict(zip((int(c) for c in meta["conditions"]), (int(n) for n in meta["num_samplers"]),
-                                    strict=True))
+            conditions, counts = list(meta["conditions"]), list(meta["num_samplers"])
+            if len(conditions) != len(counts):
+                raise UserError(f"learner state: num_samplers: {len(counts)} counts for {len(conditions)} conditions")
+            num_samplers = {int(c): int(n) for c, n in zip(conditions, counts)}
             stores = stores_from_arrays({k: v.numpy() for k, v in arrays.items()
                                          if not k.startswith(("cost.", "adam."))}, num_samplers)
             rng = np.random.default_rng()
@@ -295,8 +300,6 @@ class CostLearner:
             steps_done = int(meta["steps_done"])
         except KeyError as e:
             raise UserError(f"learner state: {e.args[0]}: missing") from None
-        except ValueError as e:
-            raise UserError(f"learner state: conditions/num_samplers: {e}") from None
         learner = cls.__new__(cls)
         learner._setup(cost, stores, settings, rng, steps_done)
         state: dict[int, dict[str, torch.Tensor]] = {}

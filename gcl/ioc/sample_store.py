@@ -106,6 +106,9 @@ def stores_from_arrays(d: dict[str, np.ndarray], num_samplers: dict[int, int]) -
 
     try:
         demo_c, samp_c = d["demos.condition"].astype(np.int64), d["samples.condition"].astype(np.int64)
+        if set(np.unique(demo_c).tolist()) != set(num_samplers):
+            raise UserError(f"learner state: demos.condition: labels {np.unique(demo_c).tolist()} do not match "
+                            f"the conditions {sorted(num_samplers)}")
         stores: dict[int, SampleStore] = {}
         for c in sorted(num_samplers):
             store = SampleStore.__new__(SampleStore)
@@ -118,7 +121,4 @@ def stores_from_arrays(d: dict[str, np.ndarray], num_samplers: dict[int, int]) -
             stores[c] = store
     except KeyError as e:
         raise UserError(f"learner state: {e.args[0]}: missing") from None
-    if set(np.unique(demo_c).tolist()) != set(num_samplers):
-        raise UserError(f"learner state: demos.condition: labels {sorted(set(np.unique(demo_c).tolist()))} "
-                        f"do not match the conditions {sorted(num_samplers)}")
     return stores

@@ -52,10 +52,11 @@ def learned_quadratic(cost) -> tuple[np.ndarray, np.ndarray]:
     return C, g - np.einsum("tij,tj->ti", C, z_ref)
 
 
-def sample(controller: LinearGaussianController, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """n rollouts of the deterministic dynamics: X (n,T,1), U (n,T,1)."""
+def sample(controller: LinearGaussianController, n: int, rng: np.random.Generator,
+           x0: float = X0) -> tuple[np.ndarray, np.ndarray]:
+    """n rollouts of the deterministic dynamics from x_1 = x0: X (n,T,1), U (n,T,1)."""
     X, U = np.zeros((n, T, 1)), np.zeros((n, T, 1))
-    x = np.full((n, 1), X0)
+    x = np.full((n, 1), x0)
     for t in range(T):
         X[:, t] = x
         U[:, t] = x @ controller.K[t].T + controller.k[t] + rng.standard_normal((n, 1)) @ controller.chol[t].T
@@ -63,9 +64,10 @@ def sample(controller: LinearGaussianController, n: int, rng: np.random.Generato
     return X, U
 
 
-def kl(p: LinearGaussianController, q: LinearGaussianController) -> float:
-    """KL(p(τ) ‖ q(τ)) in closed form: Σ_t E_{x_t ~ p}[KL(p(u|x_t) ‖ q(u|x_t))], states propagated under p."""
-    mu, var, total = X0, 0.0, 0.0
+def kl(p: LinearGaussianController, q: LinearGaussianController, x0: float = X0) -> float:
+    """KL(p(τ) ‖ q(τ)) in closed form from x_1 = x0: Σ_t E_{x_t ~ p}[KL(p(u|x_t) ‖ q(u|x_t))], states
+    propagated under p."""
+    mu, var, total = x0, 0.0, 0.0
     for t in range(T):
         sp, sq = p.cov[t, 0, 0], q.cov[t, 0, 0]
         dK, dk = p.K[t, 0, 0] - q.K[t, 0, 0], p.k[t, 0] - q.k[t, 0]
