@@ -8,6 +8,10 @@ simple drawing of collision geoms that they use by default). Also the batched na
 Writes the figures to benchmarks/results/env_speed.json (gitignored).
 
     .venv/bin/python benchmarks/env_speed.py [--tasks nav2d,reach_visual] [--steps 200] [--frames 30]
+                                             [--experts]
+
+``--experts`` also rolls the expert out (seed 0, demo noise) on all 8 conditions of each task and
+prints its success rate, mean final distance, mean true cost and seconds per rollout.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from gcl.envs import TASKS, get_task
+from gcl.envs import TASKS, get_task, rollout
 from gcl.envs.render import CameraRenderer
 
 
@@ -89,11 +93,27 @@ def frames_per_second(task, camera: str, size: int, setting: str, frames: int) -
     return frames / render_time
 
 
+def expert_quality(task, seed: int = 0) -> dict[str, float]:
+    """The expert on every train and test condition: success rate, final distance, true cost."""
+    rng = np.random.default_rng(seed)
+    ok, dist, cost = [], [], []
+    t0 = time.perf_counter()
+    conds = task.conditions("train") + task.conditions("test")
+    for cond in conds:
+        r = rollout(task, cond, task.expert(cond, rng), rng=rng)
+        ok.append(bool(task.success(r.X, cond)[0]))
+        dist.append(float(task.final_distance(r.X, cond)[0]))
+        cost.append(float(task.true_cost(r.X, r.U, cond).sum()))
+    return {"success_rate": float(np.mean(ok)), "final_distance": float(np.mean(dist)),
+            "true_cost": float(np.mean(cost)), "s_per_rollout": (time.perf_counter() - t0) / len(conds)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--experts", action="store_true", help="also measure the experts on all conditions")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "env_speed.json"))
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
@@ -117,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
             for _ in range(100):
                 X = task.dynamics(X, U)
             entry["batched_steps_per_s (N=1000)"] = 1000 * 100 / (time.perf_counter() - t0)
+        if args.experts:
+            entry["expert"] = expert_quality(task)
         results["tasks"][name] = entry
     results["load_after"] = os.getloadavg()
     print(f"load average before {results['load_before'][0]:.2f}, after {results['load_after'][0]:.2f} "
@@ -127,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'':13s} batched dynamics, N=1000: {e['batched_steps_per_s (N=1000)']:.3g} steps/s")
         for key, fps in e["frames_per_s"].items():
             print(f"{'':13s} {key:32s} {fps:8.1f} frames/s")
+        if "expert" in e:
+            q = e["expert"]
+            print(f"{'':13s} expert on 8 conditions: success {q['success_rate']:.0%}, final distance "
+                  f"{q['final_distance']:.4f}, true cost {q['true_cost']:.4g}, {q['s_per_rollout']:.2f} s/rollout")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".json.tmp")
