@@ -133,8 +133,9 @@ def load_vision(features: Path, task: Task) -> Vision:
                         f"({', '.join(task.cameras) or 'none'})")
     if not size or len(size) != 2:
         raise UserError(f"{features}: config.json: image_size: missing or not [H, W]")
+    dt = float(config.get("dt") or task.dt)  # the demo velocities' time step, so live ones match
     return Vision(encoder=load_encoder(features), camera=str(camera), image_size=(int(size[0]), int(size[1])),
-                  dt=task.dt)
+                  dt=dt)
 
 
 def copy_encoder(features: Path, dest: Path) -> None:

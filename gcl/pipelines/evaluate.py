@@ -68,6 +68,7 @@ class _Run:
     final: dict[int, LinearGaussianController]
     initial: dict[int, LinearGaussianController]
     history: list[dict[str, Any]]
+    split: str
 
 
 def _load_run(run_dir: Path) -> _Run:
@@ -85,12 +86,12 @@ def _load_run(run_dir: Path) -> _Run:
     initial = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"initial/{c}", arrays)) for c in trained}
     history = ckpt.read_json(run_dir / gcl_loop.HISTORY_JSON)
     costs = {c: load_cost(run_dir / gcl_loop.COSTS_DIR, str(c)) for c in trained}
-    return _Run(run_dir, meta, settings, task, vision, costs, final, initial, history)
+    return _Run(run_dir, meta, settings, task, vision, costs, final, initial, history, settings.split)
 
 
 def _nearest_trained(run: _Run, cond: Condition, starts: dict[int, np.ndarray]) -> int:
-    """The training condition whose initial state is nearest to ``cond``'s (itself when trained)."""
-    if cond.split == "train" and cond.index in run.final:
+    """The trained condition whose initial state is nearest to ``cond``'s (itself when trained)."""
+    if cond.split == run.split and cond.index in run.final:
         return cond.index
     z0 = initial_state(run.task, cond, run.vision)
     return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
@@ -149,9 +150,9 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     task = run.task
-    conds = ([task.condition("train", c) for c in sorted(run.final)] if settings.conditions == "train"
-             else task.conditions("test"))
-    starts = {c: initial_state(task, task.condition("train", c), run.vision) for c in sorted(run.final)}
+    trained = [task.condition(run.split, c) for c in sorted(run.final)]
+    conds = trained if settings.conditions == "train" else task.conditions("test")
+    starts = {c.index: initial_state(task, c, run.vision) for c in trained}
     variants = ["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
     per: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     reopt_controllers: dict[int, LinearGaussianController] = {}
@@ -204,7 +205,10 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
               "records": records, "curves": curves, "videos": videos,
               "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}
     ckpt.write_json(output / REPORT, report)
-    return {"report": str(output / REPORT),
+    lines = [f"{task.name} {r['method']} {r['variant']:7s} ({r['split']}): success {100 * r['success_rate']:.0f}%, "
+             f"true cost {r['true_cost']:.4g}, final distance {r['final_distance']:.3g}, samples {r['samples']}"
+             for r in records]
+    # paths relative to ``output``: the stage cache renames the folder into place afterwards
+    return {"report": REPORT, "lines": lines, "videos": sorted(videos.values()),
             "success_rate": {r["variant"]: r["success_rate"] for r in records},
-            "true_cost": {r["variant"]: r["true_cost"] for r in records},
-            "videos": [str(output / v) for v in videos.values()]}
+            "true_cost": {r["variant"]: r["true_cost"] for r in records}}

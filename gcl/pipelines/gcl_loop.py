@@ -45,6 +45,7 @@ from gcl.pipelines.rollouts import Vision, sample_condition, score
 METHODS = ("gcl", "relent", "piirl")
 COSTS = ("nn", "affine")
 INITS = ("demo", "random")
+SPLITS = ("train", "test")
 RUN_JSON = "run.json"
 HISTORY_JSON = "history.json"
 CONTROLLERS = "controllers.safetensors"
@@ -68,6 +69,7 @@ class TrainSettings:
     kl_step: float = 0.5
     maxent: bool = False
     conditions: list[int] | None = None
+    split: str = "train"
     seed: int = 0
     hidden_units: int = 42
     feature_size: int = 20
@@ -77,11 +79,11 @@ class TrainSettings:
     mono_weight: float = 1.0
     demo_batch: int = 5
     sample_batch: int = 5
-    init_variance: float = 1.0
+    init_variance: float = 0.03  # of q_0, × (half the action range)²
 
     def validate(self) -> None:
         """Raise :class:`UserError` on a bad value (one line naming the setting)."""
-        for name, allowed in (("method", METHODS), ("cost", COSTS), ("init", INITS)):
+        for name, allowed in (("method", METHODS), ("cost", COSTS), ("init", INITS), ("split", SPLITS)):
             if getattr(self, name) not in allowed:
                 raise UserError(f"train: {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
         for name in ("samples_per_iter", "iterations", "ioc_steps", "hidden_units", "feature_size",
@@ -131,16 +133,18 @@ def _rng_from_json(d: dict[str, Any]) -> np.random.Generator:
 
 # -- building the run ---------------------------------------------------------------------------
 def _train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
-    available = task.conditions("train")
+    """The conditions to run GCL on: training conditions (default: those with demos), or with
+    ``split="test"`` the test conditions, as in paper Fig. 2 (IOC run on each test condition)."""
+    available = task.conditions(settings.split)
     if settings.conditions is None:
-        wanted = sorted(set(demos.conditions))
+        wanted = sorted(set(demos.conditions)) if settings.split == "train" else list(range(len(available)))
     else:
         wanted = [int(c) for c in settings.conditions]
     for c in wanted:
         if not 0 <= c < len(available):
-            raise UserError(f"train: conditions: {c} is not a training condition of {task.name} "
+            raise UserError(f"train: conditions: {c} is not a {settings.split} condition of {task.name} "
                             f"(0..{len(available) - 1})")
-    if settings.init == "demo":
+    if settings.init == "demo" and settings.split == "train":
         missing = [c for c in wanted if c not in demos.conditions]
         if missing:
             raise UserError(f"{demos.root}: conditions: no demonstrations for training condition(s) "
@@ -298,7 +302,7 @@ def _write_run(work_dir: Path, task: Task, settings: TrainSettings, state: _Stat
     last = state.history[-1] if state.history else {}
     run = {
         "task": task.name, "settings": settings.to_json(), "method": settings.method,
-        "conditions": [c.index for c in conds], "state_names": list(task.state_names),
+        "conditions": [c.index for c in conds], "split": settings.split, "state_names": list(task.state_names),
         "action_names": list(task.action_names), "dZ": demos.dZ, "dU": demos.dU,
         "vision": features is not None, "demos": str(demos.root), "num_demos": int(demos.Z.shape[0]),
         "samples_used": state.samples_used, "iterations": state.iteration,

@@ -57,19 +57,35 @@ class ConditionPolicy:
                    prior=DynamicsPrior.restore(ckpt.unprefixed("prior", arrays), meta["prior"]))
 
 
+def exploration_variance(task: Task, settings: Any) -> np.ndarray:
+    """Per-action variance of q_0: ``init_variance`` × (half the action range)², so it means the same on every task."""
+    half_range = 0.5 * (np.asarray(task.action_high, dtype=np.float64) - np.asarray(task.action_low, dtype=np.float64))
+    return float(settings.init_variance) * half_range**2
+
+
 def random_initial_controller(task: Task, condition: Condition, settings: Any,
                               vision: Vision | None) -> LinearGaussianController:
     """Random exploration around z_0 (Algorithm 1, line 1; §6.1 "random")."""
     z0 = initial_state(task, condition, vision)
-    return init_random_controller(z0, task.dU, task.horizon, variance=float(settings.init_variance))
+    return init_random_controller(z0, task.dU, task.horizon, variance=exploration_variance(task, settings))
+
+
+def nearest_demo_condition(task: Task, condition: Condition, demos: Any, vision: Vision | None) -> int:
+    """The training condition whose demos start nearest to ``condition``'s z_0 (itself when it has demos)."""
+    if condition.split == "train" and condition.index in demos.conditions:
+        return condition.index
+    z0 = initial_state(task, condition, vision)
+    starts = {c: demos.of_condition(c)[0][:, 0].mean(axis=0) for c in sorted(set(demos.conditions))}
+    return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
 
 
 def initial_controller(task: Task, condition: Condition, settings: Any, demos: Any,
                        vision: Vision | None) -> LinearGaussianController:
-    """q_0 of a condition: fitted to its demos (``init="demo"``, §6.1 "demo") or random."""
+    """q_0 of a condition (Algorithm 1, line 1): fitted to the demos of that condition (of the
+    nearest training condition for a test condition; §6.1 "demo"), or random around z_0."""
     if settings.init == "demo":
-        Z, U = demos.of_condition(condition.index)
-        return init_demo_controller(Z, U, variance=float(settings.init_variance))
+        Z, U = demos.of_condition(nearest_demo_condition(task, condition, demos, vision))
+        return init_demo_controller(Z, U, variance=exploration_variance(task, settings))
     return random_initial_controller(task, condition, settings, vision)
 
 

@@ -70,7 +70,7 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=5, reoptimize=True, reopt_iterations=4), run, out)
     report = json.loads((out / "report.json").read_text())
-    assert summary["report"] == str(out / "report.json")
+    assert summary["report"] == "report.json" and len(summary["lines"]) == 3
     initial, policy, reopt = (_record(report, v) for v in ("initial", "policy", "reopt"))
     # the learned controller beats q_0 on the ground-truth cost it never saw
     assert policy["true_cost"] < initial["true_cost"]
@@ -86,7 +86,7 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
 
 def test_eval_on_test_conditions_uses_the_nearest_trained_controller(baseline_run: Path, tmp_path: Path) -> None:
     report_a = evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "a")
-    report = json.loads(Path(report_a["report"]).read_text())
+    report = json.loads((tmp_path / "a" / report_a["report"]).read_text())
     policy = _record(report, "policy")
     assert [p["condition"] for p in policy["per_condition"]] == [0, 1, 2, 3]
     assert {p["source_condition"] for p in policy["per_condition"]} == {0}
