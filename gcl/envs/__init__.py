@@ -29,13 +29,7 @@ def get_task(name: str) -> Task:
     if name not in _CLASSES:
         raise UserError(f"task: {name!r} is not one of {', '.join(TASKS)}")
     module, cls = _CLASSES[name]
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name == module:
-            raise UserError(f"task: {name!r} is not available in this version") from exc
-        raise
-    return getattr(mod, cls)()
+    return getattr(importlib.import_module(module), cls)()
 
 
 __all__ = ["TASKS", "Condition", "Env", "Expert", "Rollout", "Task", "get_task", "rollout"]
