@@ -2,7 +2,9 @@
 
 Prints Algorithm 2 cost-update steps per second for the ~3k-parameter (2D navigation) and
 ~16k-parameter (peg insertion) neural costs of Eq. 2, and the time of one ``Cost.expand`` along
-T = 100. Usage: ``python benchmarks/ioc_speed.py [--steps 200] [--repeats 3]``.
+T = 100; then the 2D-navigation cost learnt from ``--conditions`` conditions at once (one shared cost,
+a demo and a sample batch per condition each step). Usage:
+``python benchmarks/ioc_speed.py [--steps 200] [--repeats 3] [--conditions 4]``.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--samples", type=int, default=50, help="stored background samples")
+    parser.add_argument("--samples", type=int, default=50, help="stored background samples (per condition)")
+    parser.add_argument("--conditions", type=int, default=4, help="conditions of the shared-cost run")
     args = parser.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
@@ -61,6 +64,25 @@ def main() -> None:
         print(f"{name}: {cost.num_parameters()} parameters, T={T}, batches 5 demos + 5 samples (+ demos in "
               f"background), lcr+mono on: {args.steps / t_upd:.1f} update steps/s; expand of 5 samples along "
               f"T={T}: {1e3 * t_exp:.1f} ms; add_samples({args.samples}): {1e3 * t_add:.1f} ms")
+    _shared_cost(args, rng)
+
+
+def _shared_cost(args: argparse.Namespace, rng: np.random.Generator) -> None:
+    name, (dX, dU, hidden, features) = next(iter(CONFIGS.items()))
+    C = args.conditions
+    settings = IOCSettings(hidden=hidden, features=features, demo_batch_size=5, sample_batch_size=5,
+                           progress=False, seed=0)
+    demo_X = rng.normal(size=(10 * C, T, dX)).cumsum(axis=1) * 0.1
+    learner = CostLearner(build_cost("nn", dX, dU, settings), demo_X, rng.normal(size=(10 * C, T, dU)), settings,
+                          demo_conditions=np.repeat(np.arange(C), 10))
+    for c in range(C):
+        q = init_random_controller(np.full(dX, float(c)), dU, T, variance=1.0)
+        learner.add_samples(rng.normal(size=(args.samples, T, dX)).cumsum(axis=1) * 0.1,
+                            rng.normal(size=(args.samples, T, dU)), q, condition=c)
+    learner.update(5)  # warm-up
+    t_upd = _best_of(lambda: learner.update(args.steps), args.repeats)
+    print(f"{name}, one cost for {C} conditions (10 demos + {args.samples} samples each), batches 5 + 5 per "
+          f"condition: {args.steps / t_upd:.1f} update steps/s")
 
 
 if __name__ == "__main__":
