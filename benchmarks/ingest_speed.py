@@ -84,7 +84,7 @@ def bench_generate(work: Path, args) -> list[tuple[dict, Path]]:
 
 
 def bench_robosuite(work: Path, args) -> list[tuple[dict, Path]]:
-    path, _ = fixtures.collect_robosuite(work, episodes=args.episodes, steps=max(2, args.frames // 5), size=32)
+    path, _ = fixtures.collect_robosuite(work, episodes=args.episodes, steps=args.frames, camera_obs=False)
     rows = []
     for workers, fast in ((1, True), (args.workers, True), (args.workers, False)):
         out = work / f"out_robosuite_{workers}_{fast}"

@@ -10,13 +10,13 @@ from typing import Any
 from gcl.datasets.lerobot_io import write_dataset
 from gcl.datasets.options import IngestOptions
 from gcl.datasets.sources.base import SourceData
+from gcl.datasets.sources.lerobot_source import REPO_ID
 from gcl.errors import UserError
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 ROS1_MAGIC = b"#ROSBAG V2.0"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
 
 
 def _magic(path: Path) -> bytes:
@@ -88,6 +88,8 @@ def ingest(input: Path | str | None, output: Path, options: IngestOptions) -> di
     """
     start = time.perf_counter()
     output = Path(output)
+    if output.exists():
+        raise UserError(f"{output}: output exists already")
     source = open_source(input, options)
     name = options.generate or Path(str(input)).stem or "demos"
     repo_id = options.repo_id or f"local/{re.sub(r'[^A-Za-z0-9_.-]', '_', str(name))}"
@@ -96,7 +98,7 @@ def ingest(input: Path | str | None, output: Path, options: IngestOptions) -> di
     if input is not None and not options.generate:
         meta.setdefault("source_file", str(input))
     summary = write_dataset(
-        output, source.episodes, fps=source.fps, task_text=options.task or source.task, repo_id=repo_id,
+        output, source.episodes, fps=source.fps, task_text=options.task or source.task or str(name), repo_id=repo_id,
         state_names=source.state_names, action_names=source.action_names, cameras=source.cameras,
         source_meta=meta, robot_type=source.robot_type,
     )

@@ -93,15 +93,17 @@ def write_dataset(
     source_meta: dict[str, Any] | None = None,
     robot_type: str | None = None,
     image_size: tuple[int, int] | None = None,
+    streaming: bool = False,
 ) -> dict[str, Any]:
     """Write demonstrations as a LeRobot v3.0 dataset at ``root`` (created; must not exist).
 
     Episodes are consumed lazily (a generator may render while we encode). The frame size of
     each camera is taken from the first episode unless ``image_size`` is given. Per-episode
     ``meta`` dicts and ``source_meta`` go to ``meta/gcl_source.json``. Written in a temp dir and
-    renamed into place, so a failure leaves nothing at ``root``. Returns a summary dict
-    (episodes, frames, seconds, encode_seconds = time in ``save_episode``: PNG → mp4 encoding,
-    parquet and stats; add_frame_seconds = time in ``add_frame``, mostly writing the PNG frames).
+    renamed into place, so a failure leaves nothing at ``root``. ``streaming`` feeds frames to
+    lerobot's encoder threads instead of PNG files. Returns a summary: episodes, frames,
+    seconds, encode_seconds (time in ``save_episode``: encoding, parquet, stats) and
+    add_frame_seconds (time in ``add_frame``, mostly writing PNG frames).
     """
     from datasets.utils.logging import disable_progress_bar
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -121,6 +123,7 @@ def write_dataset(
         ds = LeRobotDataset.create(
             repo_id=repo_id, fps=int(round(fps)), features=_features(state_names, action_names, sizes),
             root=target, robot_type=robot_type, use_videos=True, vcodec="h264", video_backend="pyav",
+            streaming_encoding=streaming,
         )
         episode_meta: list[dict[str, Any]] = []
         bar = tqdm(desc="write episodes", unit="ep", disable=None, leave=False)

@@ -202,7 +202,7 @@ def robosuite_demo(tmp_path_factory):
     return collect_robosuite(tmp_path_factory.mktemp("robosuite"))
 
 
-def collect_robosuite(tmp_path, episodes=2, steps=4, size=32, camera="agentview"):
+def collect_robosuite(tmp_path, episodes=2, steps=4, size=32, camera="agentview", camera_obs=True):
     """Demos recorded with robosuite's DataCollectionWrapper on Lift (Panda), gathered into the
     native HDF5 exactly as ``collect_human_demonstrations.gather_demonstrations_as_hdf5`` does
     (minus its success filter: random actions never lift the cube).
@@ -221,7 +221,7 @@ def collect_robosuite(tmp_path, episodes=2, steps=4, size=32, camera="agentview"
 
     config = {"env_name": "Lift", "robots": "Panda",
               "controller_configs": load_composite_controller_config(robot="Panda")}
-    env = robosuite.make(**config, has_renderer=False, has_offscreen_renderer=True, use_camera_obs=True,
+    env = robosuite.make(**config, has_renderer=False, has_offscreen_renderer=camera_obs, use_camera_obs=camera_obs,
                          camera_names=[camera], camera_heights=size, camera_widths=size, ignore_done=True,
                          reward_shaping=True, control_freq=20)
     raw = tmp_path / "raw"

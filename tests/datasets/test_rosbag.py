@@ -86,3 +86,15 @@ def test_not_a_bag(tmp_path):
         ingest(fake, tmp_path / "out", IngestOptions())
     assert "\n" not in str(err.value)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+def test_truncated_bag(tmp_path, kind):
+    bag = tmp_path / ("run.bag" if kind == "ros1" else "run")
+    write_bag(bag, kind=kind, compressed=False)
+    data = bag if kind == "ros1" else next(bag.glob("*.mcap"))
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    with pytest.raises(UserError) as err:
+        ingest(bag, tmp_path / "out", IngestOptions())
+    assert str(err.value).startswith(f"{bag}: ") and "\n" not in str(err.value)
+    assert not (tmp_path / "out").exists()

@@ -61,6 +61,7 @@ def fast_render_xml(xml: str) -> str:
 
 
 _ENVS: dict[tuple, Any] = {}
+_LOADED: dict[str, str] = {}  # the model XML the worker's env holds now
 
 
 def _env(job: RenderJob) -> Any:
@@ -78,9 +79,9 @@ def _env(job: RenderJob) -> Any:
             )
         except Exception as exc:  # robosuite raises bare Exception/ValueError/KeyError for bad configs
             raise UserError(f"{job.path}: data: env_info: robosuite cannot build the env ({_first_line(exc)})") from None
-        env.reset()
         _ENVS.clear()
         _ENVS[key] = env
+        _LOADED.clear()
     return _ENVS[key]
 
 
@@ -117,10 +118,12 @@ def render_episode(job: RenderJob) -> dict[str, Any]:
     xml = env.edit_model_xml(xml)
     if job.fast_render:
         xml = fast_render_xml(xml)
-    try:
-        env.reset_from_xml_string(xml)
-    except Exception as exc:  # mujoco's XML errors
-        raise UserError(f"{job.path}: episode {job.demo}: model_file: cannot load ({_first_line(exc)})") from None
+    if _LOADED.get("xml") != xml:  # demos of one file usually share the model: load it once per worker
+        try:
+            env.reset_from_xml_string(xml)
+        except Exception as exc:  # mujoco's XML errors
+            raise UserError(f"{job.path}: episode {job.demo}: model_file: cannot load ({_first_line(exc)})") from None
+        _LOADED["xml"] = xml
     env.sim.reset()
     width = 1 + env.sim.model.nq + env.sim.model.nv
     if states.ndim != 2 or states.shape[1] != width:
