@@ -169,6 +169,8 @@ class CostLearner:
         """
         s = self.settings
         labels = sorted(batches)
+        if not labels:
+            raise UserError("ioc: batches: no condition in the batch")
         demo_idx = [batches[c][0] for c in labels]
         sample_idx = [batches[c][1] for c in labels]
         X = torch.cat([self._demo_X[c][i] for c, i in zip(labels, demo_idx)] +
@@ -181,7 +183,7 @@ class CostLearner:
         demo_end = np.cumsum([len(i) for i in demo_idx])
         samp_end = n_demo + np.cumsum([len(i) for i in sample_idx])
         w_c = 1.0 / len(labels)
-        ioc: torch.Tensor | None = None
+        ioc = torch.zeros((), dtype=DTYPE)
         per: dict[str, list[float]] = {"log_partition": [], "ess": [], "ioc": []}
         for k, c in enumerate(labels):
             demo_cost = traj_cost[demo_end[k] - len(demo_idx[k]):demo_end[k]]
@@ -189,11 +191,10 @@ class CostLearner:
             background = torch.cat([demo_cost, samp_cost]) if s.demos_in_background else samp_cost
             log_w = torch.from_numpy(self._background_log_weights(demo_idx[k], sample_idx[k], c))
             terms: ObjectiveTerms = ioc_objective(demo_cost, background, log_w)
-            ioc = w_c * terms.ioc if ioc is None else ioc + w_c * terms.ioc
+            ioc = w_c * terms.ioc if k == 0 else ioc + w_c * terms.ioc
             for key, v in (("log_partition", terms.log_partition), ("ess", terms.ess),
                            ("ioc", float(terms.ioc.detach()))):
                 per[key].append(v)
-        assert ioc is not None
         loss = ioc
         parts = {"ioc": float(ioc.detach()), "log_partition": float(np.mean(per["log_partition"])),
                  "ess": float(np.mean(per["ess"])), "lcr": 0.0, "mono": 0.0}
