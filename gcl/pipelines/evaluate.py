@@ -126,7 +126,7 @@ def _video(run: _Run, cond: Condition, controller: LinearGaussianController, out
     if run.vision is not None:
         _, _, _, frames, points = sample_trajectory(run.task, cond, controller, rng, run.vision)
         factor = max(1, VIDEO_SIDE // max(run.vision.image_size))
-        frames = draw_points(upscale(frames, factor), points, radius=max(1, factor // 2))
+        frames = draw_points(upscale(frames, factor), points, radius=max(1, factor))
     else:
         _, _, _, frames, _ = sample_trajectory(run.task, cond, controller, rng, None, camera=run.task.cameras[0],
                                                image_size=(VIDEO_SIDE, VIDEO_SIDE))

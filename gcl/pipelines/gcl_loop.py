@@ -80,6 +80,7 @@ class TrainSettings:
     demo_batch: int = 5
     sample_batch: int = 5
     init_variance: float = 0.03  # of q_0, × (half the action range)²
+    init_ridge: float = 10.0  # of the demo-fitted q_0's regression (few demos: near open loop)
 
     def validate(self) -> None:
         """Raise :class:`UserError` on a bad value (one line naming the setting)."""

@@ -85,7 +85,8 @@ def initial_controller(task: Task, condition: Condition, settings: Any, demos: A
     nearest training condition for a test condition; §6.1 "demo"), or random around z_0."""
     if settings.init == "demo":
         Z, U = demos.of_condition(nearest_demo_condition(task, condition, demos, vision))
-        return init_demo_controller(Z, U, variance=exploration_variance(task, settings))
+        return init_demo_controller(Z, U, variance=exploration_variance(task, settings),
+                                    ridge=float(settings.init_ridge))
     return random_initial_controller(task, condition, settings, vision)
 
 

@@ -1,0 +1,112 @@
+"""Reproduce paper Fig. 2 (short version): GCL vs RelEnt IRL vs PI-IRL, demo and random init.
+
+Protocol (paper §6.1): expert demos on the training conditions; each method then runs one IOC
+problem per *test* condition (``split="test"``), five samples per iteration. For GCL the samples
+come from the controller being optimised; for the baselines they are the "suboptimal" samples of a
+fixed controller (random or demo-fitted) and the reported controller is optimised under their
+cost with extra samples IOC never sees. The metric against samples is the true cost (nav2d) or
+the final distance to the goal (reacher3, peg7), averaged over the test conditions.
+
+Stages go through the on-disk stage cache under ``--output``/cache, so a rerun reuses what it can.
+Writes ``--output``/paper_fig2.json and one PNG per task (benchmarks/results is gitignored).
+
+    .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 5]
+        [--conditions 0,1,2,3] [--methods gcl,relent,piirl] [--inits demo,random] [--episodes 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import gcl  # noqa: F401  (process defaults before mujoco)
+
+import numpy as np
+import torch
+
+from gcl.envs import get_task
+from gcl.pipelines import stages
+from gcl.pipelines.checkpoint import read_json, write_json
+from gcl.pipelines.demos import load_demos
+from gcl.pipelines.evaluate import learning_curves
+from gcl.pipelines.media import plot_learning_curves
+
+METRIC = {"nav2d": "true_cost", "reacher3": "final_distance", "peg7": "final_distance"}
+LABEL = {"gcl": "ours (GCL)", "relent": "RelEnt", "piirl": "PIIRL"}
+
+
+def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
+    target = root / "cache" / name / plan.spec.key()[:16]
+    return stages.execute(plan, target).path
+
+
+def demos_metric(task_name: str, demos: Path, metric: str) -> float:
+    """The metric of the expert demos themselves (the level a perfect imitation reaches)."""
+    task = get_task(task_name)
+    demo_set = load_demos(demos, task)
+    values = []
+    for c in sorted(set(demo_set.conditions)):
+        Z, U = demo_set.of_condition(c)
+        cond = task.condition("train", c)
+        values.append(task.true_cost(Z, U, cond).sum(axis=1).mean() if metric == "true_cost"
+                      else task.final_distance(Z, cond).mean())
+    return float(np.mean(values))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", default="nav2d,reacher3,peg7")
+    p.add_argument("--methods", default="gcl,relent,piirl")
+    p.add_argument("--inits", default="demo,random")
+    p.add_argument("--iterations", type=int, default=5)
+    p.add_argument("--samples-per-iter", type=int, default=5)
+    p.add_argument("--ioc-steps", type=int, default=100)
+    p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
+    p.add_argument("--episodes", type=int, default=8, help="expert demos (over the 4 training conditions)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    root = args.output.absolute()
+    root.mkdir(parents=True, exist_ok=True)
+    conditions = [int(c) for c in args.conditions.split(",")]
+    started = time.perf_counter()
+    results: dict = {"settings": vars(args) | {"output": str(root)}, "tasks": {}}
+    for task in args.tasks.split(","):
+        t0 = time.perf_counter()
+        demos = _stage("ingest", stages.plan_ingest({"generate": task, "episodes": args.episodes,
+                                                     "seed": args.seed}), root)
+        metric = METRIC.get(task, "final_distance")
+        curves: dict[str, list[tuple[float, float]]] = {}
+        for method in args.methods.split(","):
+            for init in args.inits.split(","):
+                settings = {"task": task, "method": method, "init": init, "split": "test",
+                            "conditions": conditions, "iterations": args.iterations,
+                            "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
+                            "seed": args.seed, "demos": demos}
+                run = _stage("train", stages.plan_train(settings), root)
+                curves[f"{LABEL[method]}, {init} init"] = learning_curves(read_json(run / "history.json"), metric)
+        reference = demos_metric(task, demos, metric)
+        png = root / f"paper_fig2_{task}.png"
+        plot_learning_curves(curves, png, metric.replace("_", " "), f"{task}: test conditions {conditions}",
+                             reference=reference, reference_label="expert demos (train conditions)")
+        results["tasks"][task] = {"metric": metric, "curves": curves, "demos": reference, "png": str(png),
+                                  "seconds": time.perf_counter() - t0}
+        print(f"\n{task}: {metric} vs samples on test conditions {conditions} "
+              f"(expert demos: {reference:.4g}; {time.perf_counter() - t0:.0f} s)")
+        for label, points in curves.items():
+            print(f"  {label:28s} " + "  ".join(f"{s:>3.0f}:{v:8.4g}" for s, v in points))
+    results["seconds"] = time.perf_counter() - started
+    results["load_average"] = os.getloadavg()
+    write_json(root / "paper_fig2.json", results)
+    print(f"\nwrote {root / 'paper_fig2.json'} in {results['seconds']:.0f} s "
+          f"(load average {results['load_average'][0]:.1f} on {os.cpu_count()} cores)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,109 @@
+"""Reproduce paper Table 1 (short version): success of RelEnt IRL, the GCL policy and GCL reopt.
+
+Our stand-ins for the PR2 tasks (paper §6.2): ``reach_visual`` for pouring (the target is only
+visible in the camera image, so the cost must use spatial-autoencoder feature points; NN and
+affine cost) and ``lift`` (robosuite Lift, state only; NN cost) for the manipulation task.
+Columns: "RelEnt IRL" = the controller optimised under the RelEnt cost (fixed demo-fitted sampler),
+"GCL q(u|x)" = the controller learned with GCL, "GCL reopt" = a controller optimised from q_0
+under the learned GCL cost. Sample counts are for IOC, omitting those used to optimise a learned
+cost (as in the paper's table).
+
+Stages go through the stage cache under ``--output``/cache. Writes ``--output``/paper_table1.json.
+
+    .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 3]
+        [--conditions 0,1] [--episodes 4] [--epochs 10] [--rollouts 3] [--reopt-iterations 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import gcl  # noqa: F401  (process defaults before mujoco)
+
+import torch
+
+from gcl.pipelines import stages
+from gcl.pipelines.checkpoint import read_json, write_json
+
+VISION_TASKS = ("reach_visual",)
+
+
+def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
+    target = root / "cache" / name / plan.spec.key()[:16]
+    return stages.execute(plan, target).path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", default="reach_visual,lift")
+    p.add_argument("--costs", default="nn,affine", help="cost parameterisations for the vision task")
+    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--samples-per-iter", type=int, default=5)
+    p.add_argument("--ioc-steps", type=int, default=100)
+    p.add_argument("--conditions", default="0,1", help="training conditions")
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--epochs", type=int, default=10, help="spatial autoencoder epochs")
+    p.add_argument("--points", type=int, default=8, help="feature points before pruning")
+    p.add_argument("--rollouts", type=int, default=3, help="evaluation rollouts per condition")
+    p.add_argument("--reopt-iterations", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    root = args.output.absolute()
+    root.mkdir(parents=True, exist_ok=True)
+    conditions = [int(c) for c in args.conditions.split(",")]
+    started = time.perf_counter()
+    rows = []
+    for task in args.tasks.split(","):
+        t0 = time.perf_counter()
+        vision = task in VISION_TASKS
+        ingest = {"generate": task, "episodes": args.episodes, "seed": args.seed,
+                  "image_size": [args.image_size, args.image_size]}
+        demos = _stage("ingest", stages.plan_ingest(ingest), root)
+        train_base = {"task": task, "conditions": conditions, "iterations": args.iterations,
+                      "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
+                      "seed": args.seed, "demos": demos, "init": "demo"}
+        if vision:
+            train_base["features"] = _stage("features", stages.plan_features(
+                {"dataset": demos, "epochs": args.epochs, "points": args.points, "seed": args.seed}), root)
+        for cost in (args.costs.split(",") if vision else ["nn"]):
+            scores = {}
+            for method in ("relent", "gcl"):
+                run = _stage("train", stages.plan_train(train_base | {"method": method, "cost": cost}), root)
+                ev = _stage("eval", stages.plan_eval({"run": run, "conditions": "train", "rollouts": args.rollouts,
+                                                      "reoptimize": method == "gcl",
+                                                      "reopt_iterations": args.reopt_iterations,
+                                                      "seed": args.seed}), root)
+                report = read_json(ev / "report.json")
+                for rec in report["records"]:
+                    scores[(method, rec["variant"])] = rec
+            rows.append({
+                "task": task, "cost": cost, "vision": vision, "seconds": time.perf_counter() - t0,
+                "relent": scores[("relent", "policy")], "gcl_policy": scores[("gcl", "policy")],
+                "gcl_reopt": scores[("gcl", "reopt")], "initial": scores[("gcl", "initial")],
+            })
+    print(f"\n{'task (cost)':26s} {'initial q0':>12s} {'RelEnt IRL':>12s} {'GCL q(u|x)':>12s} {'GCL reopt':>12s}")
+    for r in rows:
+        cells = [f"{100 * r[k]['success_rate']:.0f}%" for k in ("initial", "relent", "gcl_policy", "gcl_reopt")]
+        print(f"{r['task'] + ' (' + r['cost'] + ')':26s} " + " ".join(f"{c:>12s}" for c in cells))
+        samples = [str(r[k]["samples"]) for k in ("initial", "relent", "gcl_policy", "gcl_reopt")]
+        print(f"{'  # samples':26s} " + " ".join(f"{s:>12s}" for s in samples))
+        dists = [f"{r[k]['final_distance']:.3g}" for k in ("initial", "relent", "gcl_policy", "gcl_reopt")]
+        print(f"{'  final distance':26s} " + " ".join(f"{d:>12s}" for d in dists))
+    seconds = time.perf_counter() - started
+    load = os.getloadavg()
+    write_json(root / "paper_table1.json", {"settings": vars(args) | {"output": str(root)}, "rows": rows,
+                                            "seconds": seconds, "load_average": load})
+    print(f"\nwrote {root / 'paper_table1.json'} in {seconds:.0f} s (load average {load[0]:.1f} on "
+          f"{os.cpu_count()} cores)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
