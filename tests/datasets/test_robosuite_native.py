@@ -52,6 +52,10 @@ def test_replayed_render_equals_live_render(robosuite_demo):
     live = np.stack([o["agentview_image"] for o in seen[1]]).astype(int)
     err = np.abs(result["frames"]["agentview"].astype(int) - live).mean(axis=(1, 2, 3))
     assert err[0] < 0.05 and err.max() < 1.5, err
+    fast = render_episode(RenderJob(str(path), "demo_2", info, ("agentview",), (32, 32), True))
+    np.testing.assert_array_equal(fast["states"], result["states"])
+    err_fast = np.abs(fast["frames"]["agentview"].astype(int) - live).mean(axis=(1, 2, 3))
+    assert err_fast.max() < 8.0 and err_fast.min() > err.max(), err_fast  # no MSAA / shadows: close, not equal
 
 
 def _broken_copy(src, dst, edit):

@@ -5,8 +5,9 @@ Per episode: rebuild the env from ``env_info``, reset it from the demo's model X
 (``edit_model_xml`` + ``reset_from_xml_string``), set each flattened MuJoCo state [time, qpos,
 qvel], ``forward``, and read the observations: every ``--camera`` at ``--image-size`` and the
 proprioceptive + object observables concatenated into ``observation.state``. Episodes are
-rendered in a spawned process pool, one env per worker. ``fast_render`` turns off MSAA and
-shadows in the model XML (rendering is the slow stage, DESIGN.md §4).
+rendered in a spawned process pool, one env per worker, by ``gcl.envs.render.CameraRenderer``
+(robosuite's own frames when ``fast_render`` is off; MSAA, shadows, reflections and skybox off
+and a frame-sized buffer when on, about 2x faster: rendering is the slow stage, DESIGN.md §4).
 """
 
 from __future__ import annotations
@@ -46,42 +47,27 @@ class RenderJob:
     fast_render: bool
 
 
-def fast_render_xml(xml: str) -> str:
-    """The model XML with MSAA and shadows off (``<visual><quality offsamples=0 shadowsize=0>``)."""
-    root = ET.fromstring(xml)
-    visual = root.find("visual")
-    if visual is None:
-        visual = ET.SubElement(root, "visual")
-    quality = visual.find("quality")
-    if quality is None:
-        quality = ET.SubElement(visual, "quality")
-    quality.set("offsamples", "0")
-    quality.set("shadowsize", "0")
-    return ET.tostring(root, encoding="unicode")
-
-
 _ENVS: dict[tuple, Any] = {}
-_LOADED: dict[str, str] = {}  # the model XML the worker's env holds now
+_LOADED: dict[str, Any] = {}  # the model XML the worker's env holds now, and its camera renderer
 
 
 def _env(job: RenderJob) -> Any:
     """The worker's env for this job's description (built once per worker)."""
-    key = (job.env_info, job.cameras, job.size)
+    key = (job.env_info,)
     if key not in _ENVS:
         import robosuite
 
         info = json.loads(job.env_info)
         try:
-            env = robosuite.make(
-                **info, has_renderer=False, has_offscreen_renderer=bool(job.cameras),
-                use_camera_obs=bool(job.cameras), camera_names=list(job.cameras) or None,
-                camera_heights=job.size[0], camera_widths=job.size[1], ignore_done=True, hard_reset=False,
+            env = robosuite.make(  # frames come from our CameraRenderer, not robosuite's observables
+                **info, has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
+                ignore_done=True, hard_reset=False,
             )
         except Exception as exc:  # robosuite raises bare Exception/ValueError/KeyError for bad configs
             raise UserError(f"{job.path}: data: env_info: robosuite cannot build the env ({_first_line(exc)})") from None
         _ENVS.clear()
         _ENVS[key] = env
-        _LOADED.clear()
+        _unload()
     return _ENVS[key]
 
 
@@ -99,15 +85,21 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
-def _low_dim_keys(obs: dict[str, np.ndarray], cameras: tuple[str, ...]) -> list[str]:
-    images = {f"{c}_image" for c in cameras}
-    return [k for k in obs if k not in images and not k.endswith("-state") and not k.endswith("_depth")]
+def _unload() -> None:
+    if "renderer" in _LOADED:
+        _LOADED["renderer"].close()
+    _LOADED.clear()
+
+
+def _low_dim_keys(obs: dict[str, np.ndarray]) -> list[str]:
+    return [k for k in obs if not k.endswith(("-state", "_image", "_depth", "_segmentation"))]
 
 
 def render_episode(job: RenderJob) -> dict[str, Any]:
     """Replay one demo's states; return observation names/values and frames (runs in a worker)."""
     import h5py
-    import robosuite.macros as macros
+
+    from gcl.envs.render import CameraRenderer
 
     with h5py.File(job.path, "r") as f:
         grp = f[f"data/{job.demo}"]
@@ -116,21 +108,23 @@ def render_episode(job: RenderJob) -> dict[str, Any]:
     xml = xml.decode() if isinstance(xml, bytes) else str(xml)
     env = _env(job)
     xml = env.edit_model_xml(xml)
-    if job.fast_render:
-        xml = fast_render_xml(xml)
-    if _LOADED.get("xml") != xml:  # demos of one file usually share the model: load it once per worker
+    if _LOADED.get("key") != (xml, job.fast_render):  # demos may share the model: load it once per worker
+        _unload()
         try:
             env.reset_from_xml_string(xml)
         except Exception as exc:  # mujoco's XML errors
             raise UserError(f"{job.path}: episode {job.demo}: model_file: cannot load ({_first_line(exc)})") from None
-        _LOADED["xml"] = xml
+        _LOADED["key"] = (xml, job.fast_render)
+        # group 0 holds robosuite's collision geoms, which its own renderer hides too
+        _LOADED["renderer"] = CameraRenderer(env.sim.model._model, env.sim.data._data, fast=job.fast_render,
+                                             hide_groups=(0,))
+    renderer = _LOADED["renderer"]
     env.sim.reset()
     width = 1 + env.sim.model.nq + env.sim.model.nv
     if states.ndim != 2 or states.shape[1] != width:
         raise UserError(f"{job.path}: episode {job.demo}: states: width {states.shape[-1]} does not fit the "
                         f"model (1 + nq + nv = {width})")
 
-    flip = macros.IMAGE_CONVENTION == "opengl"
     frames = {c: np.zeros((len(states), *job.size, 3), np.uint8) for c in job.cameras}
     rows, keys = [], None
     for t, state in enumerate(states):
@@ -138,11 +132,10 @@ def render_episode(job: RenderJob) -> dict[str, Any]:
         env.sim.forward()
         obs = env._get_observations(force_update=True)
         if keys is None:
-            keys = _low_dim_keys(obs, job.cameras)
+            keys = _low_dim_keys(obs)
         rows.append(np.concatenate([np.asarray(obs[k], dtype=np.float64).reshape(-1) for k in keys]))
         for c in job.cameras:
-            img = obs[f"{c}_image"]
-            frames[c][t] = img[::-1] if flip else img
+            frames[c][t] = renderer.render(c, *job.size)
     names = [n for k in keys for n in vector_names(k, int(np.asarray(obs[k]).size))]
     return {"names": names, "states": np.stack(rows), "frames": frames}
 
