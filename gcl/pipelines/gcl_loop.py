@@ -1,11 +1,13 @@
 """Guided cost learning, Algorithm 1 of Finn, Levine & Abbeel (ICML 2016), with checkpoint/resume.
 
-Per training condition a time-varying linear-Gaussian controller q_k(u_t|z_t) is initialised
-(fitted to that condition's demos, or random around z_0), and one IOC problem is run on it, as in
-paper Fig. 2 ("4 runs of IOC on 4 different initial conditions"; cbfinn/gps ``global_cost=False``):
-the cost c_θ of condition c learns from all demos and from the samples of condition c, so the
-fusion distribution's members share p(x_1) and the dynamics, whose terms cancel in q(τ). Each
-iteration, on every condition:
+Per condition a time-varying linear-Gaussian controller q_k(u_t|z_t) is initialised (fitted to
+that condition's demos, or random around z_0). On the training conditions one cost c_θ is shared
+by all of them (docs/contracts.md): the IOC objective sums, per condition c, the mean demo cost of
+c plus log Z_c estimated from c's own samples and demos with c's own fusion weights, so the
+members of each fusion distribution share p(x_1) and the dynamics, whose terms cancel in q(τ).
+With ``split="test"`` (the protocol of paper Fig. 2: "4 runs of IOC on 4 different initial
+conditions") each test condition runs its own IOC problem, with every demo and its own samples.
+Each iteration:
 
 1. sample M trajectories D_traj from q_k (line 3);
 2. GCL: append them to D_samp with q_k, the fusion distribution's new member (line 4);
@@ -19,7 +21,9 @@ cost learned so far with additional samples that IOC never sees, so all methods 
 
 The run directory holds what ``evaluate`` needs: ``run.json`` (task, settings, conditions, state
 layout), ``controllers.safetensors`` (final and initial q per condition), ``costs/<c>.safetensors``
-+ ``costs/<c>.json`` (learned cost per condition), ``features/`` (a copy of the encoder when vision was used) and ``history.json``.
++ ``costs/<c>.json`` (the learned cost each condition's controller was optimised under; the same
+shared cost on training conditions), ``features/`` (a copy of the encoder when vision was used)
+and ``history.json``.
 """
 
 from __future__ import annotations
@@ -111,6 +115,7 @@ class _State:
     iteration: int
     policies: list[ConditionPolicy]
     learners: list[Any]
+    shared: bool  # one cost for every condition (train split) or one IOC run per condition (test split)
     rng: np.random.Generator
     history: list[dict[str, Any]] = field(default_factory=list)
     samples_used: int = 0
@@ -165,11 +170,14 @@ def ioc_settings(settings: TrainSettings) -> Any:
                        seed=int(settings.seed), progress=False)
 
 
-def _build_learner(settings: TrainSettings, demos: DemoSet) -> Any:
+def _build_learner(settings: TrainSettings, demos: DemoSet, shared: bool) -> Any:
+    """Shared: the demos labelled by their condition, one log Z_c each; else every demo in one condition."""
     from gcl.ioc import CostLearner, build_cost
 
     ioc = ioc_settings(settings)
-    return CostLearner(build_cost(settings.cost, demos.dZ, demos.dU, ioc), demos.Z, demos.U, ioc)
+    labels = np.asarray(demos.conditions, dtype=np.int64) if shared else None
+    return CostLearner(build_cost(settings.cost, demos.dZ, demos.dU, ioc), demos.Z, demos.U, ioc,
+                       demo_conditions=labels)
 
 
 def _restore_learner(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Any:
@@ -182,10 +190,11 @@ def _fresh_state(task: Task, settings: TrainSettings, demos: DemoSet, conds: lis
                  vision: Vision | None) -> _State:
     rng = np.random.default_rng(settings.seed)
     torch.manual_seed(settings.seed)
-    learners = [_build_learner(settings, demos) for _ in conds]
+    shared = settings.split == "train"
+    learners = [_build_learner(settings, demos, shared) for _ in range(1 if shared else len(conds))]
     policies = [new_condition_policy(cond, initial_controller(task, cond, settings, demos, vision), settings)
                 for cond in conds]
-    return _State(iteration=0, policies=policies, learners=learners, rng=rng)
+    return _State(iteration=0, policies=policies, learners=learners, shared=shared, rng=rng)
 
 
 def _resume_key(settings: TrainSettings) -> dict[str, Any]:
@@ -199,11 +208,12 @@ def _save(work_dir: Path, state: _State, settings: TrainSettings) -> None:
                             "settings": _resume_key(settings),
                             "history": state.history, "samples_used": state.samples_used,
                             "policies": []}
-    meta["learners"] = []
-    for i, (pol, learner) in enumerate(zip(state.policies, state.learners, strict=True)):
+    for i, pol in enumerate(state.policies):
         a, m = pol.state()
         arrays |= ckpt.prefixed(f"policy{i}", a)
         meta["policies"].append(m)
+    meta["learners"], meta["shared"] = [], state.shared
+    for i, learner in enumerate(state.learners):
         arrays |= ckpt.prefixed(f"learner{i}", {k: v.numpy() for k, v in learner.state_arrays().items()})
         meta["learners"].append(learner.state_json())
     arrays["torch_rng"] = torch.get_rng_state().numpy()
@@ -221,34 +231,48 @@ def _load(work_dir: Path, task: Task, settings: TrainSettings, demos: DemoSet, c
                         "(start a fresh run instead of resuming)")
     policies = [ConditionPolicy.restore(cond, ckpt.unprefixed(f"policy{i}", arrays), meta["policies"][i])
                 for i, cond in enumerate(conds)]
-    learners = [_restore_learner(ckpt.unprefixed(f"learner{i}", arrays), meta["learners"][i])
-                for i in range(len(conds))]
+    learners = [_restore_learner(ckpt.unprefixed(f"learner{i}", arrays), m) for i, m in enumerate(meta["learners"])]
     torch.set_rng_state(torch.from_numpy(np.array(arrays["torch_rng"], dtype=np.uint8)))
-    return _State(iteration=iteration, policies=policies, learners=learners, rng=_rng_from_json(meta["rng"]),
+    return _State(iteration=iteration, policies=policies, learners=learners, shared=bool(meta["shared"]),
+                  rng=_rng_from_json(meta["rng"]),
                   history=list(meta["history"]), samples_used=int(meta["samples_used"]))
 
 
 # -- one iteration of Algorithm 1 ---------------------------------------------------------------
+def _learner_of(state: _State, i: int) -> tuple[Any, int]:
+    """The cost learner of policy ``i`` and the condition label its samples go under."""
+    if state.shared:
+        return state.learners[0], state.policies[i].condition.index
+    return state.learners[i], 0
+
+
 def _iteration(task: Task, settings: TrainSettings, state: _State, vision: Vision | None) -> dict[str, Any]:
     """Lines 3-6 of Algorithm 1 on every condition; returns the history record."""
     M = settings.samples_per_iter
     record: dict[str, Any] = {"iteration": state.iteration + 1, "samples": state.samples_used + M,
                               "conditions": []}
-    for pol, learner in zip(state.policies, state.learners, strict=True):
+    drawn = []
+    for i, pol in enumerate(state.policies):  # lines 3-4
+        learner, label = _learner_of(state, i)
         samples = sample_condition(task, pol.condition, pol.controller, M, state.rng, vision)
         if settings.method == "gcl":
-            learner.add_samples(samples.Z, samples.U, pol.controller)
+            learner.add_samples(samples.Z, samples.U, pol.controller, condition=label)
         else:  # §6.1 baselines: IOC only ever sees samples of the fixed initial controller q_0
             fixed = sample_condition(task, pol.condition, pol.initial, M, state.rng, vision)
-            learner.add_samples(fixed.Z, fixed.U, pol.initial)
-        ioc = learner.update(settings.ioc_steps)
-        scores = score(task, pol.condition, samples)
+            learner.add_samples(fixed.Z, fixed.U, pol.initial, condition=label)
+        drawn.append(samples)
+    ioc = [learner.update(settings.ioc_steps) for learner in state.learners]  # line 5
+    for i, (pol, samples) in enumerate(zip(state.policies, drawn, strict=True)):  # line 6
+        learner, label = _learner_of(state, i)
+        parts = ioc[0 if state.shared else i]
         step = improve(pol, learner.cost, samples)
-        record["conditions"].append({"condition": pol.condition.index, **scores, **step,
-                                     "ioc_loss": float(ioc["loss"]), "ess": float(ioc.get("ess", float("nan")))})
+        record["conditions"].append({"condition": pol.condition.index, **score(task, pol.condition, samples),
+                                     **step, "ioc_loss": float(parts.get(f"ioc.{label}", parts["ioc"])),
+                                     "ess": float(parts.get(f"ess.{label}", parts.get("ess", float("nan"))))})
     state.samples_used += M
-    for key in ("true_cost", "success_rate", "final_distance", "kl", "ioc_loss"):
+    for key in ("true_cost", "success_rate", "final_distance", "kl"):
         record[key] = float(np.mean([c[key] for c in record["conditions"]]))
+    record["ioc_loss"] = float(np.mean([parts["loss"] for parts in ioc]))
     return record
 
 
@@ -293,8 +317,8 @@ def _write_run(work_dir: Path, task: Task, settings: TrainSettings, state: _Stat
         arrays |= ckpt.prefixed(f"initial/{pol.condition.index}", pol.initial.to_arrays())
     ckpt.write_arrays(work_dir / CONTROLLERS, arrays)
     (work_dir / COSTS_DIR).mkdir(exist_ok=True)
-    for pol, learner in zip(state.policies, state.learners, strict=True):
-        save_cost(work_dir / COSTS_DIR, str(pol.condition.index), learner.cost)
+    for i, pol in enumerate(state.policies):
+        save_cost(work_dir / COSTS_DIR, str(pol.condition.index), _learner_of(state, i)[0].cost)
     if features is not None:
         dest = work_dir / FEATURES_DIR
         if dest.exists():

@@ -123,11 +123,12 @@ def _interrupting_sampler(monkeypatch: pytest.MonkeyPatch, after_calls: int) -> 
     monkeypatch.setattr(gcl_loop, "sample_condition", sample_then_die)
 
 
-@pytest.mark.parametrize("method, calls_per_iteration", [("gcl", 1), ("relent", 2)])
+@pytest.mark.parametrize("method, conditions, calls_per_iteration", [("gcl", [0, 1], 2), ("relent", [0], 2)])
 def test_resume_after_a_kill_mid_iteration_is_bit_identical(
-        nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str,
+        nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str, conditions: list[int],
         calls_per_iteration: int) -> None:
-    settings = dataclasses.replace(SMALL, method=method, iterations=3)
+    """Two conditions share one cost (a log Z per condition); relent samples its fixed q_0 too."""
+    settings = dataclasses.replace(SMALL, method=method, conditions=conditions, iterations=3)
     reference = tmp_path / "reference"
     train(settings, nav_demos, None, reference)
     work = tmp_path / "interrupted"
