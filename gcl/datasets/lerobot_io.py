@@ -62,7 +62,8 @@ def _features(state_names: list[str], action_names: list[str], cameras: dict[str
     return feats
 
 
-def _checked(ep: Episode, index: int, cameras: list[str], dims: tuple[int, int]) -> Episode:
+def _checked(ep: Episode, index: int, cameras: list[str], dims: tuple[int, int],
+             sizes: dict[str, tuple[int, int]] | None = None) -> Episode:
     """Validate one episode against the dataset's schema (UserError naming file, episode, field)."""
     source = str(ep.meta.get("source_file", "<episodes>"))
     name = ep.meta.get("episode", index)
@@ -73,6 +74,10 @@ def _checked(ep: Episode, index: int, cameras: list[str], dims: tuple[int, int])
     if missing:
         raise UserError(f"{source}: episode {name}: {image_key(missing[0])}: camera missing")
     images = {c: check_images(ep.images[c], source, name, image_key(c)) for c in cameras}
+    for c, frames in images.items():
+        if sizes is not None and tuple(frames.shape[1:3]) != tuple(sizes[c]):
+            raise UserError(f"{source}: episode {name}: {image_key(c)}: frame size {frames.shape[1]}x"
+                            f"{frames.shape[2]} differs from the first episode's {sizes[c][0]}x{sizes[c][1]}")
     lengths.update({image_key(c): len(v) for c, v in images.items()})
     check_lengths(lengths, source, name)
     for key, arr, d in ((STATE_KEY, states, dims[0]), (ACTION_KEY, actions, dims[1])):
@@ -119,7 +124,8 @@ def write_dataset(
         if first is None:
             raise UserError(f"{root}: no episodes to write")
         first = _checked(first, 0, cameras, dims)
-        sizes = {c: image_size or first.images[c].shape[1:3] for c in cameras}
+        sizes = {c: tuple(image_size or first.images[c].shape[1:3]) for c in cameras}
+        first = _checked(first, 0, cameras, dims, sizes)
         ds = LeRobotDataset.create(
             repo_id=repo_id, fps=int(round(fps)), features=_features(state_names, action_names, sizes),
             root=target, robot_type=robot_type, use_videos=True, vcodec="h264", video_backend="pyav",
@@ -132,13 +138,7 @@ def write_dataset(
         try:
             while ep is not None:
                 if index:
-                    ep = _checked(ep, index, cameras, dims)
-                for c in cameras:
-                    if tuple(ep.images[c].shape[1:3]) != tuple(sizes[c]):
-                        raise UserError(
-                            f"{ep.meta.get('source_file', '<episodes>')}: episode {ep.meta.get('episode', index)}: "
-                            f"{image_key(c)}: frame size {ep.images[c].shape[1:3]} differs from {tuple(sizes[c])}"
-                        )
+                    ep = _checked(ep, index, cameras, dims, sizes)
                 states32 = ep.states.astype(np.float32)
                 actions32 = ep.actions.astype(np.float32)
                 task = ep.task or task_text
@@ -164,6 +164,8 @@ def write_dataset(
             ds.finalize()
         shutil.rmtree(target / "images", ignore_errors=True)  # lerobot's per-frame PNG scratch space
         meta = dict(source_meta or {})
+        if abs(fps - round(fps)) > 1e-9:  # LeRobot stores an integer rate
+            meta["fps_exact"] = fps
         meta["episodes"] = episode_meta
         (target / SOURCE_META).write_text(json.dumps(meta, indent=1, default=_json_default))
     summary["seconds"] = time.perf_counter() - start

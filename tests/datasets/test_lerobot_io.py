@@ -77,3 +77,13 @@ def test_length_mismatch_and_existing_output(tmp_path, two_episodes):
     (tmp_path / "ds").mkdir()
     with pytest.raises(UserError, match="output exists already"):
         _write(tmp_path, two_episodes)
+
+
+def test_frame_size_must_not_change(tmp_path, two_episodes):
+    from conftest import moving_square
+
+    two_episodes[1].images["front"] = moving_square(5, 16, 16)
+    with pytest.raises(UserError, match="episode demo_1: observation.images.front: frame size 16x16 differs "
+                                        "from the first episode's 32x32"):
+        _write(tmp_path, two_episodes)
+    assert list(tmp_path.iterdir()) == []

@@ -33,6 +33,7 @@ from gcl.errors import UserError
 
 DEFAULT_CAMERA = "agentview"
 DEFAULT_FPS = 20.0
+FRAMES_PER_WORKER = 1000  # ~25 s of rendering at 84x84: well above a worker's start-up cost
 
 
 @dataclass(frozen=True)
@@ -181,7 +182,9 @@ def open_robosuite(path: Path, options: IngestOptions) -> SourceData:
     size = tuple(options.image_size or DEFAULT_IMAGE_SIZE)
     info_json = json.dumps(env_info, sort_keys=True)
     jobs = [RenderJob(str(path), n, info_json, cameras, size, options.fast_render) for n in names]
-    results = _render_all(jobs, min(options.workers or os.cpu_count() or 1, len(jobs)))
+    total = sum(len(a) for a in actions.values())
+    workers = options.workers or auto_workers(total)
+    results = _render_all(jobs, min(workers, len(jobs)))
     first = next(results)
     control_freq = env_info.get("control_freq", DEFAULT_FPS)
     robots = env_info.get("robots")
@@ -194,6 +197,12 @@ def open_robosuite(path: Path, options: IngestOptions) -> SourceData:
         task=options.task or str(env_info["env_name"]), episodes=_episodes(jobs, actions, first, results),
         meta=meta, robot_type=str(robots[0] if isinstance(robots, list) else robots) if robots else None,
     )
+
+
+def auto_workers(frames: int) -> int:
+    """Pool size for ``frames`` to render: a spawned worker costs seconds to start (robosuite import,
+    env build), so each one gets at least ``FRAMES_PER_WORKER`` frames; at most one per core."""
+    return max(1, min(os.cpu_count() or 1, frames // FRAMES_PER_WORKER))
 
 
 def _render_all(jobs: list[RenderJob], workers: int) -> Iterator[dict[str, Any]]:
