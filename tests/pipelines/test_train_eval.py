@@ -189,3 +189,40 @@ def test_demos_whose_state_size_does_not_match_the_task(tmp_path: Path) -> None:
 def test_missing_demos_for_a_requested_condition(nav_demos: Path, tmp_path: Path) -> None:
     with pytest.raises(UserError, match="conditions: 7"):
         train(dataclasses.replace(SMALL, conditions=[7]), nav_demos, None, tmp_path / "run")
+
+
+@pytest.mark.slow
+def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
+    """Feature points of the trained encoder enter the state on demo and live frames alike; eval renders mp4s."""
+    import av
+
+    from gcl.envs import get_task
+    from gcl.perception import FeatureSettings, extract_features
+    from gcl.pipelines.demos import load_demos, load_vision
+    from gcl.pipelines.rollouts import initial_state
+
+    demos, features = tmp_path / "demos", tmp_path / "features"
+    generate("reach_visual", 2, demos, seed=0, image_size=(64, 64))
+    extract_features(demos, features, FeatureSettings(points=4, epochs=2, seed=0))
+    settings = TrainSettings(task="reach_visual", conditions=[0], iterations=1, samples_per_iter=2, ioc_steps=20)
+    run = tmp_path / "run"
+    train(settings, demos, features, run)
+    meta = json.loads((run / "run.json").read_text())
+    task = get_task("reach_visual")
+    vision = load_vision(run / "features", task)
+    kept = int(vision.encoder.kept.sum())
+    assert meta["vision"] and meta["dZ"] == task.dX + 4 * kept
+    # the live tracker on the first frame of condition 0 sees what the demo's features saw
+    demo_z0 = load_demos(demos, task, vision, features).of_condition(0)[0][0, 0]
+    live_z0 = initial_state(task, task.condition("train", 0), vision)
+    assert np.allclose(live_z0[: task.dX], demo_z0[: task.dX], atol=1e-6)
+    assert np.abs(live_z0[task.dX:task.dX + 2 * kept] - demo_z0[task.dX:task.dX + 2 * kept]).max() < 0.25
+
+    out = tmp_path / "eval"
+    summary = evaluate(EvalSettings(rollouts=1, video=True), run, out)
+    assert summary["videos"] == ["videos/train_0.mp4"]
+    with av.open(str(out / "videos" / "train_0.mp4")) as container:
+        stream = container.streams.video[0]
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+    assert stream.codec_context.name == "h264" and len(frames) == task.horizon
+    assert frames[0].shape == (256, 256, 3)
