@@ -289,6 +289,7 @@ def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir:
     work_dir.mkdir(parents=True, exist_ok=True)
     state = _load(work_dir, task, settings, demo_set, conds, vision) if resume else None
     if state is None:
+        ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
         state = _fresh_state(task, settings, demo_set, conds, vision)
     bar = tqdm(total=settings.iterations, initial=state.iteration, desc=f"train {task.name} {settings.method}",
                file=sys.stderr, unit="it", dynamic_ncols=True, disable=None)

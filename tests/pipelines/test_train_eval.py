@@ -186,6 +186,15 @@ def test_demos_whose_state_size_does_not_match_the_task(tmp_path: Path) -> None:
     assert "size 3" in message and "4" in message
 
 
+def test_eval_of_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(UserError, match="run.json: no such file") as err:
+        evaluate(EvalSettings(), tmp_path / "empty", tmp_path / "out")
+    assert "\n" not in str(err.value)
+    with pytest.raises(UserError, match="conditions"):
+        evaluate(EvalSettings(conditions="all"), tmp_path / "empty", tmp_path / "out")
+
+
 def test_missing_demos_for_a_requested_condition(nav_demos: Path, tmp_path: Path) -> None:
     with pytest.raises(UserError, match="conditions: 7"):
         train(dataclasses.replace(SMALL, conditions=[7]), nav_demos, None, tmp_path / "run")
