@@ -26,7 +26,6 @@ os.environ.setdefault("HF_HOME", _HF)
 os.environ.setdefault("HF_LEROBOT_HOME", os.path.join(_HF, "lerobot"))
 
 import gcl  # noqa: E402,F401  (OSMesa, offline hub)
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "datasets"))
