@@ -121,7 +121,7 @@ class TrainSettings:
     """Optimisation of L_DSAE = sum_t ||I_down,t - h_dec(f_t)||^2 + w_slow * g_slow(f_t)."""
 
     epochs: int = 50
-    batch_size: int = 16
+    batch_size: int = 8  # frames per step: on small datasets the step count is what matters
     lr: float = 1e-3
     slowness_weight: float = 1.0
     window: int = 4  # consecutive frames of one episode per sample: g_slow needs at least 3
@@ -146,7 +146,7 @@ class FeatureSettings:
     camera: str | None = None
     points: int = 16
     epochs: int = 50
-    batch_size: int = 16
+    batch_size: int = 8  # frames per step: on small datasets the step count is what matters
     image_size: tuple[int, int] | None = None
     encoder: Path | None = None
     seed: int = 0
