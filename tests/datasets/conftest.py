@@ -58,6 +58,7 @@ def write_robomimic(path, lengths=(6, 4), size=32, nan_in=None, short_obs=None, 
                 "obs/robot0_eef_pos": rng.normal(size=(T, 3)),
                 "obs/robot0_gripper_qpos": rng.normal(size=(T, 2)),
                 "obs/agentview_image": moving_square(T, size, size, phase=e),
+                "obs/agentview_depth": rng.uniform(size=(T, size, size, 1)).astype(np.float32),
             }
             if nan_in is not None and nan_in[0] == name:
                 ep[nan_in[1]][1, 0] = np.nan

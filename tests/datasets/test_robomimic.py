@@ -34,6 +34,7 @@ def test_robomimic_round_trip(tmp_path):
     assert meta["masks"] == {"train": ["demo_0"], "valid": ["demo_1"]}
     assert [e["masks"] for e in meta["episodes"]] == [["train"], ["valid"]]
     assert meta["env_args"]["env_name"] == "Lift"
+    assert meta["skipped_obs_keys"] == ["agentview_depth"]  # a depth map is neither a camera nor low-dim
 
 
 def test_robomimic_resized_camera(tmp_path):

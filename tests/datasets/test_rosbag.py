@@ -70,6 +70,16 @@ def test_missing_topic_lists_topics(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
+def test_camera_selection(tmp_path):
+    bag = tmp_path / "run"
+    written = write_bag(bag)
+    ingest(bag, tmp_path / "out", IngestOptions(cameras=["wrist_compressed"]))
+    _check(tmp_path / "out", written, fps=10, cams=("wrist_compressed",))
+    with pytest.raises(UserError, match=r"--camera side: no image topic of that name \(cameras: cam_rgb=/cam/rgb"):
+        ingest(bag, tmp_path / "out2", IngestOptions(cameras=["side"]))
+    assert not (tmp_path / "out2").exists()
+
+
 def test_unknown_image_encoding(tmp_path):
     bag = tmp_path / "run.bag"
     write_bag(bag, kind="ros1", encoding="16UC1", compressed=False)

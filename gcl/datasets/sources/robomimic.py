@@ -32,20 +32,24 @@ def _camera(key: str) -> str:
     return key[: -len("_image")] if key.endswith("_image") else key
 
 
-def _schema(f: h5py.File, path: Path, first: str) -> tuple[list[str], dict[str, str], list[str]]:
-    """(low-dim obs keys, camera → obs key, state names) from the first demo."""
+def _schema(f: h5py.File, path: Path, first: str) -> tuple[list[str], dict[str, str], list[str], list[str]]:
+    """(low-dim obs keys, camera → obs key, state names, skipped keys) from the first demo.
+
+    Low-dimensional means (T,) or (T, d); other arrays that are not RGB frames (depth maps,
+    segmentation) are skipped and listed in the provenance."""
     grp = f["data"][first]
     if "obs" not in grp:
         states = read_array(grp, "states", path, first)
-        return [], {}, vector_names("sim_state", states.shape[1] if states.ndim == 2 else 1)
+        return [], {}, vector_names("sim_state", states.shape[1] if states.ndim == 2 else 1), []
     obs = grp["obs"]
-    low = [k for k in obs.keys() if not _is_image(obs[k])]
+    low = [k for k in obs.keys() if not _is_image(obs[k]) and obs[k].ndim <= 2]
+    skipped = [k for k in obs.keys() if not _is_image(obs[k]) and obs[k].ndim > 2]
     cams = {_camera(k): k for k in obs.keys() if _is_image(obs[k])}
     names: list[str] = []
     for k in low:
         width = int(np.prod(obs[k].shape[1:])) if obs[k].ndim > 1 else 1
         names += vector_names(k, width)
-    return low, cams, names
+    return low, cams, names, skipped
 
 
 def _masks(f: h5py.File) -> dict[str, list[str]]:
@@ -63,7 +67,7 @@ def open_robomimic(path: Path, options: IngestOptions) -> SourceData:
     try:
         names = demo_names(f, path)
         env_args = json_attr(f["data"], "env_args", path, "data") or {}
-        low, cams, state_names = _schema(f, path, names[0])
+        low, cams, state_names, skipped = _schema(f, path, names[0])
         first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
         masks = _masks(f)
     except BaseException:
@@ -81,7 +85,7 @@ def open_robomimic(path: Path, options: IngestOptions) -> SourceData:
     robots = kwargs.get("robots")
     meta: dict[str, Any] = {
         "format": "robomimic", "source_file": str(path), "env_args": env_args, "masks": masks,
-        "low_dim_keys": low, "camera_keys": dict(cams), "demos": names,
+        "low_dim_keys": low, "camera_keys": dict(cams), "skipped_obs_keys": skipped, "demos": names,
     }
     return SourceData(
         format="robomimic", fps=fps, state_names=state_names,

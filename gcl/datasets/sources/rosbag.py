@@ -109,6 +109,12 @@ def resolve_topics(types: dict[str, str], options: IngestOptions, bag: Path) -> 
     images = _parse_image_topics(options.image_topics)
     if images is None:
         images = {camera_name(t): t for t, m in sorted(types.items()) if m in IMAGE_TYPES}
+        if options.cameras:
+            missing = [c for c in options.cameras if c not in images]
+            if missing:
+                raise UserError(f"{bag}: episode {bag.name}: --camera {missing[0]}: no image topic of that name "
+                                f"(cameras: {', '.join(f'{c}={t}' for c, t in images.items()) or 'none'})")
+            images = {c: images[c] for c in options.cameras}
     for topic in images.values():
         _pick(types, topic, IMAGE_TYPES, "--image-topic", bag)
     return Topics(state, action, images)
