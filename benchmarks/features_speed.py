@@ -31,13 +31,14 @@ def blob_frames(n: int, size: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack([gray, gray / 2, 255 - gray], axis=-1).clip(0, 255).astype(np.uint8)
 
 
-def measure(size: int, frames: int, epochs: int, calls: int, seed: int) -> dict[str, float]:
+def measure(size: int, frames: int, epochs: int, batch_size: int, calls: int, seed: int) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     episodes = [blob_frames(frames // 4, size, rng) for _ in range(4)]
     n = sum(len(e) for e in episodes)
     settings = AutoencoderSettings(image_size=(size, size))
     t0 = time.perf_counter()
-    model, _ = train_autoencoder(episodes, settings, seed, TrainSettings(epochs=epochs, batch_size=16), progress=False)
+    model, _ = train_autoencoder(episodes, settings, seed, TrainSettings(epochs=epochs, batch_size=batch_size),
+                                 progress=False)
     train_s = time.perf_counter() - t0
     encoder = encoder_from_model(model, np.ones(settings.points, dtype=bool), {})
     stacked = np.concatenate(episodes)
@@ -66,16 +67,17 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     parser.add_argument("--frames", type=int, default=128, help="training frames per size")
     parser.add_argument("--epochs", type=int, default=2)
+    parser.add_argument("--batch-size", type=int, default=TrainSettings().batch_size)
     parser.add_argument("--calls", type=int, default=50, help="live FeatureTracker calls timed")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     load = os.getloadavg()
-    print(f"torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs, "
+    print(f"torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs, batch {args.batch_size}, "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print(f"{'size':>9} {'train frames/s':>15} {'infer frames/s':>15} {'tracker call ms (median, p90)':>30}")
     for size in args.sizes:
-        r = measure(size, args.frames, args.epochs, args.calls, args.seed)
+        r = measure(size, args.frames, args.epochs, args.batch_size, args.calls, args.seed)
         print(f"{size:>4}x{size:<4} {r['train_fps']:>15.1f} {r['infer_fps']:>15.1f} "
               f"{r['tracker_ms_median']:>18.2f}, {r['tracker_ms_p90']:.2f}")
     load = os.getloadavg()
