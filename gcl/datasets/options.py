@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gcl.errors import UserError
+
 FORMATS = ("auto", "robosuite", "robomimic", "rosbag", "lerobot")
 DEFAULT_IMAGE_SIZE = (84, 84)
 
@@ -30,15 +32,15 @@ class IngestOptions:
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
-            raise ValueError(f"format {self.format!r} is not one of {', '.join(FORMATS)}")
+            raise UserError(f"ingest: format {self.format!r} is not one of {', '.join(FORMATS)}")
         if self.image_size is not None:
             h, w = (int(v) for v in self.image_size)
             if h <= 0 or w <= 0 or h % 2 or w % 2:
-                raise ValueError(f"image_size {h}x{w}: height and width must be positive and even (h264)")
+                raise UserError(f"ingest: image_size {h}x{w}: height and width must be positive and even (h264)")
             self.image_size = (h, w)
         if self.episodes is not None and self.episodes <= 0:
-            raise ValueError(f"episodes {self.episodes}: must be positive")
+            raise UserError(f"ingest: episodes {self.episodes}: must be positive")
         if self.workers is not None and self.workers <= 0:
-            raise ValueError(f"workers {self.workers}: must be positive")
+            raise UserError(f"ingest: workers {self.workers}: must be positive")
         if self.fps is not None and self.fps <= 0:
-            raise ValueError(f"fps {self.fps}: must be positive")
+            raise UserError(f"ingest: fps {self.fps}: must be positive")
