@@ -4,6 +4,14 @@ Public API: :class:`SpatialSoftmax`, :class:`SpatialAutoencoder`, :func:`train_a
 :func:`g_slow`, :func:`prune_points`, :class:`FeatureEncoder`, :func:`save_encoder`,
 :func:`load_feature_encoder` (alias :func:`load_encoder`), :class:`FeatureTracker`, and the
 ``features`` stage body :func:`extract_features` with :func:`read_features`.
+
+A features directory holds ``encoder.safetensors`` (all autoencoder weights), ``config.json``
+(``format``, ``autoencoder`` settings, ``image_size`` [H, W] the encoder takes, ``frame_size`` of the
+dataset frames, ``camera``, ``fps``, ``dt``, ``kept`` point indices, ``kept_feature_names``,
+``training``: history, settings and ``pruning`` with the reason for each dropped point),
+``features.parquet`` (``index``, ``episode_index``, ``frame_index``, ``feature_points`` and
+``feature_velocities`` as 2K float64 (x0, y0, x1, y1, ...) in [-1, 1] and per second, ``kept`` a
+(2K,) bool mask over them), ``training_curve.png`` and ``overlay.mp4``.
 """
 
 from gcl.perception.artifacts import read_features

@@ -156,7 +156,7 @@ def test_bad_input_is_one_line_and_writes_nothing(blob_data, tmp_path) -> None:
             extract_features(root, target, settings)
         assert "\n" not in str(err.value)
         assert not target.exists()
-    assert list(tmp_path.iterdir()) == [] or all(p.name == "nope" for p in tmp_path.iterdir())
+    assert list(tmp_path.iterdir()) == []  # no staging directory left behind either
 
 
 def test_dataset_without_camera_is_a_user_error(tmp_path) -> None:
