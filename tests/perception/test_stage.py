@@ -50,7 +50,7 @@ def blob_data(tmp_path_factory) -> tuple[Path, np.ndarray, Path]:
     base = tmp_path_factory.mktemp("blobs")
     episodes = [blob_episode(LENGTH, phase, SIZE) for phase in range(EPISODES)]
     write_lerobot(base / "ds", episodes, "top")
-    settings = FeatureSettings(points=8, channels=(16, 16), epochs=30, batch_size=8, lr=1e-3, seed=0)
+    settings = FeatureSettings(points=16, channels=(16, 16), epochs=30, batch_size=8, lr=1e-3, seed=0)
     summary = extract_features(base / "ds", base / "features", settings)
     (base / "summary.json").write_text(json.dumps(summary))
     return base / "ds", np.concatenate([c for _, c in episodes]), base / "features"
@@ -69,7 +69,7 @@ def test_trained_point_tracks_the_blob_and_loss_halves(blob_data) -> None:
                                   "feature_velocities", "kept"]
     assert table.column("index").to_pylist() == list(range(EPISODES * LENGTH))
     kept = np.asarray(table.column("kept")[0].as_py())
-    assert kept.shape == (16,) and kept.any()
+    assert kept.shape == (32,) and kept.any()
     features = read_features(out)
     assert sorted(features) == list(range(EPISODES))
     n_kept = int(kept.sum())
@@ -85,7 +85,7 @@ def test_trained_point_tracks_the_blob_and_loss_halves(blob_data) -> None:
     config = json.loads((out / "config.json").read_text())
     assert config["image_size"] == [SIZE, SIZE] and config["camera"] == "top" and config["fps"] == FPS
     dropped = config["training"]["pruning"]["dropped"]
-    assert set(map(int, dropped)) | set(config["kept"]) == set(range(8))
+    assert set(map(int, dropped)) | set(config["kept"]) == set(range(16))
     assert all(r.split(":")[0] in {"static", "absent", "inconsistent"} for r in dropped.values())
     assert summary["kept"] == config["kept"] and np.array_equal(np.flatnonzero(kept[::2]), config["kept"])
 
