@@ -97,14 +97,19 @@ def _nearest_trained(run: _Run, cond: Condition, starts: dict[int, np.ndarray]) 
     return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
 
 
+def _initial(run: _Run, cond: Condition, source: int) -> LinearGaussianController:
+    """q_0 on ``cond``: the run's own, else random around cond's z_0 or the demo fit of ``source``."""
+    if cond.split == run.split and cond.index in run.initial:
+        return run.initial[cond.index]
+    if run.settings.init == "random":
+        return random_initial_controller(run.task, cond, run.settings, run.vision)
+    return run.initial[source]
+
+
 def _reoptimize(run: _Run, cond: Condition, source: int, settings: EvalSettings,
                 rng: np.random.Generator) -> tuple[LinearGaussianController, int]:
     """Optimise a controller from q_0 under the learned cost of ``source`` (fixed), ``reopt_iterations`` steps."""
-    if run.settings.init == "random":
-        q0 = random_initial_controller(run.task, cond, run.settings, run.vision)
-    else:
-        q0 = run.initial[source]
-    pol = new_condition_policy(cond, q0, run.settings)
+    pol = new_condition_policy(cond, _initial(run, cond, source), run.settings)
     M = run.settings.samples_per_iter
     for _ in range(settings.reopt_iterations):
         samples = sample_condition(run.task, cond, pol.controller, M, rng, run.vision)
@@ -155,22 +160,20 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
     starts = {c.index: initial_state(task, c, run.vision) for c in trained}
     variants = ["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
     per: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
-    reopt_controllers: dict[int, LinearGaussianController] = {}
     ioc_samples = int(run.meta.get("samples_used", 0))
     bar = tqdm(total=len(conds) * len(variants), desc=f"eval {task.name}", file=sys.stderr, unit="ctrl",
                disable=None)
-    for ci, cond in enumerate(conds):
+    for cond in conds:
         source = _nearest_trained(run, cond, starts)
         for vi, variant in enumerate(variants):
             rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
             extra = 0
             if variant == "initial":
-                controller = run.initial[source]
+                controller = _initial(run, cond, source)
             elif variant == "policy":
                 controller = run.final[source]
             else:
                 controller, extra = _reoptimize(run, cond, source, settings, rng)
-                reopt_controllers[cond.index] = controller
             record = {"condition": cond.index, "source_condition": source,
                       **_score_variant(run, cond, controller, settings.rollouts, rng),
                       "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra}
