@@ -72,6 +72,7 @@ class TrainSettings:
     ioc_steps: int = 100
     kl_step: float = 0.5
     maxent: bool = False
+    max_step_mult: float = 2.0  # cap of ε's adaptive multiplier (cbfinn/gps IOC experiments: 2-4)
     conditions: list[int] | None = None
     split: str = "train"
     seed: int = 0

@@ -23,8 +23,9 @@ from gcl.policy import (DynamicsPrior, DynamicsPriorSettings, LinearGaussianCont
 
 
 def traj_opt_settings(settings: Any) -> TrajOptSettings:
-    """The trajectory-update settings of a run (ε per step, max-ent objective)."""
-    return TrajOptSettings(kl_step=float(settings.kl_step), max_ent=bool(settings.maxent))
+    """The trajectory-update settings of a run (ε per step and its multiplier cap, max-ent objective)."""
+    return TrajOptSettings(kl_step=float(settings.kl_step), max_ent=bool(settings.maxent),
+                           max_step_mult=float(settings.max_step_mult))
 
 
 @dataclass
