@@ -21,6 +21,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from gcl.datasets.reproducible_video import reproducible_h264
 from gcl.datasets.staging import staged_directory
 from gcl.datasets.validation import check_images, check_lengths, check_matrix
 from gcl.errors import UserError
@@ -106,7 +107,8 @@ def write_dataset(
     each camera is taken from the first episode unless ``image_size`` is given. Per-episode
     ``meta`` dicts and ``source_meta`` go to ``meta/gcl_source.json``. Written in a temp dir and
     renamed into place, so a failure leaves nothing at ``root``. ``streaming`` feeds frames to
-    lerobot's encoder threads instead of PNG files. Returns a summary: episodes, frames,
+    lerobot's encoder threads instead of PNG files. The videos are bit-reproducible (libx264
+    without B-frames, see ``reproducible_video``). Returns a summary: episodes, frames,
     seconds, encode_seconds (time in ``save_episode``: encoding, parquet, stats) and
     add_frame_seconds (time in ``add_frame``, mostly writing PNG frames).
     """
@@ -119,7 +121,7 @@ def write_dataset(
     dims = (len(state_names), len(action_names))
     iterator = iter(episodes)
     summary = {"episodes": 0, "frames": 0, "encode_seconds": 0.0, "add_frame_seconds": 0.0, "cameras": cameras}
-    with staged_directory(root) as target:
+    with staged_directory(root) as target, reproducible_h264():
         first = next(iterator, None)
         if first is None:
             raise UserError(f"{root}: no episodes to write")
