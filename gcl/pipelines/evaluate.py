@@ -167,7 +167,7 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
         source = _nearest_trained(run, cond, starts)
         for vi, variant in enumerate(variants):
             rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
-            extra = 0
+            extra = int(run.meta.get("optimisation_samples", 0)) if variant == "policy" else 0
             if variant == "initial":
                 controller = _initial(run, cond, source)
             elif variant == "policy":

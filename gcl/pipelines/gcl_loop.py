@@ -333,6 +333,8 @@ def _write_run(work_dir: Path, task: Task, settings: TrainSettings, state: _Stat
         "action_names": list(task.action_names), "dZ": demos.dZ, "dU": demos.dU,
         "vision": features is not None, "demos": str(demos.root), "num_demos": int(demos.Z.shape[0]),
         "samples_used": state.samples_used, "iterations": state.iteration,
+        # the baselines' controller was optimised with as many extra samples, which IOC never saw
+        "optimisation_samples": 0 if settings.method == "gcl" else state.samples_used,
     }
     ckpt.write_json(work_dir / RUN_JSON, run)
     ckpt.write_json(work_dir / HISTORY_JSON, state.history)
