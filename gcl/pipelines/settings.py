@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import re
 import types
 import typing
 from collections.abc import Mapping
@@ -11,25 +10,9 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from gcl.errors import UserError
+from gcl.perception.settings import parse_image_size
 
 S = TypeVar("S")
-
-_SIZE = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
-
-
-def parse_image_size(value: Any) -> tuple[int, int]:
-    """``"64x48"``, ``[64, 48]`` or ``64`` → (height, width)."""
-    if isinstance(value, int) and not isinstance(value, bool):
-        return (value, value)
-    if isinstance(value, str):
-        match = _SIZE.match(value)
-        if not match:
-            raise UserError(f"image size {value!r}: expected HxW, e.g. 64x64")
-        return (int(match.group(1)), int(match.group(2)))
-    if isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value):
-        return (int(value[0]), int(value[1]))
-    raise UserError(f"image size {value!r}: expected HxW, e.g. 64x64")
-
 
 def _accepts(hint: Any, kind: type) -> bool:
     if hint is kind or typing.get_origin(hint) is kind:

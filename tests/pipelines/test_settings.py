@@ -20,8 +20,8 @@ class Example:
 def test_parse_image_size() -> None:
     assert parse_image_size("64x48") == (64, 48)
     assert parse_image_size([32, 16]) == (32, 16)
-    assert parse_image_size(24) == (24, 24)
-    with pytest.raises(UserError, match="HxW"):
+    assert parse_image_size(None) is None
+    with pytest.raises(UserError, match="expected HxW"):
         parse_image_size("64by64")
 
 
