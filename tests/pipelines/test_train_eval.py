@@ -235,3 +235,34 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
         frames = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
     assert stream.codec_context.name == "h264" and len(frames) == task.horizon
     assert frames[0].shape == (256, 256, 3)
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_of_a_real_process(nav_demos: Path, tmp_path: Path) -> None:
+    """A train process SIGKILLed after a checkpoint resumes to the uninterrupted run's result."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    settings = dataclasses.replace(SMALL, iterations=8)
+    work = tmp_path / "killed"
+    code = ("import sys, torch; torch.set_num_threads(1); from pathlib import Path; "
+            "from gcl.pipelines.gcl_loop import TrainSettings, train; "
+            f"train(TrainSettings(**{settings.to_json()!r}), Path(sys.argv[1]), None, Path(sys.argv[2]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(nav_demos), str(work)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        while proc.poll() is None and not (work / "ckpt-0002").exists():
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    assert not (work / "run.json").exists()
+    done = load_latest_checkpoint(work)[0]
+    assert 2 <= done < 8
+    train(settings, nav_demos, None, work, resume=True)
+    train(settings, nav_demos, None, tmp_path / "uninterrupted")
+    _assert_same_run(tmp_path / "uninterrupted", work)
