@@ -70,7 +70,7 @@ class TrainSettings:
     samples_per_iter: int = 5
     iterations: int = 10
     ioc_steps: int = 100
-    kl_step: float = 0.5
+    kl_step: float = 1.0  # ε per time step before the multiplier (cbfinn/gps IOC pointmass: 1.0)
     maxent: bool = False
     max_step_mult: float = 2.0  # cap of ε's adaptive multiplier (cbfinn/gps IOC experiments: 2-4)
     conditions: list[int] | None = None
