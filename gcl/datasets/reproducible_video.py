@@ -11,8 +11,12 @@ bit-exact by the H.264 spec and needs no change.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import os
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
 
 X264_PARAMS = "bframes=0"
 
@@ -35,3 +39,39 @@ def reproducible_h264() -> Iterator[None]:
         yield
     finally:
         video_utils._get_codec_options = original
+
+
+def write_mp4(path: Path, frames: Iterable[np.ndarray], fps: float, crf: int = 23) -> int:
+    """Encode uint8 (H, W, 3) frames as a reproducible h264 mp4 (yuv420p, ``X264_PARAMS``).
+
+    Odd sides are padded by one edge pixel (yuv420p needs even sizes). Writes a hidden temporary
+    file and renames it to ``path``; returns the number of frames written.
+    """
+    import av
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix or '.mp4'}")
+    count = 0
+    try:
+        with av.open(str(tmp), mode="w", format="mp4") as container:
+            stream = None
+            for frame in frames:
+                frame = np.asarray(frame, dtype=np.uint8)
+                h, w = frame.shape[:2]
+                if h % 2 or w % 2:
+                    frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+                if stream is None:
+                    stream = container.add_stream("libx264", rate=max(1, int(round(fps))))
+                    stream.width, stream.height = frame.shape[1], frame.shape[0]
+                    stream.pix_fmt = "yuv420p"
+                    stream.options = {"crf": str(crf), "preset": "veryfast", "x264-params": X264_PARAMS}
+                for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+                    container.mux(packet)
+                count += 1
+            if stream is not None:
+                for packet in stream.encode():
+                    container.mux(packet)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return count

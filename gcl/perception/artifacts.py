@@ -150,22 +150,11 @@ def write_overlay(
     path: Path, frames: Sequence[np.ndarray], pixels: Sequence[np.ndarray], kept: np.ndarray, fps: float
 ) -> int:
     """mp4 (h264, PyAV) of frames with the feature points drawn; returns the number of frames."""
-    import av
+    from gcl.datasets.reproducible_video import write_mp4
 
     if not frames:
         return 0
     h, w = frames[0].shape[:2]
     scale = max(1, int(np.ceil(192 / min(h, w))))
-    out_h, out_w = h * scale + (h * scale) % 2, w * scale + (w * scale) % 2
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("h264", rate=max(1, int(round(fps))))
-        stream.width, stream.height, stream.pix_fmt = out_w, out_h, "yuv420p"
-        for frame, px in zip(frames, pixels, strict=True):
-            img = draw_points(frame, px, kept, scale)
-            padded = np.zeros((out_h, out_w, 3), dtype=np.uint8)
-            padded[: img.shape[0], : img.shape[1]] = img
-            for packet in stream.encode(av.VideoFrame.from_ndarray(padded, format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
-    return len(frames)
+    drawn = (draw_points(frame, px, kept, scale) for frame, px in zip(frames, pixels, strict=True))
+    return write_mp4(path, drawn, fps)

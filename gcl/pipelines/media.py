@@ -40,28 +40,11 @@ def draw_points(frames: np.ndarray, points: np.ndarray, radius: int = 2) -> np.n
 
 
 def write_video(path: Path, frames: np.ndarray, fps: float) -> Path:
-    """Encode (T, H, W, 3) uint8 frames as h264 mp4 (yuv420p) via a temporary file and a rename."""
-    import av
+    """Encode (T, H, W, 3) uint8 frames as a reproducible h264 mp4, atomically."""
+    from gcl.datasets.reproducible_video import write_mp4
 
-    frames = np.asarray(frames, dtype=np.uint8)
-    T, H, W, _ = frames.shape
-    if H % 2 or W % 2:  # yuv420p needs even sides
-        frames = np.pad(frames, ((0, 0), (0, H % 2), (0, W % 2), (0, 0)), mode="edge")
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.mp4")
-    rate = max(1, int(round(fps)))
-    with av.open(str(tmp), mode="w") as container:
-        stream = container.add_stream("libx264", rate=rate)
-        stream.width, stream.height = frames.shape[2], frames.shape[1]
-        stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "23", "preset": "veryfast"}
-        for frame in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
-    os.replace(tmp, path)
-    return path
+    write_mp4(path, frames, fps)
+    return Path(path)
 
 
 def plot_learning_curves(curves: Mapping[str, Sequence[tuple[float, float]]], path: Path, ylabel: str,
