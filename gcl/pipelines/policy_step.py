@@ -17,7 +17,7 @@ import numpy as np
 from gcl.envs import Condition, Task
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.rollouts import Samples, Vision, initial_state
-from gcl.policy import (DynamicsPrior, DynamicsPriorSettings, LinearDynamics, LinearGaussianController,
+from gcl.policy import (DynamicsPrior, DynamicsPriorSettings, LinearGaussianController,
                         TrajectoryOptimizer, TrajOptSettings, fit_dynamics, init_demo_controller,
                         init_random_controller, initial_state_distribution)
 
@@ -101,9 +101,7 @@ def new_condition_policy(condition: Condition, initial: LinearGaussianController
 def improve(policy: ConditionPolicy, cost: Any, samples: Samples) -> dict[str, float]:
     """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6)."""
     policy.prior.update(samples.Z, samples.U)
-    fitted = fit_dynamics(samples.Z, samples.U, policy.prior)
-    # C-contiguous like the copy a checkpoint restores, so a resumed run computes bit for bit alike
-    dynamics = LinearDynamics(*(np.ascontiguousarray(a) for a in (fitted.F, fitted.f, fitted.cov)))
+    dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
     x0_mean, x0_cov = initial_state_distribution(samples.Z)
     expansion = cost.expand(samples.Z, samples.U)
     result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion)

@@ -181,7 +181,8 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None = Non
     cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     if not (np.all(np.isfinite(F)) and np.all(np.isfinite(cov))):
         raise UserError("fit_dynamics: F/cov: NaN in the fitted dynamics")
-    return LinearDynamics(F, f, _psd_floor(cov))
+    # C-contiguous, like arrays restored from a checkpoint, so a resumed run computes bit for bit alike.
+    return LinearDynamics(np.ascontiguousarray(F), np.ascontiguousarray(f), np.ascontiguousarray(_psd_floor(cov)))
 
 
 def _psd_floor(cov: np.ndarray) -> np.ndarray:
