@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -80,6 +81,18 @@ def _hash_file(path: Path, digest: "hashlib._Hash") -> None:
             digest.update(chunk)
 
 
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """sha256 of the package's own source files: a code change within one version is a new key too."""
+    root = Path(gcl.__file__).parent
+    digest = hashlib.sha256()
+    for file in sorted(root.rglob("*")):
+        if file.is_file() and file.suffix in (".py", ".xml", ".toml") and "__pycache__" not in file.parts:
+            digest.update(file.relative_to(root).as_posix().encode() + b"\0")
+            _hash_file(file, digest)
+    return digest.hexdigest()
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
@@ -102,12 +115,13 @@ class StageSpec:
         return {k: content_hash(Path(p)) for k, p in sorted(self.inputs.items())}
 
     def key(self) -> str:
-        """sha256 of stage name, settings, input identities and package version."""
+        """sha256 of stage name, settings, input identities, package version and code fingerprint."""
         payload = {
             "stage": self.name,
             "settings": _jsonable(dict(self.settings)),
             "inputs": self.input_hashes(),
             "version": gcl.__version__,
+            "code": code_fingerprint(),
         }
         blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
@@ -139,7 +153,8 @@ def _locked(target: Path) -> Iterator[None]:
 def _versions() -> dict[str, str]:
     from importlib import metadata
 
-    out = {"gcl-pipeline": gcl.__version__, "python": platform.python_version()}
+    out = {"gcl-pipeline": gcl.__version__, "gcl-code": code_fingerprint()[:16],
+           "python": platform.python_version()}
     for dist in ("lerobot", "robosuite", "mujoco", "torch", "numpy", "rosbags", "h5py"):
         try:
             out[dist] = metadata.version(dist)

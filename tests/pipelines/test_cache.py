@@ -158,3 +158,12 @@ def test_two_concurrent_runs_give_one_intact_artifact(tmp_path: Path) -> None:
     assert log.read_text().count("build") == 1
     assert sorted(f.name for f in target.iterdir()) == sorted([MANIFEST] + [f"part{i}.txt" for i in range(20)])
     assert json.loads((target / MANIFEST).read_text())["stage"] == "demo"
+
+
+def test_key_covers_the_package_code(monkeypatch: pytest.MonkeyPatch) -> None:
+    from gcl.pipelines import cache
+
+    spec = StageSpec("demo", {"a": 1})
+    key = spec.key()
+    monkeypatch.setattr(cache, "code_fingerprint", lambda: "0" * 64)
+    assert spec.key() != key
