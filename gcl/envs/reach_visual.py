@@ -25,7 +25,7 @@ from gcl.errors import UserError
 
 TABLE_TOP = 0.8
 HOVER = 0.06
-MARKER_RADIUS = 0.045
+MARKER_RADIUS = 0.07  # 7 cm: ~2 px of the 16x16 decoder target at 64x64 (4.5 cm: no kept point tracked it)
 MARKER_RGBA = "0.9 0.1 0.1 1"
 SUCCESS_RADIUS = 0.05
 W_DIST = 100.0

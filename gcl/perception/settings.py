@@ -80,6 +80,11 @@ def parse_image_size(text: str | tuple[int, int] | list[int] | None) -> tuple[in
     return h, w
 
 
+def downsampled_size(image_size: tuple[int, int], scale: float = 0.25) -> tuple[int, int]:
+    """The decoder's target size: ``image_size * scale``, at least 4x4 (paper: 240x240 -> 60x60)."""
+    return max(4, int(image_size[0] * scale)), max(4, int(image_size[1] * scale))
+
+
 @dataclass(frozen=True)
 class AutoencoderSettings:
     """Architecture: conv 64@7x7/2 -> 32@5x5 -> K@5x5 (ReLU), spatial soft arg-max with a learned
@@ -95,7 +100,7 @@ class AutoencoderSettings:
     def resolved_decoder_size(self) -> tuple[int, int]:
         if self.decoder_size is not None:
             return tuple(self.decoder_size)  # type: ignore[return-value]
-        return max(4, self.image_size[0] // 4), max(4, self.image_size[1] // 4)
+        return downsampled_size(self.image_size)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -155,6 +160,7 @@ class FeatureSettings:
     channels: tuple[int, int] = (64, 32)
     batch_norm: bool = True
     temperature: float = 0.1
+    decoder_scale: float = 0.25  # decoder target size / encoder image size (paper: 240 -> 60)
     pruning: PruningSettings = field(default_factory=PruningSettings)
     overlay_max_frames: int = 600
 
@@ -170,6 +176,8 @@ class FeatureSettings:
             object.__setattr__(self, "pruning", PruningSettings())
         elif isinstance(self.pruning, dict):
             object.__setattr__(self, "pruning", PruningSettings(**self.pruning))
+        if not 0.0 < float(self.decoder_scale) <= 1.0:
+            raise UserError(f"--decoder-scale: must be in (0, 1], got {self.decoder_scale}")
         for name in ("points", "epochs", "batch_size"):
             if int(getattr(self, name)) < 1:
                 raise UserError(f"--{name.replace('_', '-')}: must be at least 1, got {getattr(self, name)}")
@@ -197,6 +205,7 @@ class FeatureSettings:
             channels=self.channels,
             batch_norm=self.batch_norm,
             temperature=self.temperature,
+            decoder_size=downsampled_size(image_size, self.decoder_scale),
         )
 
     def train_settings(self) -> TrainSettings:
