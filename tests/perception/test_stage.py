@@ -165,3 +165,11 @@ def test_dataset_without_camera_is_a_user_error(tmp_path) -> None:
     with pytest.raises(UserError, match="no video camera"):
         extract_features(tmp_path / "ds", tmp_path / "out", FeatureSettings(epochs=1))
     assert not (tmp_path / "out").exists()
+
+
+def test_decoder_scale_sets_the_reconstruction_size() -> None:
+    assert FeatureSettings().autoencoder_settings((64, 64)).resolved_decoder_size() == (16, 16)  # paper's 1/4
+    assert FeatureSettings(decoder_scale=0.5).autoencoder_settings((64, 48)).resolved_decoder_size() == (32, 24)
+    for bad in (0.0, 1.5):
+        with pytest.raises(UserError, match="decoder-scale"):
+            FeatureSettings(decoder_scale=bad)
