@@ -10,10 +10,12 @@ The expert is scripted: above the cube, down, close, lift.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, Task, grid_conditions
-from gcl.envs.robosuite_common import PandaSim, make_env, panda_controller_config
+from gcl.envs.base import Condition, Expert, grid_conditions
+from gcl.envs.robosuite_common import RobosuiteTask
 from gcl.errors import UserError
 
 TABLE_TOP = 0.8
@@ -25,7 +27,7 @@ _TRAIN_CUBES = [(0.0, 0.0, 0.0), (0.05, -0.06, 0.4), (-0.04, 0.07, -0.3), (0.06,
 _TEST_CUBES = [(-0.05, -0.05, 0.2), (0.03, 0.08, -0.6), (0.07, -0.02, 1.2), (-0.06, 0.02, 0.5)]
 
 
-class LiftTask(Task):
+class LiftTask(RobosuiteTask):
     """Panda cube lift (dX = 11, dU = 7)."""
 
     name = "lift"
@@ -42,24 +44,8 @@ class LiftTask(Task):
     # before any episode is made and keep it for demos and evaluation alike.
     render_style = "simple"
 
-    def __init__(self) -> None:
-        self._sim: PandaSim | None = None
-
-    def sim(self) -> PandaSim:
-        """The one robosuite ``Lift`` env of this task (built on first use); episodes share it."""
-        if self._sim is None:
-            env = make_env("Lift", robots="Panda", controller_configs=panda_controller_config("OSC_POSE"),
-                          initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
-                          use_camera_obs=False, use_object_obs=False, control_freq=int(round(1 / self.dt)),
-                          horizon=10_000, ignore_done=True, hard_reset=False)
-            self._sim = PandaSim(env)
-            self._sim.reset()
-        return self._sim
-
-    def close(self) -> None:
-        """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""
-        if self._sim is not None:
-            self._sim.close()
+    def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
+        return "Lift", "OSC_POSE", {"use_object_obs": False}
 
     def conditions(self, split: str) -> list[Condition]:
         self._check_split(split)

@@ -19,8 +19,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, Task, grid_conditions
-from gcl.envs.robosuite_common import PandaSim, import_robosuite, make_env, panda_controller_config
+from gcl.envs.base import Condition, Expert, grid_conditions
+from gcl.envs.robosuite_common import RobosuiteTask, import_robosuite
 from gcl.errors import UserError
 
 TABLE_TOP = 0.8
@@ -99,7 +99,7 @@ def _env_class() -> type:
     return GclReachVisual
 
 
-class ReachVisualTask(Task):
+class ReachVisualTask(RobosuiteTask):
     """Panda reach to a camera-only target (dX = 6, dU = 3)."""
 
     name = "reach_visual"
@@ -116,24 +116,8 @@ class ReachVisualTask(Task):
     render_style = "simple"
     gripper_action = 1.0
 
-    def __init__(self) -> None:
-        self._sim: PandaSim | None = None
-
-    def sim(self) -> PandaSim:
-        """The one robosuite env of this task (built on first use, ~2 s); episodes share it."""
-        if self._sim is None:
-            env = make_env(_env_class(), robots="Panda", controller_configs=panda_controller_config("OSC_POSITION"),
-                      initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
-                      use_camera_obs=False, control_freq=int(round(1 / self.dt)), horizon=10_000,
-                      ignore_done=True, hard_reset=False)
-            self._sim = PandaSim(env)
-            self._sim.reset()
-        return self._sim
-
-    def close(self) -> None:
-        """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""
-        if self._sim is not None:
-            self._sim.close()
+    def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
+        return _env_class(), "OSC_POSITION", {}
 
     def conditions(self, split: str) -> list[Condition]:
         self._check_split(split)

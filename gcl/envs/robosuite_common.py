@@ -7,6 +7,7 @@ convention (right side up); our own frames come from :class:`gcl.envs.render.Cam
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import copy
 import logging
@@ -18,6 +19,7 @@ from typing import Any, Iterator
 import mujoco
 import numpy as np
 
+from gcl.envs.base import Task
 from gcl.envs.render import CameraRenderer
 from gcl.errors import UserError
 
@@ -179,3 +181,31 @@ class PandaSim:
     def step(self, action: np.ndarray) -> None:
         """One control step (control_freq) through robosuite's controller."""
         self.env.step(action)
+
+
+class RobosuiteTask(Task):
+    """A task on one shared robosuite Panda env, built on first use; its episodes run one at a time."""
+
+    def __init__(self) -> None:
+        self._sim: PandaSim | None = None
+
+    @abc.abstractmethod
+    def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
+        """(environment name or class, OSC arm controller type, extra constructor arguments)."""
+
+    def sim(self) -> PandaSim:
+        """The one robosuite env of this task (built on first use, ~2 s); episodes share it."""
+        if self._sim is None:
+            env_name, arm, extra = self.robosuite_env()
+            env = make_env(env_name, robots="Panda", controller_configs=panda_controller_config(arm),
+                           initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
+                           use_camera_obs=False, control_freq=int(round(1 / self.dt)), horizon=10_000,
+                           ignore_done=True, hard_reset=False, **extra)
+            self._sim = PandaSim(env)
+            self._sim.reset()
+        return self._sim
+
+    def close(self) -> None:
+        """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""
+        if self._sim is not None:
+            self._sim.close()
