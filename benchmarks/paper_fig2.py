@@ -17,7 +17,6 @@ Writes ``--output``/paper_fig2.json and one PNG per task (benchmarks/results is 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time

@@ -19,7 +19,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, grid_conditions
+from gcl.envs.base import Condition, Expert, Task, grid_conditions
 from gcl.envs.robosuite_common import RobosuiteTask, import_robosuite
 from gcl.errors import UserError
 
