@@ -8,6 +8,7 @@ Every cost is a ``torch.nn.Module`` in float64 whose ``forward(X, U)`` gives per
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,7 +38,7 @@ class Derivatives:
     lux: torch.Tensor
 
 
-class Cost(nn.Module):
+class Cost(nn.Module, abc.ABC):
     """Base of the learned costs: c_θ(x, u) = state part(x̃) + action part(u) (+ cross terms)."""
 
     kind: str = ""
@@ -49,13 +50,13 @@ class Cost(nn.Module):
         self.normaliser = InputNormaliser(self.dX)
 
     # -- to be provided by subclasses -------------------------------------------------------------
+    @abc.abstractmethod
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
         """c_θ(x_t) of every step, (N, T) (the term the lcr/mono regularisers see)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
         """Closed-form per-sample derivatives of c_θ(x_t, u_t) with respect to the raw x and u."""
-        raise NotImplementedError
 
     def extra_spec(self) -> dict[str, Any]:
         return {}
@@ -112,13 +113,13 @@ class Cost(nn.Module):
 class SquaredResidualCost(Cost):
     """c_θ(x, u) = ‖r(x̃)‖² + w_u ‖u‖² with r(x̃) = A y(x̃) + b (Eq. 2)."""
 
+    @abc.abstractmethod
     def residual(self, Xn: torch.Tensor) -> torch.Tensor:
         """r = A y + b, (..., dA) on normalised states."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def residual_jacobian(self, Xn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(r, dr/dx̃) with shapes (..., dA), (..., dA, dX)."""
-        raise NotImplementedError
 
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
         r = self.residual(self.normaliser(X))
