@@ -25,13 +25,15 @@ def gaussian_log_density(points: np.ndarray, means: np.ndarray, covs: np.ndarray
     """(n, K) array of log N(x_i | μ_k, Σ_k) for points (n, d), means (K, d), covs (K, d, d)."""
     d = points.shape[1]
     chol = np.linalg.cholesky(covs)
-    eye = np.broadcast_to(np.eye(d), covs.shape)
-    inv_chol = np.linalg.solve(chol, eye)  # L⁻¹, (K, d, d)
-    diff = points[None, :, :] - means[:, None, :]  # (K, n, d)
-    z = diff @ np.swapaxes(inv_chol, 1, 2)  # rows: L⁻¹ (x − μ)
-    maha = np.einsum("knd,knd->kn", z, z)
     log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(-1)
-    return (-0.5 * (maha + log_det[:, None] + d * _LOG_2PI)).T
+    out = np.empty((points.shape[0], means.shape[0]))
+    # one 2-D BLAS product per cluster: numpy's stacked matmul on a transposed view takes a slow
+    # non-BLAS loop (0.3 s per EM step at d = 47, n = 1200; measured)
+    for k in range(means.shape[0]):
+        inv_chol_t = np.ascontiguousarray(np.linalg.solve(chol[k], np.eye(d)).T)  # L⁻ᵀ
+        z = (points - means[k]) @ inv_chol_t  # rows: L⁻¹ (x − μ)
+        out[:, k] = -0.5 * (np.einsum("nd,nd->n", z, z) + log_det[k] + d * _LOG_2PI)
+    return out
 
 
 @dataclass
@@ -82,8 +84,10 @@ def _m_step(points: np.ndarray, resp: np.ndarray, ridge: float) -> GaussianMixtu
     n, d = points.shape
     nk = resp.sum(axis=0) + 1e-10  # (K,)
     means = (resp.T @ points) / nk[:, None]
-    diff = points[None, :, :] - means[:, None, :]  # (K, n, d)
-    covs = (np.swapaxes(diff * resp.T[:, :, None], 1, 2) @ diff) / nk[:, None, None]
+    covs = np.empty((resp.shape[1], d, d))
+    for k in range(resp.shape[1]):  # 2-D BLAS products (see gaussian_log_density)
+        diff = points - means[k]
+        covs[k] = (diff.T * resp[:, k]) @ diff / nk[k]
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2)) + ridge * np.eye(d)[None]
     return GaussianMixture(means, covs, np.log(nk / nk.sum()))
 
