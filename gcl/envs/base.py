@@ -82,6 +82,9 @@ class Task(abc.ABC):
     cameras: tuple[str, ...] = ()
     action_low: np.ndarray
     action_high: np.ndarray
+    # w_u of the ground-truth cost's torque term: the default fixed torque weight of the learned
+    # cost (paper Eq. 2, "a fixed torque weight w_u"; the torque penalty is the part we do not learn)
+    torque_weight: float = 1e-2
 
     @property
     def dX(self) -> int:

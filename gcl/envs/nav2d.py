@@ -44,6 +44,7 @@ class Nav2DTask(Task):
     cameras = ()
     action_low = np.array([-10.0, -10.0])
     action_high = np.array([10.0, 10.0])
+    torque_weight = W_U
     demo_noise = 0.03
 
     def __init__(self) -> None:

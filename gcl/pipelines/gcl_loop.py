@@ -78,7 +78,7 @@ class TrainSettings:
     seed: int = 0
     hidden_units: int = 42
     feature_size: int = 20
-    wu: float = 1e-2
+    wu: float | None = None  # fixed torque weight w_u of Eq. 2; None: the task's (its true cost's torque weight)
     lr: float = 1e-2
     lcr_weight: float = 0.1
     mono_weight: float = 1.0
@@ -99,6 +99,8 @@ class TrainSettings:
         for name in ("kl_step", "lr", "init_variance"):
             if not float(getattr(self, name)) > 0:
                 raise UserError(f"train: {name}: must be positive, got {getattr(self, name)}")
+        if self.wu is not None and not float(self.wu) >= 0:
+            raise UserError(f"train: wu: must be >= 0, got {self.wu}")
 
     def to_json(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -159,7 +161,12 @@ def _train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> li
     return [available[c] for c in wanted]
 
 
-def ioc_settings(settings: TrainSettings) -> Any:
+def torque_weight(settings: TrainSettings, task: Task) -> float:
+    """w_u of Eq. 2: the setting, or by default the torque weight of the task's true cost."""
+    return float(task.torque_weight if settings.wu is None else settings.wu)
+
+
+def ioc_settings(settings: TrainSettings, task: Task) -> Any:
     """The cost learner's settings (Algorithm 2; Eq. 2 sizes; lcr/mono weights, §5)."""
     from gcl.ioc import IOCSettings
 
@@ -167,15 +174,15 @@ def ioc_settings(settings: TrainSettings) -> Any:
                        demo_batch_size=int(settings.demo_batch), sample_batch_size=int(settings.sample_batch),
                        lcr_weight=float(settings.lcr_weight), mono_weight=float(settings.mono_weight),
                        hidden=(int(settings.hidden_units), int(settings.hidden_units)),
-                       features=int(settings.feature_size), action_weight=float(settings.wu),
+                       features=int(settings.feature_size), action_weight=torque_weight(settings, task),
                        seed=int(settings.seed), progress=False)
 
 
-def _build_learner(settings: TrainSettings, demos: DemoSet, shared: bool) -> Any:
+def _build_learner(settings: TrainSettings, task: Task, demos: DemoSet, shared: bool) -> Any:
     """Shared: the demos labelled by their condition, one log Z_c each; else every demo in one condition."""
     from gcl.ioc import CostLearner, build_cost
 
-    ioc = ioc_settings(settings)
+    ioc = ioc_settings(settings, task)
     labels = np.asarray(demos.conditions, dtype=np.int64) if shared else None
     return CostLearner(build_cost(settings.cost, demos.dZ, demos.dU, ioc), demos.Z, demos.U, ioc,
                        demo_conditions=labels)
@@ -192,7 +199,7 @@ def _fresh_state(task: Task, settings: TrainSettings, demos: DemoSet, conds: lis
     rng = np.random.default_rng(settings.seed)
     torch.manual_seed(settings.seed)
     shared = settings.split == "train"
-    learners = [_build_learner(settings, demos, shared) for _ in range(1 if shared else len(conds))]
+    learners = [_build_learner(settings, task, demos, shared) for _ in range(1 if shared else len(conds))]
     policies = [new_condition_policy(cond, initial_controller(task, cond, settings, demos, vision), settings)
                 for cond in conds]
     return _State(iteration=0, policies=policies, learners=learners, shared=shared, rng=rng)

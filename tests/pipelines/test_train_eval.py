@@ -163,8 +163,18 @@ def test_unknown_task_is_one_line_error(nav_demos: Path, tmp_path: Path) -> None
     assert not (tmp_path / "run").exists()
 
 
+def test_the_learned_cost_uses_the_task_torque_weight_unless_wu_is_given(baseline_run: Path, nav_demos: Path,
+                                                                       tmp_path: Path) -> None:
+    from gcl.envs import get_task
+
+    spec = json.loads((baseline_run / "costs" / "0.json").read_text())
+    assert SMALL.wu is None and spec["action_weight"] == get_task("nav2d").torque_weight == 0.05
+    train(dataclasses.replace(SMALL, iterations=1, wu=0.2), nav_demos, None, tmp_path / "wu")
+    assert json.loads((tmp_path / "wu" / "costs" / "0.json").read_text())["action_weight"] == 0.2
+
+
 @pytest.mark.parametrize("field, value, words", [("method", "maxent-irl", "method"), ("cost", "gp", "cost"),
-                                                 ("samples_per_iter", 0, "samples_per_iter")])
+                                                 ("samples_per_iter", 0, "samples_per_iter"), ("wu", -1.0, "wu")])
 def test_bad_settings_are_one_line_errors(nav_demos: Path, tmp_path: Path, field: str, value, words: str) -> None:
     with pytest.raises(UserError, match=words) as err:
         train(dataclasses.replace(SMALL, **{field: value}), nav_demos, None, tmp_path / "run")
