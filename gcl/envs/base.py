@@ -82,9 +82,10 @@ class Task(abc.ABC):
     cameras: tuple[str, ...] = ()
     action_low: np.ndarray
     action_high: np.ndarray
-    # w_u of the ground-truth cost's torque term: the default fixed torque weight of the learned
-    # cost (paper Eq. 2, "a fixed torque weight w_u"; the torque penalty is the part we do not learn)
-    torque_weight: float = 1e-2
+    # default fixed torque weight w_u of the learned cost (paper Eq. 2: "a fixed torque weight w_u"),
+    # a per-task IOC hyperparameter like the paper's; not the true cost's (peg7: 1e-3 instead of 1e-2
+    # took the final distance from 0.20 to 0.51 m)
+    ioc_torque_weight: float = 1e-2
 
     @property
     def dX(self) -> int:

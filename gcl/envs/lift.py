@@ -39,7 +39,6 @@ class LiftTask(RobosuiteTask):
     cameras = ("agentview",)
     action_low = -np.ones(7)
     action_high = np.ones(7)
-    torque_weight = W_U
     demo_noise = 0.03
     # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
     # before any episode is made and keep it for demos and evaluation alike.

@@ -44,7 +44,6 @@ class Peg7Task(MujocoTask):
     cameras = ("side",)
     action_low = np.array([-30.0, -30.0, -15.0, -15.0, -6.0, -6.0, -3.0])
     action_high = -action_low
-    torque_weight = W_U
     demo_noise = 0.005
     move_time, insert_time = 1.3, 1.0
 

@@ -110,7 +110,6 @@ class ReachVisualTask(RobosuiteTask):
     cameras = (CAMERA, "agentview")
     action_low = -np.ones(3)
     action_high = np.ones(3)
-    torque_weight = W_U
     demo_noise = 0.05
     # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
     # before any episode is made and keep it for demos and evaluation alike.

@@ -41,7 +41,6 @@ class Reacher3Task(MujocoTask):
     cameras = ("top",)
     action_low = np.array([-4.0, -3.0, -2.0])
     action_high = np.array([4.0, 3.0, 2.0])
-    torque_weight = W_U
     demo_noise = 0.02
     reach_time = 1.6
 

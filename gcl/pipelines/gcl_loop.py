@@ -78,7 +78,7 @@ class TrainSettings:
     seed: int = 0
     hidden_units: int = 42
     feature_size: int = 20
-    wu: float | None = None  # fixed torque weight w_u of Eq. 2; None: the task's (its true cost's torque weight)
+    wu: float | None = None  # fixed torque weight w_u of Eq. 2; None: the task's ioc_torque_weight
     lr: float = 1e-2
     lcr_weight: float = 0.1
     mono_weight: float = 1.0
@@ -162,8 +162,8 @@ def _train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> li
 
 
 def torque_weight(settings: TrainSettings, task: Task) -> float:
-    """w_u of Eq. 2: the setting, or by default the torque weight of the task's true cost."""
-    return float(task.torque_weight if settings.wu is None else settings.wu)
+    """w_u of Eq. 2: the setting, or by default the task's IOC torque weight."""
+    return float(task.ioc_torque_weight if settings.wu is None else settings.wu)
 
 
 def ioc_settings(settings: TrainSettings, task: Task) -> Any:

@@ -168,7 +168,7 @@ def test_the_learned_cost_uses_the_task_torque_weight_unless_wu_is_given(baselin
     from gcl.envs import get_task
 
     spec = json.loads((baseline_run / "costs" / "0.json").read_text())
-    assert SMALL.wu is None and spec["action_weight"] == get_task("nav2d").torque_weight == 0.05
+    assert SMALL.wu is None and spec["action_weight"] == get_task("nav2d").ioc_torque_weight == 0.05
     train(dataclasses.replace(SMALL, iterations=1, wu=0.2), nav_demos, None, tmp_path / "wu")
     assert json.loads((tmp_path / "wu" / "costs" / "0.json").read_text())["action_weight"] == 0.2
 
