@@ -39,6 +39,9 @@ class LiftTask(RobosuiteTask):
     cameras = ("agentview",)
     action_low = -np.ones(7)
     action_high = np.ones(7)
+    # a grasp needs precise motion: the demo-fitted q_0 lifted the cube in 50% / 25% of rollouts on
+    # training conditions 0 / 1 with 0.03, and in 100% / 100% with 0.003 (4 rollouts each)
+    init_variance = 0.003
     demo_noise = 0.03
     # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
     # before any episode is made and keep it for demos and evaluation alike.

@@ -84,7 +84,7 @@ class TrainSettings:
     mono_weight: float = 1.0
     demo_batch: int = 5
     sample_batch: int = 5
-    init_variance: float = 0.03  # of q_0, × (half the action range)²
+    init_variance: float | None = None  # of q_0, × (half the action range)²; None: the task's
     init_ridge: float = 10.0  # of the demo-fitted q_0's regression (few demos: near open loop)
 
     def validate(self) -> None:
@@ -97,8 +97,9 @@ class TrainSettings:
             if int(getattr(self, name)) < 1:
                 raise UserError(f"train: {name}: must be at least 1, got {getattr(self, name)}")
         for name in ("kl_step", "lr", "init_variance"):
-            if not float(getattr(self, name)) > 0:
-                raise UserError(f"train: {name}: must be positive, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if value is not None and not float(value) > 0:
+                raise UserError(f"train: {name}: must be positive, got {value}")
         if self.wu is not None and not float(self.wu) >= 0:
             raise UserError(f"train: wu: must be >= 0, got {self.wu}")
 

@@ -59,9 +59,11 @@ class ConditionPolicy:
 
 
 def exploration_variance(task: Task, settings: Any) -> np.ndarray:
-    """Per-action variance of q_0: ``init_variance`` × (half the action range)², so it means the same on every task."""
+    """Per-action variance of q_0: ``init_variance`` (default: the task's) × (half the action range)², so it
+    means the same on every task."""
     half_range = 0.5 * (np.asarray(task.action_high, dtype=np.float64) - np.asarray(task.action_low, dtype=np.float64))
-    return float(settings.init_variance) * half_range**2
+    fraction = task.init_variance if settings.init_variance is None else settings.init_variance
+    return float(fraction) * half_range**2
 
 
 def random_initial_controller(task: Task, condition: Condition, settings: Any,
