@@ -54,6 +54,24 @@ def deterministic(seed: int) -> Iterator[None]:
             torch.use_deterministic_algorithms(previous)
 
 
+@contextlib.contextmanager
+def single_thread() -> Iterator[None]:
+    """Run torch on one intra-op thread inside the block; the caller's thread count is restored.
+
+    With several threads, torch's CPU kernels (convolution and batch-norm backward, sum reductions)
+    split their reductions by thread and so round differently: the trained autoencoder, and on
+    reach_visual whether a kept point tracks the target disk, then depended on the machine's core
+    count. One thread makes training bit-identical whatever ``torch.get_num_threads()`` is. The
+    setting is process-wide, so do not train concurrently with other torch work in other threads.
+    """
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def prepare_frame_set(frames_per_episode: Sequence[np.ndarray], settings: AutoencoderSettings) -> FrameSet:
     """Resize every episode's frames to the encoder input and compute the decoder targets."""
     images, targets, eps, idx, lengths = [], [], [], [], []
@@ -97,13 +115,14 @@ def train_autoencoder(
     progress: bool = True,
 ) -> tuple[SpatialAutoencoder, TrainingHistory]:
     """Fit the spatial autoencoder by Adam on L_DSAE = mean_t ||I_t - h_dec(f_t)||^2 +
-    w_slow * mean_t g_slow(f_t). Same frames + settings + seed give the same weights."""
+    w_slow * mean_t g_slow(f_t). Same frames + settings + seed give the same weights, whatever
+    torch's thread count (training runs on one thread, see :func:`single_thread`)."""
     if train.window < 3 and train.slowness_weight > 0:
         raise ValueError("g_slow needs windows of at least 3 frames")
     data = prepare_frame_set(frames_per_episode, settings)
     rng = np.random.default_rng(seed)
     history = TrainingHistory()
-    with deterministic(seed):
+    with single_thread(), deterministic(seed):
         model = SpatialAutoencoder(settings)
         optimizer = torch.optim.Adam(model.parameters(), lr=train.lr)
         model.train()
