@@ -91,6 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
     _opt(p, "--batch-size", dest="batch_size", type=int, metavar="B", help="frames per training batch")
     _opt(p, "--image-size", dest="image_size", metavar="HxW", help="encoder input size (default: the dataset's)")
     _opt(p, "--encoder", type=Path, metavar="DIR", help="apply the encoder of this features folder, no training")
+    _opt(p, "--decoder-scale", dest="decoder_scale", type=float, metavar="S",
+         help="decoder target size / encoder input size, in (0, 1] (default 0.25: 64x64 frames are "
+         "reconstructed at 16x16, as 240 -> 60 in the paper); larger keeps small objects visible to the loss")
+    _opt(p, "--slowness-weight", dest="slowness_weight", type=float, metavar="W",
+         help="weight of g_slow, the penalty on feature-point accelerations in the training loss "
+         "(default 1.0; 0 turns it off)")
+    _opt(p, "--lr", type=float, metavar="LR", help="Adam learning rate of the autoencoder (default 0.001)")
     _common(p, "features folder to write")
 
     p = sub.add_parser("train", help="guided cost learning (Algorithm 1)",

@@ -3,6 +3,7 @@ Visuomotor Learning", Sec. IV) and of the ``features`` stage."""
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
@@ -144,6 +145,17 @@ class PruningSettings:
     min_kept: int = 1  # if fewer pass, keep the best-scoring ones and say so
 
 
+def _number(value: Any, name: str) -> float:
+    """``value`` as a float; UserError naming the setting for a non-number (e.g. a TOML string)."""
+    flag = name if name == "temperature" else f"--{name}"  # temperature has no flag (TOML only)
+    if isinstance(value, bool):
+        raise UserError(f"{flag}: expected a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{flag}: expected a number, got {value!r}") from None
+
+
 @dataclass(frozen=True)
 class FeatureSettings:
     """Settings of the ``features`` stage (``gcl-pipeline features``)."""
@@ -176,8 +188,16 @@ class FeatureSettings:
             object.__setattr__(self, "pruning", PruningSettings())
         elif isinstance(self.pruning, dict):
             object.__setattr__(self, "pruning", PruningSettings(**self.pruning))
-        if not 0.0 < float(self.decoder_scale) <= 1.0:
+        if not 0.0 < _number(self.decoder_scale, "decoder-scale") <= 1.0:
             raise UserError(f"--decoder-scale: must be in (0, 1], got {self.decoder_scale}")
+        lr, slow = _number(self.lr, "lr"), _number(self.slowness_weight, "slowness-weight")
+        if not (math.isfinite(lr) and lr > 0.0):
+            raise UserError(f"--lr: must be a positive number, got {self.lr}")
+        if not (math.isfinite(slow) and slow >= 0.0):
+            raise UserError(f"--slowness-weight: must be a finite number >= 0, got {self.slowness_weight}")
+        temperature = _number(self.temperature, "temperature")
+        if not (math.isfinite(temperature) and temperature > 0.0):
+            raise UserError(f"temperature: must be a positive number, got {self.temperature}")
         for name in ("points", "epochs", "batch_size"):
             if int(getattr(self, name)) < 1:
                 raise UserError(f"--{name.replace('_', '-')}: must be at least 1, got {getattr(self, name)}")
