@@ -4,6 +4,9 @@ Every cost is a ``torch.nn.Module`` in float64 whose ``forward(X, U)`` gives per
 ``state_cost(X)`` the state part c_θ(x_t) used by the regularisers (Eq. 5, 6), and
 ``derivatives(X, U)`` the per-sample l, l_x, l_u, l_xx, l_uu, l_ux in closed form (Gauss-Newton for
 ‖A y + b‖², exact for ReLU networks almost everywhere since their second derivative vanishes).
+
+A cost may see only some state dimensions (``inputs``), as the paper's cost sees "the pose and
+velocity of the gripper relative to the target" (§6.2); its derivatives in the others are zero.
 """
 
 from __future__ import annotations
@@ -43,11 +46,35 @@ class Cost(nn.Module, abc.ABC):
 
     kind: str = ""
 
-    def __init__(self, dX: int, dU: int, action_weight: float) -> None:
+    def __init__(self, dX: int, dU: int, action_weight: float, inputs: tuple[int, ...] | None = None) -> None:
         super().__init__()
         self.dX, self.dU = int(dX), int(dU)
         self.action_weight = float(action_weight)
         self.normaliser = InputNormaliser(self.dX)
+        self.inputs = tuple(range(self.dX)) if inputs is None else tuple(int(i) for i in inputs)
+        if not self.inputs or len(set(self.inputs)) != len(self.inputs) or not all(0 <= i < self.dX for i in self.inputs):
+            raise UserError(f"ioc settings: inputs: need distinct state indices in 0..{self.dX - 1}, got {list(self.inputs)}")
+        self.dIn = len(self.inputs)
+        self._index = torch.tensor(self.inputs, dtype=torch.long)
+
+    def normalised_inputs(self, X: torch.Tensor) -> torch.Tensor:
+        """x̃ restricted to the cost's inputs, (..., dIn)."""
+        Xn = self.normaliser(X)
+        return Xn if self.dIn == self.dX else Xn.index_select(-1, self._index)
+
+    def input_scale(self) -> torch.Tensor:
+        """d x̃ / d x of the inputs, (dIn,)."""
+        return self.normaliser.scale[self._index]
+
+    def to_state(self, J: torch.Tensor, axes: int = 1) -> torch.Tensor:
+        """Scatter the last ``axes`` axes of size dIn to dX, zeros elsewhere (derivatives in the full state)."""
+        if self.dIn == self.dX:
+            return J
+        for axis in range(J.ndim - axes, J.ndim):
+            shape = list(J.shape)
+            shape[axis] = self.dX
+            J = torch.zeros(shape, dtype=J.dtype).index_copy(axis, self._index, J)
+        return J
 
     # -- to be provided by subclasses -------------------------------------------------------------
     @abc.abstractmethod
@@ -97,8 +124,9 @@ class Cost(nn.Module, abc.ABC):
 
     def spec(self) -> dict[str, Any]:
         """JSON-able description from which :func:`build_cost` rebuilds the same architecture."""
+        inputs = {} if self.dIn == self.dX else {"inputs": list(self.inputs)}
         return {"kind": self.kind, "dX": self.dX, "dU": self.dU, "action_weight": self.action_weight,
-                **self.extra_spec()}
+                **inputs, **self.extra_spec()}
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -122,12 +150,12 @@ class SquaredResidualCost(Cost):
         """(r, dr/dx̃) with shapes (..., dA), (..., dA, dX)."""
 
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
-        r = self.residual(self.normaliser(X))
+        r = self.residual(self.normalised_inputs(X))
         return (r * r).sum(-1)
 
     def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
-        r, J = self.residual_jacobian(self.normaliser(X))
-        J = J * self.normaliser.scale  # chain rule through x̃ = (x − mean) / std
+        r, J = self.residual_jacobian(self.normalised_inputs(X))
+        J = self.to_state(J * self.input_scale())  # chain rule through x̃ = (x − mean) / std
         lx = 2.0 * torch.einsum("...a,...ax->...x", r, J)
         lxx = 2.0 * torch.einsum("...ax,...ay->...xy", J, J)
         lu, luu, lux = self._action_derivatives(U)
@@ -140,11 +168,12 @@ class NeuralCost(SquaredResidualCost):
 
     kind = "nn"
 
-    def __init__(self, dX: int, dU: int, hidden: tuple[int, int], features: int, action_weight: float) -> None:
-        super().__init__(dX, dU, action_weight)
+    def __init__(self, dX: int, dU: int, hidden: tuple[int, int], features: int, action_weight: float,
+                 inputs: tuple[int, ...] | None = None) -> None:
+        super().__init__(dX, dU, action_weight, inputs)
         self.hidden = (int(hidden[0]), int(hidden[1]))
         self.features = int(features)
-        self.layers = nn.ModuleList([nn.Linear(dX, self.hidden[0], dtype=DTYPE),
+        self.layers = nn.ModuleList([nn.Linear(self.dIn, self.hidden[0], dtype=DTYPE),
                                      nn.Linear(self.hidden[0], self.hidden[1], dtype=DTYPE),
                                      nn.Linear(self.hidden[1], self.features, dtype=DTYPE)])
         self.A = nn.Linear(self.features, self.features, dtype=DTYPE)  # A and b of Eq. 2
@@ -164,7 +193,7 @@ class NeuralCost(SquaredResidualCost):
         # dr/dx̃ = A W3 diag(m2) W2 diag(m1) W1 with ReLU masks m = 1[pre-activation > 0]
         AW3 = self.A.weight @ l3.weight                                   # (dA, h2)
         J2 = torch.einsum("ak,...k,kj->...aj", AW3, (p2 > 0).to(DTYPE), l2.weight)  # (..., dA, h1)
-        J = torch.einsum("...aj,...j,jx->...ax", J2, (p1 > 0).to(DTYPE), l1.weight)  # (..., dA, dX)
+        J = torch.einsum("...aj,...j,jx->...ax", J2, (p1 > 0).to(DTYPE), l1.weight)  # (..., dA, dIn)
         return r, J
 
     def extra_spec(self) -> dict[str, Any]:
@@ -176,9 +205,9 @@ class AffineCost(SquaredResidualCost):
 
     kind = "affine"
 
-    def __init__(self, dX: int, dU: int, action_weight: float) -> None:
-        super().__init__(dX, dU, action_weight)
-        self.A = nn.Linear(dX, dX, dtype=DTYPE)
+    def __init__(self, dX: int, dU: int, action_weight: float, inputs: tuple[int, ...] | None = None) -> None:
+        super().__init__(dX, dU, action_weight, inputs)
+        self.A = nn.Linear(self.dIn, self.dIn, dtype=DTYPE)
 
     def residual(self, Xn: torch.Tensor) -> torch.Tensor:
         return self.A(Xn)
@@ -193,9 +222,9 @@ class QuadraticCost(Cost):
 
     kind = "quadratic"
 
-    def __init__(self, dX: int, dU: int, action_weight: float) -> None:
-        super().__init__(dX, dU, action_weight)
-        n = dX + dU
+    def __init__(self, dX: int, dU: int, action_weight: float, inputs: tuple[int, ...] | None = None) -> None:
+        super().__init__(dX, dU, action_weight, inputs)
+        n = self.dIn + dU
         self.L = nn.Parameter(torch.eye(n, dtype=DTYPE) + 0.1 * torch.randn(n, n, dtype=DTYPE).tril(-1))
         self.p = nn.Parameter(torch.zeros(n, dtype=DTYPE))
 
@@ -204,26 +233,26 @@ class QuadraticCost(Cost):
         return L @ L.T
 
     def step_and_state_costs(self, X: torch.Tensor, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        z = torch.cat([self.normaliser(X), U], dim=-1)
+        z = torch.cat([self.normalised_inputs(X), U], dim=-1)
         quad = 0.5 * torch.einsum("...i,ij,...j->...", z, self._P(), z)
         return quad + z @ self.p + self.action_weight * (U * U).sum(-1), self.state_cost(X)
 
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
-        xn = self.normaliser(X)
-        Pxx = self._P()[: self.dX, : self.dX]
-        return 0.5 * torch.einsum("...i,ij,...j->...", xn, Pxx, xn) + xn @ self.p[: self.dX]
+        xn = self.normalised_inputs(X)
+        Pxx = self._P()[: self.dIn, : self.dIn]
+        return 0.5 * torch.einsum("...i,ij,...j->...", xn, Pxx, xn) + xn @ self.p[: self.dIn]
 
     def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
-        dX = self.dX
-        z = torch.cat([self.normaliser(X), U], dim=-1)
-        s = torch.cat([self.normaliser.scale, torch.ones(self.dU, dtype=DTYPE)])
+        d = self.dIn
+        z = torch.cat([self.normalised_inputs(X), U], dim=-1)
+        s = torch.cat([self.input_scale(), torch.ones(self.dU, dtype=DTYPE)])
         P = self._P()
         g = (z @ P + self.p) * s                       # ∇_z of the quadratic part in raw units
         H = (s[:, None] * P * s[None, :]).expand(*z.shape[:-1], *P.shape)
         lu_a, luu_a, _ = self._action_derivatives(U)
         l = self.forward(X, U)
-        return Derivatives(l, g[..., :dX], g[..., dX:] + lu_a, H[..., :dX, :dX], H[..., dX:, dX:] + luu_a,
-                           H[..., dX:, :dX])
+        return Derivatives(l, self.to_state(g[..., :d]), g[..., d:] + lu_a, self.to_state(H[..., :d, :d], axes=2),
+                           H[..., d:, d:] + luu_a, self.to_state(H[..., d:, :d]))
 
 
 def build_cost(kind: str, dX: int, dU: int, settings: IOCSettings) -> Cost:
@@ -235,17 +264,17 @@ def build_cost(kind: str, dX: int, dU: int, settings: IOCSettings) -> Cost:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(settings.seed)
         if kind == "nn":
-            return NeuralCost(dX, dU, settings.hidden, settings.features, settings.action_weight)
+            return NeuralCost(dX, dU, settings.hidden, settings.features, settings.action_weight, settings.inputs)
         if kind == "affine":
-            return AffineCost(dX, dU, settings.action_weight)
-        return QuadraticCost(dX, dU, settings.action_weight)
+            return AffineCost(dX, dU, settings.action_weight, settings.inputs)
+        return QuadraticCost(dX, dU, settings.action_weight, settings.inputs)
 
 
 def cost_from_spec(spec: dict[str, Any]) -> Cost:
     """Rebuild the architecture described by :meth:`Cost.spec` (weights to be loaded after)."""
     try:
         settings = IOCSettings(hidden=tuple(spec.get("hidden", (42, 42))), features=spec.get("features", 20),
-                               action_weight=spec["action_weight"])
+                               action_weight=spec["action_weight"], inputs=spec.get("inputs"))
         return build_cost(spec["kind"], spec["dX"], spec["dU"], settings)
     except KeyError as e:
         raise UserError(f"cost metadata: {e.args[0]}: missing") from None

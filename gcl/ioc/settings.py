@@ -34,6 +34,7 @@ class IOCSettings:
     hidden: tuple[int, int] = (42, 42)  # two ReLU hidden layers (paper §6.1: 24–52 units)
     features: int = 20                # size of y_t (paper: 20 for 2D navigation, 100 otherwise)
     action_weight: float = 1e-2       # w_u of Eq. 2 (fixed)
+    inputs: tuple[int, ...] | None = None  # state indices the cost sees (None: all; §6.2 "input to the cost")
     unbounded_threshold: float | None = None  # loss below −threshold ⇒ UnboundedObjectiveError;
     #                                          None: 20 nats per trajectory dimension, 20·T·(dX+dU)
     seed: int = 0
@@ -56,6 +57,8 @@ class IOCSettings:
             raise UserError(f"ioc settings: hidden/features: need two positive hidden sizes and features >= 1, "
                             f"got {self.hidden}, {self.features}")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        if self.inputs is not None:
+            object.__setattr__(self, "inputs", tuple(int(i) for i in self.inputs))
 
     @property
     def importance_weights(self) -> bool:
@@ -70,6 +73,8 @@ class IOCSettings:
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["hidden"] = list(self.hidden)
+        if self.inputs is not None:
+            d["inputs"] = list(self.inputs)
         return d
 
     @classmethod
@@ -81,4 +86,6 @@ class IOCSettings:
         d = dict(d)
         if "hidden" in d:
             d["hidden"] = tuple(d["hidden"])
+        if d.get("inputs") is not None:
+            d["inputs"] = tuple(d["inputs"])
         return cls(**d)

@@ -3,6 +3,8 @@ the expansion about the sample mean, seeding and weight round trips."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -19,8 +21,8 @@ def _data(seed: int = 0, N: int = 3, T: int = 4, dX: int = 3, dU: int = 2):
     return rng.normal(size=(N, T, dX)), rng.normal(size=(N, T, dU))
 
 
-def _fitted_cost(kind: str):
-    cost = build_cost(kind, 3, 2, SETTINGS)
+def _fitted_cost(kind: str, inputs: tuple[int, ...] | None = None):
+    cost = build_cost(kind, 3, 2, dataclasses.replace(SETTINGS, inputs=inputs))
     X, _ = _data(9, N=20)
     cost.normaliser.fit(2.0 * X + 0.5, SETTINGS.std_floor)
     return cost
@@ -35,9 +37,10 @@ def _step_cost(cost, x: np.ndarray, u: np.ndarray) -> float:
     return float(cost.evaluate(x[None, None], u[None, None])[0, 0])
 
 
+@pytest.mark.parametrize("inputs", [None, (0, 2)])
 @pytest.mark.parametrize("kind", KINDS)
-def test_derivatives_match_finite_differences(kind: str) -> None:
-    cost = _fitted_cost(kind)
+def test_derivatives_match_finite_differences(kind: str, inputs: tuple[int, ...] | None) -> None:
+    cost = _fitted_cost(kind, inputs)
     X, U = _data()
     d = _derivs(cost, X, U)
     np.testing.assert_allclose(d.l.numpy(), cost.evaluate(X, U), rtol=1e-12, atol=1e-12)
@@ -91,6 +94,25 @@ def test_expansion_about_the_sample_mean(kind: str) -> None:
         np.testing.assert_allclose(e1.l, d.l[0].numpy())
         np.testing.assert_allclose(e1.lx, d.lx[0].numpy())
         np.testing.assert_allclose(e1.luu, d.luu[0].numpy())
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_cost_of_some_inputs_ignores_the_others(kind: str) -> None:
+    """§6.2: the cost sees chosen state dimensions only; its value and derivatives ignore the rest."""
+    cost = _fitted_cost(kind, (0, 2))
+    X, U = _data()
+    moved = X.copy()
+    moved[..., 1] += 3.0
+    np.testing.assert_array_equal(cost.evaluate(moved, U), cost.evaluate(X, U))
+    d = _derivs(cost, X, U)
+    assert not d.lx[..., 1].any() and not d.lxx[..., 1, :].any() and not d.lxx[..., :, 1].any()
+    assert not d.lux[..., 1].any() and d.lx[..., 0].abs().sum() > 0
+    assert cost.spec()["inputs"] == [0, 2]
+    back = restore_cost(cost_state_arrays(cost), cost.spec())
+    np.testing.assert_array_equal(back.evaluate(X, U), cost.evaluate(X, U))
+    for bad in ((), (0, 0), (3,)):
+        with pytest.raises(UserError, match="inputs"):
+            build_cost(kind, 3, 2, dataclasses.replace(SETTINGS, inputs=bad))
 
 
 def test_unbatched_expand_and_bad_shapes() -> None:
