@@ -49,6 +49,14 @@ def _common(parser: argparse.ArgumentParser, output_help: str) -> None:
                    help="allow network access to the Hugging Face hub (default: offline, HF_HUB_OFFLINE=1)")
 
 
+def _int_list(text: str) -> list[int]:
+    """``"0,2"`` -> ``[0, 2]`` (argparse type: a bad item is a usage error)."""
+    try:
+        return [int(item) for item in text.split(",") if item.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
 def _opt(parser: argparse.ArgumentParser, *flags: str, **kw: Any) -> None:
     kw.setdefault("default", argparse.SUPPRESS)
     parser.add_argument(*flags, **kw)
@@ -111,6 +119,24 @@ def build_parser() -> argparse.ArgumentParser:
     _opt(p, "--init", choices=["demo", "random"], help="initial controller (default demo)")
     _opt(p, "--samples-per-iter", dest="samples_per_iter", type=int, metavar="M", help="rollouts per iteration")
     _opt(p, "--iterations", type=int, metavar="I", help="GCL iterations")
+    _opt(p, "--conditions", type=_int_list, metavar="C,C,...",
+         help="condition indices to learn on (default: the training conditions that have demos; with "
+         "--split test all four test conditions)")
+    _opt(p, "--split", choices=["train", "test"],
+         help="train (default): one cost shared by the training conditions; test: one IOC run per test "
+         "condition with every demo, the protocol of paper Fig. 2")
+    _opt(p, "--ioc-steps", dest="ioc_steps", type=int, metavar="K", help="cost updates per iteration (default 100)")
+    _opt(p, "--kl-step", dest="kl_step", type=float, metavar="EPS",
+         help="KL step ε per time step of the policy update (default 1.0; smaller stays nearer q_k)")
+    _opt(p, "--wu", type=float, metavar="W",
+         help="fixed torque weight w_u of the learned cost, Eq. 2 (default: the task's, 0.05 on nav2d, else 0.01)")
+    _opt(p, "--cost-inputs", dest="cost_inputs", type=lambda text: [n for n in text.split(",") if n],
+         metavar="NAME,...", help="state dimensions the cost sees, by name, or 'all' (default: the task's; "
+         "peg7: the peg points relative to their targets, else all); feature points are always added")
+    _opt(p, "--init-variance", dest="init_variance", type=float, metavar="V",
+         help="exploration variance of q_0 as a fraction of (half the action range)^2 "
+         "(default: the task's, 0.003 on lift, else 0.03)")
+    _opt(p, "--maxent", action="store_true", help="max-ent policy objective E[c] - H(q) (default: KL-constrained LQR only)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
     _common(p, "run folder to write")
 

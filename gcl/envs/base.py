@@ -86,6 +86,9 @@ class Task(abc.ABC):
     # a per-task IOC hyperparameter like the paper's; not the true cost's (peg7: 1e-3 instead of 1e-2
     # took the final distance from 0.20 to 0.51 m)
     ioc_torque_weight: float = 1e-2
+    # the state dimensions the learned cost sees by default (None: all); with vision the feature
+    # points and velocities are always added (paper §6.2: "the input to the cost function")
+    cost_state_names: tuple[str, ...] | None = None
     # default exploration variance of q_0 as a fraction of (half the action range)² (Algorithm 1, line 1)
     init_variance: float = 0.03
 

@@ -44,6 +44,9 @@ class Peg7Task(MujocoTask):
     cameras = ("side",)
     action_low = np.array([-30.0, -30.0, -15.0, -15.0, -6.0, -6.0, -3.0])
     action_high = -action_low
+    # the cost sees the peg points relative to their targets, as the true cost does: the joint
+    # angles at the goal differ per hole position, so a cost of them cannot carry over to new holes
+    cost_state_names = ("tip_dx", "tip_dy", "tip_dz", "top_dx", "top_dy", "top_dz")
     demo_noise = 0.005
     move_time, insert_time = 1.3, 1.0
 

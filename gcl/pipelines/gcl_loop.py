@@ -78,6 +78,7 @@ class TrainSettings:
     seed: int = 0
     hidden_units: int = 42
     feature_size: int = 20
+    cost_inputs: list[str] | None = None  # state names the cost sees; None: the task's; ["all"]: every one
     wu: float | None = None  # fixed torque weight w_u of Eq. 2; None: the task's ioc_torque_weight
     lr: float = 1e-2
     lcr_weight: float = 0.1
@@ -167,7 +168,20 @@ def torque_weight(settings: TrainSettings, task: Task) -> float:
     return float(task.ioc_torque_weight if settings.wu is None else settings.wu)
 
 
-def ioc_settings(settings: TrainSettings, task: Task) -> Any:
+def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int, ...] | None:
+    """Indices of z_t the cost sees (§6.2): the named task-state dimensions plus, with vision, every
+    feature-point dimension after them. None: all of z_t."""
+    names = task.cost_state_names if settings.cost_inputs is None else tuple(settings.cost_inputs)
+    if names is None or tuple(names) == ("all",):
+        return None
+    unknown = [n for n in names if n not in task.state_names]
+    if unknown or not names:
+        raise UserError(f"train: cost_inputs: {', '.join(map(str, unknown)) or 'empty'}: not state names of "
+                        f"{task.name} ({', '.join(task.state_names)}, or all)")
+    return tuple(sorted(task.state_names.index(n) for n in names)) + tuple(range(task.dX, dZ))
+
+
+def ioc_settings(settings: TrainSettings, task: Task, dZ: int) -> Any:
     """The cost learner's settings (Algorithm 2; Eq. 2 sizes; lcr/mono weights, §5)."""
     from gcl.ioc import IOCSettings
 
@@ -176,6 +190,7 @@ def ioc_settings(settings: TrainSettings, task: Task) -> Any:
                        lcr_weight=float(settings.lcr_weight), mono_weight=float(settings.mono_weight),
                        hidden=(int(settings.hidden_units), int(settings.hidden_units)),
                        features=int(settings.feature_size), action_weight=torque_weight(settings, task),
+                       inputs=cost_inputs(settings, task, dZ),
                        seed=int(settings.seed), progress=False)
 
 
@@ -183,7 +198,7 @@ def _build_learner(settings: TrainSettings, task: Task, demos: DemoSet, shared: 
     """Shared: the demos labelled by their condition, one log Z_c each; else every demo in one condition."""
     from gcl.ioc import CostLearner, build_cost
 
-    ioc = ioc_settings(settings, task)
+    ioc = ioc_settings(settings, task, demos.dZ)
     labels = np.asarray(demos.conditions, dtype=np.int64) if shared else None
     return CostLearner(build_cost(settings.cost, demos.dZ, demos.dU, ioc), demos.Z, demos.U, ioc,
                        demo_conditions=labels)

@@ -276,3 +276,19 @@ def test_resume_after_sigkill_of_a_real_process(nav_demos: Path, tmp_path: Path)
     train(settings, nav_demos, None, work, resume=True)
     train(settings, nav_demos, None, tmp_path / "uninterrupted")
     _assert_same_run(tmp_path / "uninterrupted", work)
+
+
+def test_cost_inputs_name_state_dimensions_and_keep_the_feature_points() -> None:
+    """§6.2: the cost sees chosen state dimensions (peg7: the peg points relative to their targets),
+    plus with vision every feature-point dimension after the task state."""
+    from gcl.envs import get_task
+
+    peg = get_task("peg7")
+    assert gcl_loop.cost_inputs(TrainSettings(task="peg7"), peg, peg.dX) == tuple(range(14, 20))
+    assert gcl_loop.cost_inputs(TrainSettings(task="peg7", cost_inputs=["all"]), peg, peg.dX) is None
+    reach = get_task("reach_visual")
+    picked = gcl_loop.cost_inputs(TrainSettings(task="reach_visual", cost_inputs=["eef_x"]), reach, reach.dX + 4)
+    assert picked == (reach.state_names.index("eef_x"), reach.dX, reach.dX + 1, reach.dX + 2, reach.dX + 3)
+    with pytest.raises(UserError, match="cost_inputs: elbow") as err:
+        gcl_loop.cost_inputs(TrainSettings(task="peg7", cost_inputs=["elbow"]), peg, peg.dX)
+    assert "\n" not in str(err.value)
