@@ -12,6 +12,10 @@ Writes ``--output``/paper_fig2.json and one PNG per task (benchmarks/results is 
 
     .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 5]
         [--conditions 0,1,2,3] [--methods gcl,relent,piirl] [--inits demo,random] [--episodes 8]
+
+At the end it prints, per task and init, each method's metric at the last sample count and whether
+GCL is ahead of both baselines there (the paper's ordering), and for peg7 whether GCL inserted the
+peg (final distance below the 0.1 m hole depth).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from gcl.pipelines.media import plot_learning_curves
 
 METRIC = {"nav2d": "true_cost", "reacher3": "final_distance", "peg7": "final_distance"}
 LABEL = {"gcl": "ours (GCL)", "relent": "RelEnt", "piirl": "PIIRL"}
+PEG_HOLE_DEPTH = 0.1  # m (paper Fig. 2: below it the peg is in the hole)
 
 
 def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
@@ -56,12 +61,32 @@ def demos_metric(task_name: str, demos: Path, metric: str) -> float:
     return float(np.mean(values))
 
 
+def ordering(tasks: dict) -> list[dict]:
+    """Per task and init: each method's metric at the last sample count, whether GCL beats both
+    baselines there (paper Fig. 2), and for peg7 whether its final distance is below the hole depth."""
+    rows = []
+    for task, result in tasks.items():
+        inits = sorted({label.split(", ")[1].split(" ")[0] for label in result["curves"]})
+        for init in inits:
+            last = {label.split(",")[0]: points[-1] for label, points in result["curves"].items()
+                    if label.endswith(f"{init} init") and points}
+            if LABEL["gcl"] not in last:
+                continue
+            gcl_value = last[LABEL["gcl"]][1]
+            others = [v for m, (_, v) in last.items() if m != LABEL["gcl"]]
+            rows.append({"task": task, "init": init, "samples": last[LABEL["gcl"]][0],
+                         "values": {m: v for m, (_, v) in last.items()},
+                         "gcl_ahead": bool(others) and all(gcl_value < v for v in others),
+                         "inserted": bool(gcl_value < PEG_HOLE_DEPTH) if task == "peg7" else None})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", default="nav2d,reacher3,peg7")
     p.add_argument("--methods", default="gcl,relent,piirl")
     p.add_argument("--inits", default="demo,random")
-    p.add_argument("--iterations", type=int, default=5)
+    p.add_argument("--iterations", type=int, default=17, help="5 samples each: 17 reach the paper's 85 samples")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
@@ -99,6 +124,13 @@ def main(argv: list[str] | None = None) -> int:
               f"(expert demos: {reference:.4g}; {time.perf_counter() - t0:.0f} s)")
         for label, points in curves.items():
             print(f"  {label:28s} " + "  ".join(f"{s:>3.0f}:{v:8.4g}" for s, v in points))
+    results["ordering"] = ordering(results["tasks"])
+    print("\nat the last sample count (lower is better):")
+    for row in results["ordering"]:
+        values = "  ".join(f"{m}={v:.4g}" for m, v in row["values"].items())
+        verdict = "GCL ahead" if row["gcl_ahead"] else "GCL NOT ahead"
+        inserted = "" if row["inserted"] is None else ("; peg inserted" if row["inserted"] else "; peg not inserted")
+        print(f"  {row['task']:9s} {row['init']:6s} init, {row['samples']:.0f} samples: {values}  -> {verdict}{inserted}")
     results["seconds"] = time.perf_counter() - started
     results["load_average"] = os.getloadavg()
     write_json(root / "paper_fig2.json", results)

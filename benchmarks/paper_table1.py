@@ -10,8 +10,8 @@ cost (as in the paper's table).
 
 Stages go through the stage cache under ``--output``/cache. Writes ``--output``/paper_table1.json.
 
-    .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 3]
-        [--conditions 0,1] [--episodes 4] [--epochs 10] [--rollouts 3] [--reopt-iterations 3]
+    .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 4]
+        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 3] [--reopt-iterations 4] [--kl-step 0.3]
 """
 
 from __future__ import annotations
@@ -41,16 +41,17 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", default="reach_visual,lift")
     p.add_argument("--costs", default="nn,affine", help="cost parameterisations for the vision task")
-    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--iterations", type=int, default=4)
+    p.add_argument("--kl-step", type=float, default=0.3, help="ε per time step (the demo's: stay near the demo-fitted q_0)")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
     p.add_argument("--conditions", default="0,1", help="training conditions")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--image-size", type=int, default=64)
-    p.add_argument("--epochs", type=int, default=10, help="spatial autoencoder epochs")
-    p.add_argument("--points", type=int, default=8, help="feature points before pruning")
+    p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
+    p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
     p.add_argument("--rollouts", type=int, default=3, help="evaluation rollouts per condition")
-    p.add_argument("--reopt-iterations", type=int, default=3)
+    p.add_argument("--reopt-iterations", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
@@ -68,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         demos = _stage("ingest", stages.plan_ingest(ingest), root)
         train_base = {"task": task, "conditions": conditions, "iterations": args.iterations,
                       "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                      "seed": args.seed, "demos": demos, "init": "demo"}
+                      "seed": args.seed, "demos": demos, "init": "demo", "kl_step": args.kl_step}
         if vision:
             train_base["features"] = _stage("features", stages.plan_features(
                 {"dataset": demos, "epochs": args.epochs, "points": args.points, "seed": args.seed}), root)
