@@ -83,6 +83,7 @@ class TrainSettings:
     lr: float = 1e-2
     lcr_weight: float = 0.1
     mono_weight: float = 1.0
+    mono_margin: float = 1.0  # g_mono = Σ max(0, c_t − c_{t−1} − margin)²; −1 demands a fall of 1 per step (cbfinn/gps)
     demo_batch: int = 5
     sample_batch: int = 5
     init_variance: float | None = None  # of q_0, × (half the action range)²; None: the task's
@@ -188,6 +189,7 @@ def ioc_settings(settings: TrainSettings, task: Task, dZ: int) -> Any:
     return IOCSettings(method=settings.method, learning_rate=float(settings.lr),
                        demo_batch_size=int(settings.demo_batch), sample_batch_size=int(settings.sample_batch),
                        lcr_weight=float(settings.lcr_weight), mono_weight=float(settings.mono_weight),
+                       mono_margin=float(settings.mono_margin),
                        hidden=(int(settings.hidden_units), int(settings.hidden_units)),
                        features=int(settings.feature_size), action_weight=torque_weight(settings, task),
                        inputs=cost_inputs(settings, task, dZ),
