@@ -4,6 +4,10 @@ conv 64@7x7/2 -> 32@5x5 -> 16@5x5, 16 feature points, batch norm).
 
     .venv/bin/python benchmarks/features_speed.py [--threads 1] [--sizes 64 128] [--frames 128]
 
+``--threads`` sets torch's intra-op thread count. Training always runs on one thread
+(gcl.perception.training.single_thread: its result must not depend on the thread count), so the
+thread count changes only the inference and tracker figures; to see what one thread costs in
+training, run this script against the source of a commit before that change (PYTHONPATH=...).
 Prints figures only; nothing here is a test.
 """
 
