@@ -18,9 +18,10 @@ SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "reach_visual_feat
 
 
 @pytest.mark.slow
-def test_a_kept_point_tracks_the_target_disk() -> None:
+@pytest.mark.parametrize("seed", [0, 2])  # 2: no kept point tracked the disk with temperature 0.1
+def test_a_kept_point_tracks_the_target_disk(seed: int) -> None:
     out = subprocess.run(
-        [sys.executable, str(SCRIPT), "--episodes", "4", "--epochs", "30", "--points", "16", "--seed", "0"],
+        [sys.executable, str(SCRIPT), "--episodes", "4", "--epochs", "30", "--points", "16", "--seed", str(seed)],
         check=True, capture_output=True, text=True,
     )
     result = json.loads(out.stdout.strip().splitlines()[-1])
