@@ -96,10 +96,12 @@ class AutoencoderSettings:
     channels: tuple[int, int] = (64, 32)
     batch_norm: bool = True  # as gorosgobe/dsae-torch; sharper feature points sooner on small images
     decoder_size: tuple[int, int] | None = None  # None: image_size / 4, as 240 -> 60 in the paper
-    # Initial value of the learned softmax temperature alpha. 0.05 rather than 0.1: on reach_visual
-    # (demo settings, 4 demos) 0.1 left no kept point on the target disk in 3 of 8 runs (best |corr|
-    # 0.76-0.85), 0.05 gave >= 0.99 for all 8 seeds tried (benchmarks/reach_visual_features.py).
-    temperature: float = 0.05
+    # Initial value of the learned softmax temperature alpha. On reach_visual (demo settings, 4 demos)
+    # 0.1 left no kept point on the target disk in 3 of 8 runs (best |corr| 0.76-0.85) and 0.05 kept
+    # one at >= 0.993 for 8 of 8 seeds (benchmarks/reach_visual_features.py --temperature), but 0.05
+    # also keeps more points (seed 0: 11 instead of 4) and the demo's GCL policy then fell from 100%
+    # to 50% success (one run each), so the default stays 0.1 until the cost copes with them.
+    temperature: float = 0.1
 
     def resolved_decoder_size(self) -> tuple[int, int]:
         if self.decoder_size is not None:
@@ -174,7 +176,7 @@ class FeatureSettings:
     lr: float = 1e-3
     channels: tuple[int, int] = (64, 32)
     batch_norm: bool = True
-    temperature: float = 0.05  # initial softmax temperature (see AutoencoderSettings)
+    temperature: float = 0.1  # initial softmax temperature (see AutoencoderSettings)
     decoder_scale: float = 0.25  # decoder target size / encoder image size (paper: 240 -> 60)
     pruning: PruningSettings = field(default_factory=PruningSettings)
     overlay_max_frames: int = 600
