@@ -149,7 +149,15 @@ def learning_curves(history: list[dict[str, Any]], metric: str) -> list[tuple[fl
 
 
 def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
-    """Score the run's controllers on ``settings.conditions``; write report.json, PNG curves, videos."""
+    """Score the run's controllers on ``settings.conditions``; write report.json, PNG curves, videos.
+    Torch runs on one thread inside, as in :func:`gcl.pipelines.gcl_loop.train`."""
+    from gcl.perception.training import single_thread
+
+    with single_thread():
+        return _evaluate(settings, run_dir, output)
+
+
+def _evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
     settings.validate()
     run = _load_run(run_dir)
     output = Path(output)

@@ -305,7 +305,19 @@ def _iteration(task: Task, settings: TrainSettings, state: _State, vision: Visio
 # -- the stage body ------------------------------------------------------------------------------
 def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
           resume: bool = False) -> dict:
-    """Run Algorithm 1 into ``work_dir`` (checkpoint per iteration; ``resume`` continues the last one)."""
+    """Run Algorithm 1 into ``work_dir`` (checkpoint per iteration; ``resume`` continues the last one).
+
+    Torch runs on one thread inside (the caller's count is restored): the cost network and the
+    feature tracker are small, so a second thread only added contention (live tracking took 13-77 ms
+    a frame on 2 busy cores against 4-6 ms on one), and the run no longer depends on the core count.
+    """
+    from gcl.perception.training import single_thread
+
+    with single_thread():
+        return _train(settings, demos, features, work_dir, resume)
+
+
+def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool) -> dict:
     settings.validate()
     task = get_task(settings.task)
     vision = load_vision(Path(features), task) if features is not None else None
