@@ -27,8 +27,8 @@ def gaussian_log_density(points: np.ndarray, means: np.ndarray, covs: np.ndarray
     chol = np.linalg.cholesky(covs)
     log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(-1)
     out = np.empty((points.shape[0], means.shape[0]))
-    # one 2-D BLAS product per cluster: numpy's stacked matmul on a transposed view takes a slow
-    # non-BLAS loop (0.3 s per EM step at d = 47, n = 1200; measured)
+    # one 2-D product per cluster: no (K, n, d) temporary (the EM-step slowdown once blamed on the
+    # stacked matmul was OpenBLAS threading, see gcl/__init__.py)
     for k in range(means.shape[0]):
         inv_chol_t = np.ascontiguousarray(np.linalg.solve(chol[k], np.eye(d)).T)  # L⁻ᵀ
         z = (points - means[k]) @ inv_chol_t  # rows: L⁻¹ (x − μ)
@@ -85,7 +85,7 @@ def _m_step(points: np.ndarray, resp: np.ndarray, ridge: float) -> GaussianMixtu
     nk = resp.sum(axis=0) + 1e-10  # (K,)
     means = (resp.T @ points) / nk[:, None]
     covs = np.empty((resp.shape[1], d, d))
-    for k in range(resp.shape[1]):  # 2-D BLAS products (see gaussian_log_density)
+    for k in range(resp.shape[1]):  # one 2-D product per cluster (see gaussian_log_density)
         diff = points - means[k]
         covs[k] = (diff.T * resp[:, k]) @ diff / nk[k]
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2)) + ridge * np.eye(d)[None]
