@@ -287,11 +287,14 @@ def _iteration(task: Task, settings: TrainSettings, state: _State, vision: Visio
             fixed = sample_condition(task, pol.condition, pol.initial, M, state.rng, vision)
             learner.add_samples(fixed.Z, fixed.U, pol.initial, condition=label)
         drawn.append(samples)
+    # the cost q_k was optimised under, about its new samples: q_k's step is judged under it (ε rule)
+    judged = [_learner_of(state, i)[0].cost.expand(s.Z, s.U) if state.iteration > 0 else None
+              for i, s in enumerate(drawn)]
     ioc = [learner.update(settings.ioc_steps) for learner in state.learners]  # line 5
     for i, (pol, samples) in enumerate(zip(state.policies, drawn, strict=True)):  # line 6
         learner, label = _learner_of(state, i)
         parts = ioc[0 if state.shared else i]
-        step = improve(pol, learner.cost, samples)
+        step = improve(pol, learner.cost, samples, judged[i])
         record["conditions"].append({"condition": pol.condition.index, **score(task, pol.condition, samples),
                                      **step, "ioc_loss": float(parts.get(f"ioc.{label}", parts["ioc"])),
                                      "ess": float(parts.get(f"ess.{label}", parts.get("ess", float("nan"))))})

@@ -17,7 +17,7 @@ import numpy as np
 from gcl.envs import Condition, Task
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.rollouts import Samples, Vision, initial_state
-from gcl.policy import (DynamicsPrior, DynamicsPriorSettings, LinearGaussianController,
+from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, LinearGaussianController,
                         TrajectoryOptimizer, TrajOptSettings, fit_dynamics, init_demo_controller,
                         init_random_controller, initial_state_distribution)
 
@@ -100,13 +100,18 @@ def new_condition_policy(condition: Condition, initial: LinearGaussianController
                            prior=DynamicsPrior(DynamicsPriorSettings(seed=int(settings.seed))))
 
 
-def improve(policy: ConditionPolicy, cost: Any, samples: Samples) -> dict[str, float]:
-    """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6)."""
+def improve(policy: ConditionPolicy, cost: Any, samples: Samples,
+            step_expansion: CostExpansion | None = None) -> dict[str, float]:
+    """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6).
+
+    ``step_expansion``: the cost q_k was optimised under, expanded about ``samples`` (taken before
+    the IOC update of line 5), to judge q_k's step for the ε adaptation; None: ``cost``.
+    """
     policy.prior.update(samples.Z, samples.U)
     dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
     x0_mean, x0_cov = initial_state_distribution(samples.Z)
     expansion = cost.expand(samples.Z, samples.U)
-    result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion)
+    result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion)
     policy.controller = result.controller
     return {"kl": float(result.kl), "kl_target": float(result.kl_target), "eta": float(result.eta),
             "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost)}

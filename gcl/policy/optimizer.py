@@ -100,7 +100,8 @@ class TrajectoryOptimizer:
         self.settings = settings if settings is not None else TrajOptSettings()
         self.eta = 1.0
         self.step_mult = 1.0
-        self._prev: tuple[LinearGaussianController, LinearDynamics, np.ndarray, np.ndarray] | None = None
+        # the last update's input controller, dynamics, x0 distribution and the cost it was planned under
+        self._prev: tuple[LinearGaussianController, LinearDynamics, np.ndarray, np.ndarray, QuadraticCost] | None = None
 
     # ---- the η-parameterised pieces -------------------------------------------------------------
 
@@ -128,15 +129,16 @@ class TrajectoryOptimizer:
     def _adapted_step_mult(self, controller: LinearGaussianController, dynamics: LinearDynamics,
                            x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost
                            ) -> tuple[float, dict[str, float]]:
-        """GPS step adjustment with the current cost: the last update went from q_prev to
-        ``controller`` predicting E[c] under the old dynamics; the new dynamics give the actual value."""
+        """GPS step adjustment: the last update went from q_prev to ``controller``, predicting E[c]
+        under the old dynamics and the cost expansion it was planned with; the new dynamics and
+        ``cost`` (that cost expanded about the new samples) give the actual value."""
         if self._prev is None or not self.settings.adapt_step:
             return self.step_mult, {}
-        prev_ctrl, prev_dyn, prev_m, prev_S = self._prev
+        prev_ctrl, prev_dyn, prev_m, prev_S, prev_cost = self._prev
         if prev_ctrl.K.shape != controller.K.shape:
             return self.step_mult, {}
-        previous = expected_cost(prev_ctrl, prev_dyn, prev_m, prev_S, cost)
-        predicted = expected_cost(controller, prev_dyn, prev_m, prev_S, cost)
+        previous = expected_cost(prev_ctrl, prev_dyn, prev_m, prev_S, prev_cost)
+        predicted = expected_cost(controller, prev_dyn, prev_m, prev_S, prev_cost)
         actual = expected_cost(controller, dynamics, x0_mean, x0_cov, cost)
         change = step_multiplier_change(previous - predicted, previous - actual)
         s = self.settings
@@ -195,14 +197,27 @@ class TrajectoryOptimizer:
     # ---- the update -----------------------------------------------------------------------------
 
     def update(self, controller: LinearGaussianController, dynamics: LinearDynamics,
-               x0_mean: np.ndarray, x0_cov: np.ndarray, expansion: CostExpansion) -> UpdateResult:
+               x0_mean: np.ndarray, x0_cov: np.ndarray, expansion: CostExpansion,
+               step_expansion: CostExpansion | None = None) -> UpdateResult:
         """One KL-constrained update of q̄ = ``controller`` under the expanded cost (Appendix A):
-        ε = kl_step · step_mult · T (step_mult adapted first), then the dual search on η."""
+        ε = kl_step · step_mult · T (step_mult adapted first), then the dual search on η.
+
+        ``step_expansion``: when the cost changes between updates (IOC, Algorithm 1 line 5), the
+        expansion about the same samples of the cost the *previous* update was planned under. The
+        previous step's actual improvement is measured under it, as cbfinn/gps does in IOC mode;
+        measured under the new cost, a good step can look like a loss, and ε collapses to its
+        floor. None: ``expansion``.
+        """
         x0_mean = np.asarray(x0_mean, dtype=np.float64)
         x0_cov = np.asarray(x0_cov, dtype=np.float64)
         check_inputs(controller, dynamics, x0_mean, x0_cov, expansion)
         cost = QuadraticCost.from_expansion(expansion)
-        step_mult, improvement = self._adapted_step_mult(controller, dynamics, x0_mean, x0_cov, cost)
+        if step_expansion is None:
+            step_cost = cost
+        else:
+            check_inputs(controller, dynamics, x0_mean, x0_cov, step_expansion)
+            step_cost = QuadraticCost.from_expansion(step_expansion)
+        step_mult, improvement = self._adapted_step_mult(controller, dynamics, x0_mean, x0_cov, step_cost)
         target = self.settings.kl_step * step_mult * controller.horizon
         Pzz, pz = kl_cost_terms(controller)
 
@@ -214,7 +229,7 @@ class TrajectoryOptimizer:
         best, eta, kl, converged, raised, iterations = self._dual_search(evaluate, target)
         # commit the step state only once the update succeeded
         self.eta, self.step_mult = eta, step_mult
-        self._prev = (controller, dynamics, x0_mean.copy(), x0_cov.copy())
+        self._prev = (controller, dynamics, x0_mean.copy(), x0_cov.copy(), cost)
         predicted = expected_cost(best, dynamics, x0_mean, x0_cov, cost)
         return UpdateResult(best, eta, kl, target, self.settings.kl_tolerance, predicted, converged, raised,
                             iterations, step_mult, improvement)
@@ -225,10 +240,11 @@ class TrajectoryOptimizer:
         """The last update's controller, dynamics and x0 distribution (for the step adaptation)."""
         if self._prev is None:
             return {}
-        ctrl, dyn, m, S = self._prev
+        ctrl, dyn, m, S, cost = self._prev
         out = {"prev." + key: val for key, val in ctrl.to_arrays().items()}
         out.update(dyn.to_arrays("prev.dynamics."))
         out["prev.x0_mean"], out["prev.x0_cov"] = m.copy(), S.copy()
+        out |= {f"prev.cost.{name}": getattr(cost, name).copy() for name in ("Czz", "cz", "c0")}
         return out
 
     def state_json(self) -> dict[str, Any]:
@@ -245,6 +261,12 @@ class TrajectoryOptimizer:
         if "prev.K" in arrays:
             ctrl = LinearGaussianController.from_arrays({n: arrays["prev." + n] for n in ("K", "k", "cov")})
             dyn = LinearDynamics.from_arrays(arrays, "prev.dynamics.")
+            try:
+                cost = QuadraticCost(*(np.asarray(arrays[f"prev.cost.{n}"], dtype=np.float64)
+                                       for n in ("Czz", "cz", "c0")))
+            except KeyError:
+                raise UserError("trajectory optimiser state: prev.cost: missing (a checkpoint of an older "
+                                "version; start a fresh run)") from None
             opt._prev = (ctrl, dyn, np.asarray(arrays["prev.x0_mean"], dtype=np.float64),
-                         np.asarray(arrays["prev.x0_cov"], dtype=np.float64))
+                         np.asarray(arrays["prev.x0_cov"], dtype=np.float64), cost)
         return opt

@@ -161,6 +161,29 @@ def test_step_adaptation_follows_actual_improvement() -> None:
     assert r2.kl_target == pytest.approx(0.5 * r2.step_mult * sys.T)
 
 
+def test_step_judged_under_the_cost_it_was_planned_for() -> None:
+    """IOC changes the cost between updates: measured under the new cost (the goal moved away) the
+    last step looks like a loss and ε shrinks; measured under the cost it was planned for
+    (``step_expansion``) the step is as good as predicted and ε grows, as with an unchanged cost."""
+    sys = LinearQuadratic()
+    ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
+    true = sys.true_dynamics()
+    planned = sys.expansion()
+    moved = CostExpansion(planned.x_ref + 3.0 * sys.x0, planned.u_ref, planned.l, planned.lx, planned.lu,
+                          planned.lxx, planned.luu, planned.lux)  # the optimum is now at 3·x0
+    settings = TrajOptSettings(kl_step=0.5)
+    r2 = {}
+    for judged in ("new", "planned"):
+        opt = TrajectoryOptimizer(settings)
+        r1 = opt.update(ctrl, true, *_x0(sys), planned)
+        r2[judged] = opt.update(r1.controller, true, *_x0(sys), moved,
+                                step_expansion=None if judged == "new" else planned)
+    assert r2["new"].improvement["actual"] > r2["new"].improvement["previous"]
+    assert r2["new"].step_mult < 1.0
+    assert r2["planned"].step_mult == pytest.approx(5.0)
+    assert r2["planned"].improvement["actual"] == pytest.approx(r2["planned"].improvement["predicted"])
+
+
 def test_optimizer_state_round_trip_resumes_exactly() -> None:
     sys = LinearQuadratic()
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
