@@ -12,6 +12,10 @@ Writes ``--output``/paper_fig2.json and one PNG per task (benchmarks/results is 
 
     .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 5]
         [--conditions 0,1,2,3] [--methods gcl,relent,piirl] [--inits demo,random] [--episodes 8]
+        [--seeds 0,1,2]
+
+With several seeds (each its own demos, q_0 and cost initialisation) every curve is the mean over
+seeds; the per-seed curves are in the JSON, and the closing table gives the spread.
 
 At the end it prints, per task and init, each method's metric at the last sample count and whether
 GCL is ahead of both baselines there (the paper's ordering), and for peg7 whether GCL inserted the
@@ -61,6 +65,12 @@ def demos_metric(task_name: str, demos: Path, metric: str) -> float:
     return float(np.mean(values))
 
 
+def mean_curve(runs: list[list[tuple[float, float]]]) -> list[tuple[float, float]]:
+    """Pointwise mean of several seeds' (samples, metric) curves, up to the shortest."""
+    n = min(len(run) for run in runs)
+    return [(runs[0][i][0], float(np.mean([run[i][1] for run in runs]))) for i in range(n)]
+
+
 def ordering(tasks: dict) -> list[dict]:
     """Per task and init: each method's metric at the last sample count, whether GCL beats both
     baselines there (paper Fig. 2), and for peg7 whether its final distance is below the hole depth."""
@@ -74,8 +84,10 @@ def ordering(tasks: dict) -> list[dict]:
                 continue
             gcl_value = last[LABEL["gcl"]][1]
             others = [v for m, (_, v) in last.items() if m != LABEL["gcl"]]
+            per_seed = {label.split(",")[0]: [run[-1][1] for run in runs]
+                        for label, runs in result.get("per_seed", {}).items() if label.endswith(f"{init} init")}
             rows.append({"task": task, "init": init, "samples": last[LABEL["gcl"]][0],
-                         "values": {m: v for m, (_, v) in last.items()},
+                         "values": {m: v for m, (_, v) in last.items()}, "per_seed": per_seed,
                          "gcl_ahead": bool(others) and all(gcl_value < v for v in others),
                          "inserted": bool(gcl_value < PEG_HOLE_DEPTH) if task == "peg7" else None})
     return rows
@@ -91,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ioc-steps", type=int, default=100)
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
     p.add_argument("--episodes", type=int, default=8, help="expert demos (over the 4 training conditions)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", default="0", help="comma-separated; curves are averaged over them")
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -100,34 +112,45 @@ def main(argv: list[str] | None = None) -> int:
     conditions = [int(c) for c in args.conditions.split(",")]
     started = time.perf_counter()
     results: dict = {"settings": vars(args) | {"output": str(root)}, "tasks": {}}
+    seeds = [int(x) for x in args.seeds.split(",")]
     for task in args.tasks.split(","):
         t0 = time.perf_counter()
-        demos = _stage("ingest", stages.plan_ingest({"generate": task, "episodes": args.episodes,
-                                                     "seed": args.seed}), root)
         metric = METRIC.get(task, "final_distance")
-        curves: dict[str, list[tuple[float, float]]] = {}
-        for method in args.methods.split(","):
-            for init in args.inits.split(","):
-                settings = {"task": task, "method": method, "init": init, "split": "test",
-                            "conditions": conditions, "iterations": args.iterations,
-                            "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                            "seed": args.seed, "demos": demos}
-                run = _stage("train", stages.plan_train(settings), root)
-                curves[f"{LABEL[method]}, {init} init"] = learning_curves(read_json(run / "history.json"), metric)
-        reference = demos_metric(task, demos, metric)
+        per_seed: dict[str, list[list[tuple[float, float]]]] = {}
+        references = []
+        for seed in seeds:
+            demos = _stage("ingest", stages.plan_ingest({"generate": task, "episodes": args.episodes,
+                                                         "seed": seed}), root)
+            references.append(demos_metric(task, demos, metric))
+            for method in args.methods.split(","):
+                for init in args.inits.split(","):
+                    settings = {"task": task, "method": method, "init": init, "split": "test",
+                                "conditions": conditions, "iterations": args.iterations,
+                                "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
+                                "seed": seed, "demos": demos}
+                    run = _stage("train", stages.plan_train(settings), root)
+                    per_seed.setdefault(f"{LABEL[method]}, {init} init", []).append(
+                        learning_curves(read_json(run / "history.json"), metric))
+        curves = {label: mean_curve(runs) for label, runs in per_seed.items()}
+        reference = float(np.mean(references))
         png = root / f"paper_fig2_{task}.png"
-        plot_learning_curves(curves, png, metric.replace("_", " "), f"{task}: test conditions {conditions}",
+        seeds_text = f", mean of seeds {args.seeds}" if len(seeds) > 1 else ""
+        plot_learning_curves(curves, png, metric.replace("_", " "),
+                             f"{task}: test conditions {conditions}{seeds_text}",
                              reference=reference, reference_label="expert demos (train conditions)")
-        results["tasks"][task] = {"metric": metric, "curves": curves, "demos": reference, "png": str(png),
-                                  "seconds": time.perf_counter() - t0}
-        print(f"\n{task}: {metric} vs samples on test conditions {conditions} "
+        results["tasks"][task] = {"metric": metric, "curves": curves, "per_seed": per_seed, "demos": reference,
+                                  "png": str(png), "seconds": time.perf_counter() - t0}
+        print(f"\n{task}: {metric} vs samples on test conditions {conditions}{seeds_text} "
               f"(expert demos: {reference:.4g}; {time.perf_counter() - t0:.0f} s)")
         for label, points in curves.items():
             print(f"  {label:28s} " + "  ".join(f"{s:>3.0f}:{v:8.4g}" for s, v in points))
     results["ordering"] = ordering(results["tasks"])
-    print("\nat the last sample count (lower is better):")
+    print("\nat the last sample count (lower is better" + (f"; mean, and per seed {args.seeds}" if len(seeds) > 1 else "")
+          + "):")
     for row in results["ordering"]:
-        values = "  ".join(f"{m}={v:.4g}" for m, v in row["values"].items())
+        values = "  ".join(f"{m}={v:.4g}" + (f" ({'/'.join(f'{x:.3g}' for x in row['per_seed'][m])})"
+                                              if len(seeds) > 1 else "")
+                           for m, v in row["values"].items())
         verdict = "GCL ahead" if row["gcl_ahead"] else "GCL NOT ahead"
         inserted = "" if row["inserted"] is None else ("; peg inserted" if row["inserted"] else "; peg not inserted")
         print(f"  {row['task']:9s} {row['init']:6s} init, {row['samples']:.0f} samples: {values}  -> {verdict}{inserted}")

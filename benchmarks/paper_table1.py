@@ -12,6 +12,11 @@ Stages go through the stage cache under ``--output``/cache. Writes ``--output``/
 
     .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 4]
         [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 3] [--reopt-iterations 4] [--kl-step 0.3]
+        [--init-variance 0.03]
+
+``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
+range; default: the task's). A larger one makes the demo-fitted q_0 fail on its own, as the
+paper's "roughly tracked the average trajectory" q_0 did, so the methods have something to fix.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
     p.add_argument("--rollouts", type=int, default=3, help="evaluation rollouts per condition")
     p.add_argument("--reopt-iterations", type=int, default=4)
+    p.add_argument("--init-variance", type=float, default=None, help="of q_0 (default: the task's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
@@ -69,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         demos = _stage("ingest", stages.plan_ingest(ingest), root)
         train_base = {"task": task, "conditions": conditions, "iterations": args.iterations,
                       "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                      "seed": args.seed, "demos": demos, "init": "demo", "kl_step": args.kl_step}
+                      "seed": args.seed, "demos": demos, "init": "demo", "kl_step": args.kl_step,
+                      "init_variance": args.init_variance}
         if vision:
             train_base["features"] = _stage("features", stages.plan_features(
                 {"dataset": demos, "epochs": args.epochs, "points": args.points, "seed": args.seed}), root)
