@@ -11,7 +11,9 @@ Variants scored on the chosen conditions, with the ground-truth cost the learner
 
 from __future__ import annotations
 
+import os
 import sys
+from concurrent.futures import as_completed
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -28,6 +30,7 @@ from gcl.pipelines.media import draw_points, plot_learning_curves, upscale, writ
 from gcl.pipelines.policy_step import improve, load_cost, new_condition_policy, random_initial_controller
 from gcl.pipelines.rollouts import Vision, initial_state, sample_condition, sample_trajectory, score
 from gcl.policy import LinearGaussianController
+from gcl.processes import spawn_pool
 
 REPORT = "report.json"
 SPLITS = ("train", "test")
@@ -148,46 +151,112 @@ def learning_curves(history: list[dict[str, Any]], metric: str) -> list[tuple[fl
     return [(float(h["samples"]), float(h[metric])) for h in history]
 
 
-def evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
+def evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None = None) -> dict:
     """Score the run's controllers on ``settings.conditions``; write report.json, PNG curves, videos.
+
+    Conditions are scored in ``workers`` processes (None: one per core, at most one per condition).
+    Every condition and variant has its own random stream, so the report does not depend on it.
     Torch runs on one thread inside, as in :func:`gcl.pipelines.gcl_loop.train`."""
     from gcl.perception.training import single_thread
 
     with single_thread():
-        return _evaluate(settings, run_dir, output)
+        return _evaluate(settings, run_dir, output, workers)
 
 
-def _evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
+def _variants(settings: EvalSettings) -> list[str]:
+    return ["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
+
+
+def _evaluate_condition(settings: EvalSettings, run_dir: str, split: str, index: int, source: int,
+                        video_dir: str | None) -> tuple[dict[str, dict[str, Any]], str | None]:
+    """Every variant's record on one condition, and its video's path (one rollout of the policy)."""
+    run = _cached_run(run_dir)
+    cond = run.task.condition(split, index)
+    ioc_samples = int(run.meta.get("samples_used", 0))
+    records = {}
+    for vi, variant in enumerate(_variants(settings)):
+        rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
+        extra = int(run.meta.get("optimisation_samples", 0)) if variant == "policy" else 0
+        if variant == "initial":
+            controller = _initial(run, cond, source)
+        elif variant == "policy":
+            controller = run.final[source]
+        else:
+            controller, extra = _reoptimize(run, cond, source, settings, rng)
+        records[variant] = {"condition": cond.index, "source_condition": source,
+                            **_score_variant(run, cond, controller, settings.rollouts, rng),
+                            "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra}
+    video = None
+    if video_dir is not None:
+        rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, 99])
+        path = _video(run, cond, run.final[source], Path(video_dir), rng)
+        video = None if path is None else str(path)
+    return records, video
+
+
+_RUNS: dict[str, _Run] = {}
+
+
+def _cached_run(run_dir: str) -> _Run:
+    """The loaded run, once per process (a worker scores several conditions of one run)."""
+    if run_dir not in _RUNS:
+        _RUNS.clear()
+        _RUNS[run_dir] = _load_run(Path(run_dir))
+    return _RUNS[run_dir]
+
+
+def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[str, int, int]],
+                      video_dir: Path | None, workers: int, bar: tqdm) -> list[tuple[dict[str, dict], str | None]]:
+    """:func:`_evaluate_condition` of every (split, index, source) job, in job order: in this process
+    for one worker, else in a spawned pool (a worker costs a few seconds to start)."""
+    args = [(settings, str(run_dir), split, index, source, None if video_dir is None else str(video_dir))
+            for split, index, source in jobs]
+    n = len(_variants(settings))
+    if workers <= 1 or len(jobs) <= 1:
+        results = []
+        for a in args:
+            results.append(_evaluate_condition(*a))
+            bar.update(n)
+        return results
+    pool = spawn_pool(min(workers, len(jobs)))
+    try:
+        futures = {pool.submit(_evaluate_condition, *a): i for i, a in enumerate(args)}
+        results: list[Any] = [None] * len(args)
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            bar.update(n)
+        return results
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None) -> dict:
     settings.validate()
     run = _load_run(run_dir)
+    _RUNS.clear()
+    _RUNS[str(run_dir)] = run
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     task = run.task
     trained = [task.condition(run.split, c) for c in sorted(run.final)]
     conds = trained if settings.conditions == "train" else task.conditions("test")
     starts = {c.index: initial_state(task, c, run.vision) for c in trained}
-    variants = ["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
-    per: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
+    variants = _variants(settings)
     ioc_samples = int(run.meta.get("samples_used", 0))
+    video_dir = output / "videos" if settings.video else None
+    if video_dir is not None:
+        video_dir.mkdir(exist_ok=True)
+    jobs = [(c.split, c.index, _nearest_trained(run, c, starts)) for c in conds]
+    workers = min(os.cpu_count() or 1, len(conds)) if workers is None else int(workers)
     bar = tqdm(total=len(conds) * len(variants), desc=f"eval {task.name}", file=sys.stderr, unit="ctrl",
                disable=None)
-    for cond in conds:
-        source = _nearest_trained(run, cond, starts)
-        for vi, variant in enumerate(variants):
-            rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
-            extra = int(run.meta.get("optimisation_samples", 0)) if variant == "policy" else 0
-            if variant == "initial":
-                controller = _initial(run, cond, source)
-            elif variant == "policy":
-                controller = run.final[source]
-            else:
-                controller, extra = _reoptimize(run, cond, source, settings, rng)
-            record = {"condition": cond.index, "source_condition": source,
-                      **_score_variant(run, cond, controller, settings.rollouts, rng),
-                      "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra}
-            per[variant].append(record)
-            bar.update(1)
-    bar.close()
+    try:
+        results = _score_conditions(settings, Path(run_dir), jobs, video_dir, workers, bar)
+    finally:
+        bar.close()
+    per = {v: [records[v] for records, _ in results] for v in variants}
+    videos = {cond.name: str(Path(video).relative_to(output))
+              for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
     records = [{"task": task.name, "method": run.settings.method, "cost": run.settings.cost,
                 "init": run.settings.init, "variant": v, "split": settings.conditions,
                 **_aggregate(per[v]), "samples": 0 if v == "initial" else ioc_samples,
@@ -201,16 +270,6 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path) -> dict:
                              reference=_aggregate(per["initial"])[metric] if settings.conditions == "train" else None,
                              reference_label="initial controller")
         curves[metric] = path.name
-    videos: dict[str, str] = {}
-    if settings.video:
-        video_dir = output / "videos"
-        video_dir.mkdir(exist_ok=True)
-        for cond in conds:
-            source = _nearest_trained(run, cond, starts)
-            rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, 99])
-            path = _video(run, cond, run.final[source], video_dir, rng)
-            if path is not None:
-                videos[cond.name] = str(path.relative_to(output))
     report = {"task": task.name, "run": str(Path(run_dir)), "split": settings.conditions,
               "settings": {f.name: getattr(settings, f.name) for f in fields(settings)},
               "records": records, "curves": curves, "videos": videos,

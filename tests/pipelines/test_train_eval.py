@@ -85,13 +85,13 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
 
 
 def test_eval_on_test_conditions_uses_the_nearest_trained_controller(baseline_run: Path, tmp_path: Path) -> None:
-    report_a = evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "a")
+    report_a = evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "a", workers=2)
     report = json.loads((tmp_path / "a" / report_a["report"]).read_text())
     policy = _record(report, "policy")
     assert [p["condition"] for p in policy["per_condition"]] == [0, 1, 2, 3]
     assert {p["source_condition"] for p in policy["per_condition"]} == {0}
-    # same seed, same report
-    evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "b")
+    # same seed, same report, whether the 4 conditions are scored in 2 worker processes or in this one
+    evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "b", workers=1)
     again = json.loads((tmp_path / "b" / "report.json").read_text())
     assert again["records"] == report["records"]
 

@@ -13,11 +13,9 @@ and a frame-sized buffer when on, about 2x faster: rendering is the slow stage, 
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +28,7 @@ from gcl.datasets.sources.base import SourceData, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
 from gcl.datasets.validation import check_lengths, check_matrix
 from gcl.errors import UserError
+from gcl.processes import spawn_pool
 
 DEFAULT_CAMERA = "agentview"
 DEFAULT_FPS = 20.0
@@ -141,19 +140,6 @@ def render_episode(job: RenderJob) -> dict[str, Any]:
     return {"names": names, "states": np.stack(rows), "frames": frames}
 
 
-def _worker_init() -> None:
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-    os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    import gcl  # noqa: F401  (process defaults)
-
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
-
-
 def open_robosuite(path: Path, options: IngestOptions) -> SourceData:
     """Check the file (lengths, NaN) and plan one render job per demo."""
     f = open_hdf5(path)
@@ -211,8 +197,7 @@ def _render_all(jobs: list[RenderJob], workers: int) -> Iterator[dict[str, Any]]
         for job in jobs:
             yield render_episode(job)
         return
-    ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    pool = spawn_pool(workers)
     try:
         futures = [pool.submit(render_episode, job) for job in jobs]
         for future in futures:
