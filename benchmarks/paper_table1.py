@@ -12,7 +12,7 @@ Stages go through the stage cache under ``--output``/cache. Writes ``--output``/
 
     .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 4]
         [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 3] [--reopt-iterations 4] [--kl-step 0.3]
-        [--init-variance 0.03]
+        [--init-variance 0.03] [--train-set lcr_weight=0 ...]
 
 ``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
 range; default: the task's). A larger one makes the demo-fitted q_0 fail on its own, as the
@@ -22,6 +22,7 @@ paper's "roughly tracked the average trajectory" q_0 did, so the methods have so
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -42,6 +43,20 @@ def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
     return stages.execute(plan, target).path
 
 
+def train_overrides(pairs: list[str]) -> dict:
+    """``KEY=VALUE`` pairs as train settings; a value is read as JSON, else kept as a string."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--train-set: {pair!r}: expected KEY=VALUE")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", default="reach_visual,lift")
@@ -58,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rollouts", type=int, default=3, help="evaluation rollouts per condition")
     p.add_argument("--reopt-iterations", type=int, default=4)
     p.add_argument("--init-variance", type=float, default=None, help="of q_0 (default: the task's)")
+    p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="extra train settings (JSON values), e.g. lcr_weight=0")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
@@ -76,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         train_base = {"task": task, "conditions": conditions, "iterations": args.iterations,
                       "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
                       "seed": args.seed, "demos": demos, "init": "demo", "kl_step": args.kl_step,
-                      "init_variance": args.init_variance}
+                      "init_variance": args.init_variance} | train_overrides(args.train_set)
         if vision:
             train_base["features"] = _stage("features", stages.plan_features(
                 {"dataset": demos, "epochs": args.epochs, "points": args.points, "seed": args.seed}), root)

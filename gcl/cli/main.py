@@ -133,6 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
     _opt(p, "--cost-inputs", dest="cost_inputs", type=lambda text: [n for n in text.split(",") if n],
          metavar="NAME,...", help="state dimensions the cost sees, by name, or 'all' (default: the task's; "
          "peg7: the peg points relative to their targets, else all); feature points are always added")
+    _opt(p, "--lcr-weight", dest="lcr_weight", type=float, metavar="W",
+         help="weight of the lcr regulariser, Eq. 5 (default: the task's, 0 on peg7, else 0.1)")
+    _opt(p, "--mono-weight", dest="mono_weight", type=float, metavar="W",
+         help="weight of the monotonic demo-cost regulariser, Eq. 6 (default 1)")
     _opt(p, "--init-variance", dest="init_variance", type=float, metavar="V",
          help="exploration variance of q_0 as a fraction of (half the action range)^2 "
          "(default: the task's, 0.003 on lift, else 0.03)")

@@ -91,6 +91,8 @@ class Task(abc.ABC):
     cost_state_names: tuple[str, ...] | None = None
     # default exploration variance of q_0 as a fraction of (half the action range)² (Algorithm 1, line 1)
     init_variance: float = 0.03
+    # default weight of the lcr regulariser (paper Eq. 5, §5) in the IOC objective
+    ioc_lcr_weight: float = 0.1
 
     @property
     def dX(self) -> int:

@@ -81,7 +81,7 @@ class TrainSettings:
     cost_inputs: list[str] | None = None  # state names the cost sees; None: the task's; ["all"]: every one
     wu: float | None = None  # fixed torque weight w_u of Eq. 2; None: the task's ioc_torque_weight
     lr: float = 1e-2
-    lcr_weight: float = 0.1
+    lcr_weight: float | None = None  # weight of g_lcr (Eq. 5); None: the task's ioc_lcr_weight
     mono_weight: float = 1.0
     mono_margin: float = 1.0  # g_mono = Σ max(0, c_t − c_{t−1} − margin)²; −1 demands a fall of 1 per step (cbfinn/gps)
     demo_batch: int = 5
@@ -102,8 +102,10 @@ class TrainSettings:
             value = getattr(self, name)
             if value is not None and not float(value) > 0:
                 raise UserError(f"train: {name}: must be positive, got {value}")
-        if self.wu is not None and not float(self.wu) >= 0:
-            raise UserError(f"train: wu: must be >= 0, got {self.wu}")
+        for name in ("wu", "lcr_weight", "mono_weight"):
+            value = getattr(self, name)
+            if value is not None and not float(value) >= 0:
+                raise UserError(f"train: {name}: must be >= 0, got {value}")
 
     def to_json(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -169,6 +171,11 @@ def torque_weight(settings: TrainSettings, task: Task) -> float:
     return float(task.ioc_torque_weight if settings.wu is None else settings.wu)
 
 
+def lcr_weight(settings: TrainSettings, task: Task) -> float:
+    """Weight of the lcr regulariser (Eq. 5): the setting, or by default the task's."""
+    return float(task.ioc_lcr_weight if settings.lcr_weight is None else settings.lcr_weight)
+
+
 def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int, ...] | None:
     """Indices of z_t the cost sees (§6.2): the named task-state dimensions plus, with vision, every
     feature-point dimension after them. None: all of z_t."""
@@ -188,7 +195,7 @@ def ioc_settings(settings: TrainSettings, task: Task, dZ: int) -> Any:
 
     return IOCSettings(method=settings.method, learning_rate=float(settings.lr),
                        demo_batch_size=int(settings.demo_batch), sample_batch_size=int(settings.sample_batch),
-                       lcr_weight=float(settings.lcr_weight), mono_weight=float(settings.mono_weight),
+                       lcr_weight=lcr_weight(settings, task), mono_weight=float(settings.mono_weight),
                        mono_margin=float(settings.mono_margin),
                        hidden=(int(settings.hidden_units), int(settings.hidden_units)),
                        features=int(settings.feature_size), action_weight=torque_weight(settings, task),

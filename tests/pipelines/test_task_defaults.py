@@ -1,0 +1,18 @@
+"""Per-task learner defaults reach the cost learner's settings unless train settings override them."""
+
+from __future__ import annotations
+
+from gcl.envs import get_task
+from gcl.pipelines.gcl_loop import TrainSettings, ioc_settings
+
+
+def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
+    peg, nav = get_task("peg7"), get_task("nav2d")
+    assert ioc_settings(TrainSettings(task="peg7"), peg, peg.dX).lcr_weight == peg.ioc_lcr_weight == 0.0
+    assert ioc_settings(TrainSettings(task="nav2d"), nav, nav.dX).lcr_weight == nav.ioc_lcr_weight == 0.1
+    assert ioc_settings(TrainSettings(task="peg7", lcr_weight=0.5), peg, peg.dX).lcr_weight == 0.5
+    default = ioc_settings(TrainSettings(task="nav2d"), nav, nav.dX)
+    assert default.action_weight == nav.ioc_torque_weight
+    assert ioc_settings(TrainSettings(task="nav2d", wu=0.2), nav, nav.dX).action_weight == 0.2
+    # peg7's cost sees the 6 target-relative dimensions only
+    assert ioc_settings(TrainSettings(task="peg7"), peg, peg.dX).inputs == tuple(range(14, 20))
