@@ -10,8 +10,8 @@ cost (as in the paper's table).
 
 Stages go through the stage cache under ``--output``/cache. Writes ``--output``/paper_table1.json.
 
-    .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 4]
-        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 3] [--reopt-iterations 4] [--kl-step 0.3]
+    .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
+        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 10] [--reopt-iterations 12] [--kl-step 0.3]
         [--init-variance 0.03] [--train-set lcr_weight=0 ...]
 
 ``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
@@ -61,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", default="reach_visual,lift")
     p.add_argument("--costs", default="nn,affine", help="cost parameterisations for the vision task")
-    p.add_argument("--iterations", type=int, default=4)
+    p.add_argument("--iterations", type=int, default=12,
+                   help="GCL iterations (12 x 5 = 60 IOC samples; the paper used 75-130; with 4 the GCL policy fell below q_0)")
     p.add_argument("--kl-step", type=float, default=0.3, help="ε per time step (the demo's: stay near the demo-fitted q_0)")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
@@ -70,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
-    p.add_argument("--rollouts", type=int, default=3, help="evaluation rollouts per condition")
-    p.add_argument("--reopt-iterations", type=int, default=4)
+    p.add_argument("--rollouts", type=int, default=10, help="evaluation rollouts per condition")
+    p.add_argument("--reopt-iterations", type=int, default=12, help="policy steps of GCL reopt (as many as training)")
     p.add_argument("--init-variance", type=float, default=None, help="of q_0 (default: the task's)")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values), e.g. lcr_weight=0")
