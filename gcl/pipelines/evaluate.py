@@ -254,6 +254,7 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
         results = _score_conditions(settings, Path(run_dir), jobs, video_dir, workers, bar)
     finally:
         bar.close()
+        _RUNS.clear()  # the loaded run (encoder, costs) is not kept past this evaluation
     per = {v: [records[v] for records, _ in results] for v in variants}
     videos = {cond.name: str(Path(video).relative_to(output))
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}

@@ -237,7 +237,7 @@ class TrajectoryOptimizer:
     # ---- state ----------------------------------------------------------------------------------
 
     def state_arrays(self) -> dict[str, np.ndarray]:
-        """The last update's controller, dynamics and x0 distribution (for the step adaptation)."""
+        """The last update's controller, dynamics, x0 distribution and planned cost (for the step adaptation)."""
         if self._prev is None:
             return {}
         ctrl, dyn, m, S, cost = self._prev
