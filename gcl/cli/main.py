@@ -136,7 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
     _opt(p, "--lcr-weight", dest="lcr_weight", type=float, metavar="W",
          help="weight of the lcr regulariser, Eq. 5 (default: the task's, 0 on peg7, else 0.1)")
     _opt(p, "--mono-weight", dest="mono_weight", type=float, metavar="W",
-         help="weight of the monotonic demo-cost regulariser, Eq. 6 (default 1)")
+         help="weight of the monotonic demo-cost regulariser, Eq. 6 (default: the task's, 100 on peg7 and "
+         "lift, else 1)")
+    _opt(p, "--mono-margin", dest="mono_margin", type=float, metavar="M",
+         help="g_mono = sum_t max(0, c_t - c_(t-1) - M)^2: 1 lets the demo cost rise by up to 1 per step, -1 "
+         "demands a fall of 1 per step (default: the task's, -1 on peg7 and lift, else 1)")
     _opt(p, "--init-variance", dest="init_variance", type=float, metavar="V",
          help="exploration variance of q_0 as a fraction of (half the action range)^2 "
          "(default: the task's, 0.003 on lift, else 0.03)")

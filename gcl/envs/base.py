@@ -93,6 +93,11 @@ class Task(abc.ABC):
     init_variance: float = 0.03
     # default weight of the lcr regulariser (paper Eq. 5, §5) in the IOC objective
     ioc_lcr_weight: float = 0.1
+    # default weight and margin of the monotonic demo-cost regulariser (paper Eq. 6, §5):
+    # Σ_t max(0, c_t − c_{t−1} − margin)²; margin 1 lets the demo cost rise by up to 1 per step (the
+    # paper's equation), margin −1 demands that it fall by at least 1 per step (cbfinn/gps, weight 100)
+    ioc_mono_weight: float = 1.0
+    ioc_mono_margin: float = 1.0
 
     @property
     def dX(self) -> int:

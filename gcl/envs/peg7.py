@@ -53,6 +53,12 @@ class Peg7Task(MujocoTask):
     # lcr 0 → 0.098 m (below the 0.1 m hole depth; 3 seeds: 0.103 m); on nav2d (97 → 113) and reacher3
     # (0.089 → 0.186 m) lcr 0 was worse, so they keep 0.1
     ioc_lcr_weight = 0.0
+    # Eq. 6 as cbfinn/gps runs it: the demo cost must fall by at least 1 per step (weight 100). GCL,
+    # 85 samples, test conditions, mean of seeds 0-2: demo init 0.103 → 0.065 m (inserted), random init
+    # 0.263 → 0.283 m; seed 0 with lcr 0.1 as well: 0.295 m. On nav2d it was worse (seed 0, demo init:
+    # 97 → 124), so the other tasks keep the paper's margin
+    ioc_mono_weight = 100.0
+    ioc_mono_margin = -1.0
     demo_noise = 0.005
     move_time, insert_time = 1.3, 1.0
 

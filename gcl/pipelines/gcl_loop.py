@@ -82,8 +82,8 @@ class TrainSettings:
     wu: float | None = None  # fixed torque weight w_u of Eq. 2; None: the task's ioc_torque_weight
     lr: float = 1e-2
     lcr_weight: float | None = None  # weight of g_lcr (Eq. 5); None: the task's ioc_lcr_weight
-    mono_weight: float = 1.0
-    mono_margin: float = 1.0  # g_mono = Σ max(0, c_t − c_{t−1} − margin)²; −1 demands a fall of 1 per step (cbfinn/gps)
+    mono_weight: float | None = None  # weight of g_mono (Eq. 6); None: the task's ioc_mono_weight
+    mono_margin: float | None = None  # g_mono = Σ max(0, c_t − c_{t−1} − margin)²; None: the task's ioc_mono_margin
     demo_batch: int = 5
     sample_batch: int = 5
     init_variance: float | None = None  # of q_0, × (half the action range)²; None: the task's
@@ -166,14 +166,23 @@ def _train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> li
     return [available[c] for c in wanted]
 
 
+def _or_task(value: float | None, default: float) -> float:
+    return float(default if value is None else value)
+
+
 def torque_weight(settings: TrainSettings, task: Task) -> float:
     """w_u of Eq. 2: the setting, or by default the task's IOC torque weight."""
-    return float(task.ioc_torque_weight if settings.wu is None else settings.wu)
+    return _or_task(settings.wu, task.ioc_torque_weight)
 
 
 def lcr_weight(settings: TrainSettings, task: Task) -> float:
     """Weight of the lcr regulariser (Eq. 5): the setting, or by default the task's."""
-    return float(task.ioc_lcr_weight if settings.lcr_weight is None else settings.lcr_weight)
+    return _or_task(settings.lcr_weight, task.ioc_lcr_weight)
+
+
+def mono_regulariser(settings: TrainSettings, task: Task) -> tuple[float, float]:
+    """(weight, margin) of the monotonic demo-cost regulariser (Eq. 6): the settings, or the task's."""
+    return _or_task(settings.mono_weight, task.ioc_mono_weight), _or_task(settings.mono_margin, task.ioc_mono_margin)
 
 
 def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int, ...] | None:
@@ -193,10 +202,10 @@ def ioc_settings(settings: TrainSettings, task: Task, dZ: int) -> Any:
     """The cost learner's settings (Algorithm 2; Eq. 2 sizes; lcr/mono weights, §5)."""
     from gcl.ioc import IOCSettings
 
+    mono_weight, mono_margin = mono_regulariser(settings, task)
     return IOCSettings(method=settings.method, learning_rate=float(settings.lr),
                        demo_batch_size=int(settings.demo_batch), sample_batch_size=int(settings.sample_batch),
-                       lcr_weight=lcr_weight(settings, task), mono_weight=float(settings.mono_weight),
-                       mono_margin=float(settings.mono_margin),
+                       lcr_weight=lcr_weight(settings, task), mono_weight=mono_weight, mono_margin=mono_margin,
                        hidden=(int(settings.hidden_units), int(settings.hidden_units)),
                        features=int(settings.feature_size), action_weight=torque_weight(settings, task),
                        inputs=cost_inputs(settings, task, dZ),

@@ -14,5 +14,13 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     default = ioc_settings(TrainSettings(task="nav2d"), nav, nav.dX)
     assert default.action_weight == nav.ioc_torque_weight
     assert ioc_settings(TrainSettings(task="nav2d", wu=0.2), nav, nav.dX).action_weight == 0.2
+    # peg7 and lift demand a falling demo cost (Eq. 6 as cbfinn/gps runs it); the others keep the paper's margin
+    lift = get_task("lift")
+    for task in (peg, lift):
+        assert ioc_settings(TrainSettings(task=task.name), task, task.dX).mono_weight == task.ioc_mono_weight == 100.0
+        assert ioc_settings(TrainSettings(task=task.name), task, task.dX).mono_margin == task.ioc_mono_margin == -1.0
+    assert (default.mono_weight, default.mono_margin) == (nav.ioc_mono_weight, nav.ioc_mono_margin) == (1.0, 1.0)
+    overridden = ioc_settings(TrainSettings(task="peg7", mono_weight=0.0, mono_margin=1.0), peg, peg.dX)
+    assert (overridden.mono_weight, overridden.mono_margin) == (0.0, 1.0)
     # peg7's cost sees the 6 target-relative dimensions only
     assert ioc_settings(TrainSettings(task="peg7"), peg, peg.dX).inputs == tuple(range(14, 20))
