@@ -73,7 +73,8 @@ def mean_curve(runs: list[list[tuple[float, float]]]) -> list[tuple[float, float
 
 def ordering(tasks: dict) -> list[dict]:
     """Per task and init: each method's metric at the last sample count, whether GCL beats both
-    baselines there (paper Fig. 2), and for peg7 whether its final distance is below the hole depth."""
+    baselines there (paper Fig. 2), and for peg7 whether its final distance is below the hole depth
+    and in how many single runs (seed × test condition) each method's was."""
     rows = []
     for task, result in tasks.items():
         inits = sorted({label.split(", ")[1].split(" ")[0] for label in result["curves"]})
@@ -89,7 +90,10 @@ def ordering(tasks: dict) -> list[dict]:
             rows.append({"task": task, "init": init, "samples": last[LABEL["gcl"]][0],
                          "values": {m: v for m, (_, v) in last.items()}, "per_seed": per_seed,
                          "gcl_ahead": bool(others) and all(gcl_value < v for v in others),
-                         "inserted": bool(gcl_value < PEG_HOLE_DEPTH) if task == "peg7" else None})
+                         "inserted": bool(gcl_value < PEG_HOLE_DEPTH) if task == "peg7" else None,
+                         "runs_inserted": {label.split(",")[0]: [int(np.sum(np.array(v) < PEG_HOLE_DEPTH)), len(v)]
+                                           for label, v in result.get("finals", {}).items()
+                                           if label.endswith(f"{init} init")} if task == "peg7" else None})
     return rows
 
 
@@ -117,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         metric = METRIC.get(task, "final_distance")
         per_seed: dict[str, list[list[tuple[float, float]]]] = {}
+        finals: dict[str, list[float]] = {}  # the metric at the last sample count, per seed and condition
         references = []
         for seed in seeds:
             demos = _stage("ingest", stages.plan_ingest({"generate": task, "episodes": args.episodes,
@@ -129,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
                                 "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
                                 "seed": seed, "demos": demos}
                     run = _stage("train", stages.plan_train(settings), root)
-                    per_seed.setdefault(f"{LABEL[method]}, {init} init", []).append(
-                        learning_curves(read_json(run / "history.json"), metric))
+                    history = read_json(run / "history.json")
+                    label = f"{LABEL[method]}, {init} init"
+                    per_seed.setdefault(label, []).append(learning_curves(history, metric))
+                    finals.setdefault(label, []).extend(c[metric] for c in history[-1]["conditions"])
         curves = {label: mean_curve(runs) for label, runs in per_seed.items()}
         reference = float(np.mean(references))
         png = root / f"paper_fig2_{task}.png"
@@ -138,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         plot_learning_curves(curves, png, metric.replace("_", " "),
                              f"{task}: test conditions {conditions}{seeds_text}",
                              reference=reference, reference_label="expert demos (train conditions)")
-        results["tasks"][task] = {"metric": metric, "curves": curves, "per_seed": per_seed, "demos": reference,
+        results["tasks"][task] = {"metric": metric, "curves": curves, "per_seed": per_seed, "finals": finals,
+                                  "demos": reference,
                                   "png": str(png), "seconds": time.perf_counter() - t0}
         print(f"\n{task}: {metric} vs samples on test conditions {conditions}{seeds_text} "
               f"(expert demos: {reference:.4g}; {time.perf_counter() - t0:.0f} s)")
@@ -154,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
         verdict = "GCL ahead" if row["gcl_ahead"] else "GCL NOT ahead"
         inserted = "" if row["inserted"] is None else ("; peg inserted" if row["inserted"] else "; peg not inserted")
         print(f"  {row['task']:9s} {row['init']:6s} init, {row['samples']:.0f} samples: {values}  -> {verdict}{inserted}")
+        if row["runs_inserted"]:
+            print(f"  {'':9s} runs (seed x condition) below the {PEG_HOLE_DEPTH} m hole depth: "
+                  + ", ".join(f"{m} {k}/{n}" for m, (k, n) in row["runs_inserted"].items()))
     results["seconds"] = time.perf_counter() - started
     results["load_average"] = os.getloadavg()
     write_json(root / "paper_fig2.json", results)
