@@ -11,12 +11,14 @@ cost (as in the paper's table).
 Stages go through the stage cache under ``--output``/cache. Writes ``--output``/paper_table1.json.
 
     .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
-        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 10] [--reopt-iterations 12] [--kl-step 0.3]
+        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12] [--kl-step 0.3]
         [--init-variance 0.03] [--train-set lcr_weight=0 ...]
 
 ``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
-range; default: the task's). A larger one makes the demo-fitted q_0 fail on its own, as the
-paper's "roughly tracked the average trajectory" q_0 did, so the methods have something to fix.
+range) for every task. By default each task gets a noisier q_0 than its own default (``NOISY_Q0``),
+so the demo-fitted q_0 fails on its own about half the time or more, as the paper's "roughly
+tracked the average trajectory" q_0 did, and the methods have something to fix. With the tasks'
+own defaults every method succeeded in every rollout, which cannot tell them apart.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ from gcl.pipelines import stages
 from gcl.pipelines.checkpoint import read_json, write_json
 
 VISION_TASKS = ("reach_visual",)
+# q_0's exploration variance per task: its demo-fitted q_0 alone succeeded in 55 % (reach_visual)
+# and 28-35 % (lift) of the rollouts with these
+NOISY_Q0 = {"reach_visual": 0.1, "lift": 0.03}
 
 
 def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
@@ -71,9 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
-    p.add_argument("--rollouts", type=int, default=10, help="evaluation rollouts per condition")
+    p.add_argument("--rollouts", type=int, default=20, help="evaluation rollouts per condition")
     p.add_argument("--reopt-iterations", type=int, default=12, help="policy steps of GCL reopt (as many as training)")
-    p.add_argument("--init-variance", type=float, default=None, help="of q_0 (default: the task's)")
+    p.add_argument("--init-variance", type=float, default=None,
+                   help="of q_0, for every task (default: per task, " + ", ".join(f"{t} {v}" for t, v in NOISY_Q0.items())
+                   + "; others: the task's own)")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values), e.g. lcr_weight=0")
     p.add_argument("--seed", type=int, default=0)
@@ -94,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         train_base = {"task": task, "conditions": conditions, "iterations": args.iterations,
                       "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
                       "seed": args.seed, "demos": demos, "init": "demo", "kl_step": args.kl_step,
-                      "init_variance": args.init_variance} | train_overrides(args.train_set)
+                      "init_variance": NOISY_Q0.get(task) if args.init_variance is None else args.init_variance,
+                      } | train_overrides(args.train_set)
         if vision:
             train_base["features"] = _stage("features", stages.plan_features(
                 {"dataset": demos, "epochs": args.epochs, "points": args.points, "seed": args.seed}), root)
