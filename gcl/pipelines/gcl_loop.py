@@ -73,6 +73,11 @@ class TrainSettings:
     kl_step: float = 1.0  # ε per time step before the multiplier (cbfinn/gps IOC pointmass: 1.0)
     maxent: bool = False
     max_step_mult: float = 2.0  # cap of ε's adaptive multiplier (cbfinn/gps IOC experiments: 2-4)
+    # floor of ε's adaptive multiplier (cbfinn/gps: 0.01). The learned cost moves every iteration, so
+    # a step can look like a loss under it; with 0.01 ε shrank until q_k froze short of the hole in
+    # peg7 runs (GCL, seed 0, 85 samples: demo init 0.072 → 0.039 m, random init 0.203 → 0.100 m with
+    # 0.1); nav2d was unchanged (97.1, 90.7) and reacher3 0.089 → 0.083 m
+    min_step_mult: float = 0.1
     conditions: list[int] | None = None
     split: str = "train"
     seed: int = 0

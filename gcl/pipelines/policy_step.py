@@ -23,9 +23,9 @@ from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, Lin
 
 
 def traj_opt_settings(settings: Any) -> TrajOptSettings:
-    """The trajectory-update settings of a run (ε per step and its multiplier cap, max-ent objective)."""
+    """The trajectory-update settings of a run (ε per step and its multiplier's range, max-ent objective)."""
     return TrajOptSettings(kl_step=float(settings.kl_step), max_ent=bool(settings.maxent),
-                           max_step_mult=float(settings.max_step_mult))
+                           min_step_mult=float(settings.min_step_mult), max_step_mult=float(settings.max_step_mult))
 
 
 @dataclass
