@@ -103,10 +103,12 @@ class TrainSettings:
                      "demo_batch", "sample_batch"):
             if int(getattr(self, name)) < 1:
                 raise UserError(f"train: {name}: must be at least 1, got {getattr(self, name)}")
-        for name in ("kl_step", "lr", "init_variance"):
+        for name in ("kl_step", "lr", "init_variance", "min_step_mult", "max_step_mult"):
             value = getattr(self, name)
             if value is not None and not float(value) > 0:
                 raise UserError(f"train: {name}: must be positive, got {value}")
+        if float(self.min_step_mult) > float(self.max_step_mult):
+            raise UserError(f"train: min_step_mult: {self.min_step_mult} is above max_step_mult {self.max_step_mult}")
         for name in ("wu", "lcr_weight", "mono_weight"):
             value = getattr(self, name)
             if value is not None and not float(value) >= 0:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
 from gcl.envs import get_task
+from gcl.errors import UserError
 from gcl.pipelines.gcl_loop import TrainSettings, ioc_settings
 
 
@@ -24,3 +27,14 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     assert (overridden.mono_weight, overridden.mono_margin) == (0.0, 1.0)
     # peg7's cost sees the 6 target-relative dimensions only
     assert ioc_settings(TrainSettings(task="peg7"), peg, peg.dX).inputs == tuple(range(14, 20))
+
+
+def test_step_multiplier_range_reaches_the_trajectory_optimiser() -> None:
+    from gcl.pipelines.policy_step import traj_opt_settings
+
+    default = traj_opt_settings(TrainSettings(task="peg7"))
+    assert (default.min_step_mult, default.max_step_mult) == (0.1, 2.0)
+    chosen = traj_opt_settings(TrainSettings(task="peg7", min_step_mult=0.01, max_step_mult=4.0, kl_step=0.5))
+    assert (chosen.min_step_mult, chosen.max_step_mult, chosen.kl_step) == (0.01, 4.0, 0.5)
+    with pytest.raises(UserError, match="min_step_mult"):
+        TrainSettings(task="peg7", min_step_mult=3.0).validate()
