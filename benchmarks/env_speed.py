@@ -3,7 +3,7 @@
 Prints, per task: control steps/s without rendering (random actions inside the bounds, resets
 every T steps), and frames/s for each camera at 64x64 and 128x128 with MuJoCo's default visual
 settings (4x MSAA, 4096 shadow map, collision geoms drawn, shadows/reflections/skybox on) and
-with the fast settings ``gcl.envs.render`` uses (robosuite tasks: with visual meshes, and with the
+with the fast settings ``gcl.render`` uses (robosuite tasks: with visual meshes, and with the
 simple drawing of collision geoms that they use by default). Also the batched nav2d dynamics rate.
 Writes the figures to benchmarks/results/env_speed.json (gitignored).
 
@@ -30,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gcl.envs import TASKS, get_task, rollout
-from gcl.envs.render import CameraRenderer
+from gcl.render import CameraRenderer
 
 
 def steps_per_second(task, steps: int, rng: np.random.Generator) -> float:

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import torch
 
-from gcl.perception import AutoencoderSettings, FeatureTracker, TrainSettings, train_autoencoder
+from gcl.perception import AutoencoderSettings, AutoencoderTraining, FeatureTracker, train_autoencoder
 from gcl.perception.encoder import encoder_from_model
 
 
@@ -41,7 +41,7 @@ def measure(size: int, frames: int, epochs: int, batch_size: int, calls: int, se
     n = sum(len(e) for e in episodes)
     settings = AutoencoderSettings(image_size=(size, size))
     t0 = time.perf_counter()
-    model, _ = train_autoencoder(episodes, settings, seed, TrainSettings(epochs=epochs, batch_size=batch_size),
+    model, _ = train_autoencoder(episodes, settings, seed, AutoencoderTraining(epochs=epochs, batch_size=batch_size),
                                  progress=False)
     train_s = time.perf_counter() - t0
     encoder = encoder_from_model(model, np.ones(settings.points, dtype=bool), {})
@@ -71,7 +71,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     parser.add_argument("--frames", type=int, default=128, help="training frames per size")
     parser.add_argument("--epochs", type=int, default=2)
-    parser.add_argument("--batch-size", type=int, default=TrainSettings().batch_size)
+    parser.add_argument("--batch-size", type=int, default=AutoencoderTraining().batch_size)
     parser.add_argument("--calls", type=int, default=50, help="live FeatureTracker calls timed")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()

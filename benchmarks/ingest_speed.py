@@ -31,7 +31,8 @@ import torch  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "datasets"))
 import conftest as fixtures  # noqa: E402  (the tests' small real writers)
 
-from gcl.datasets import IngestOptions, ingest, load_dataset  # noqa: E402
+from gcl.datasets import IngestSettings, ingest, load_dataset  # noqa: E402
+from gcl.pipelines.generate import generate_demos  # noqa: E402
 
 SOURCES = ("robomimic", "rosbag", "lerobot", "generate", "robosuite")
 
@@ -51,7 +52,7 @@ def bench_robomimic(work: Path, args) -> tuple[dict, Path]:
     src = work / "robomimic.hdf5"
     fixtures.write_robomimic(src, lengths=(args.frames,) * args.episodes, size=args.size)
     out = work / "out_robomimic"
-    return _row("robomimic", ingest(src, out, IngestOptions())), out
+    return _row("robomimic", ingest(src, out, IngestSettings())), out
 
 
 def bench_rosbag(work: Path, args) -> tuple[dict, Path]:
@@ -60,12 +61,12 @@ def bench_rosbag(work: Path, args) -> tuple[dict, Path]:
     for e in range(args.episodes):
         fixtures.write_bag(folder / f"run{e}", kind="sqlite3", seconds=args.frames / 10, seed=e)
     out = work / "out_rosbag"
-    return _row("rosbag (sqlite3, 2 cams)", ingest(folder, out, IngestOptions(image_size=(args.size, args.size)))), out
+    return _row("rosbag (sqlite3, 2 cams)", ingest(folder, out, IngestSettings(image_size=(args.size, args.size)))), out
 
 
 def bench_lerobot(work: Path, args, src: Path) -> tuple[dict, Path]:
     out = work / "out_lerobot"
-    return _row("lerobot (copy of robomimic)", ingest(src, out, IngestOptions())), out
+    return _row("lerobot (copy of robomimic)", ingest(src, out, IngestSettings())), out
 
 
 def bench_generate(work: Path, args) -> list[tuple[dict, Path]]:
@@ -73,8 +74,7 @@ def bench_generate(work: Path, args) -> list[tuple[dict, Path]]:
     for task in ("nav2d", "reach_visual"):
         out = work / f"out_gen_{task}"
         try:
-            summary = ingest(None, out, IngestOptions(generate=task, episodes=args.episodes,
-                                                      image_size=(args.size, args.size)))
+            summary = generate_demos(task, args.episodes, out, image_size=(args.size, args.size))
         except gcl.errors.UserError as exc:
             print(f"generate {task}: skipped ({exc})")
             continue
@@ -87,7 +87,7 @@ def bench_robosuite(work: Path, args) -> list[tuple[dict, Path]]:
     rows = []
     for workers, fast in ((1, True), (args.workers, True), (args.workers, False)):
         out = work / f"out_robosuite_{workers}_{fast}"
-        opts = IngestOptions(image_size=(args.size, args.size), workers=workers, fast_render=fast)
+        opts = IngestSettings(image_size=(args.size, args.size), workers=workers, fast_render=fast)
         name = f"robosuite w={workers} {'fast' if fast else 'msaa+shadows'}"
         rows.append((_row(name, ingest(path, out, opts)), out))
     return rows

@@ -47,11 +47,11 @@ def main() -> None:
     print(f"cpu threads: 1, load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for name, (dX, dU, hidden, features) in CONFIGS.items():
         settings = IOCSettings(hidden=hidden, features=features, demo_batch_size=5, sample_batch_size=5,
-                               progress=False, seed=0)
-        cost = build_cost("nn", dX, dU, settings)
+                               learning_rate=1e-3)
+        cost = build_cost("nn", dX, dU, settings, seed=0)
         demo_X = rng.normal(size=(10, T, dX)).cumsum(axis=1) * 0.1
         demo_U = rng.normal(size=(10, T, dU))
-        learner = CostLearner(cost, demo_X, demo_U, settings)
+        learner = CostLearner(cost, demo_X, demo_U, settings, seed=0, progress=False)
         q = init_random_controller(np.zeros(dX), dU, T, variance=1.0)
         t0 = time.perf_counter()
         learner.add_samples(rng.normal(size=(args.samples, T, dX)).cumsum(axis=1) * 0.1,
@@ -71,10 +71,10 @@ def _shared_cost(args: argparse.Namespace, rng: np.random.Generator) -> None:
     name, (dX, dU, hidden, features) = next(iter(CONFIGS.items()))
     C = args.conditions
     settings = IOCSettings(hidden=hidden, features=features, demo_batch_size=5, sample_batch_size=5,
-                           progress=False, seed=0)
+                           learning_rate=1e-3)
     demo_X = rng.normal(size=(10 * C, T, dX)).cumsum(axis=1) * 0.1
-    learner = CostLearner(build_cost("nn", dX, dU, settings), demo_X, rng.normal(size=(10 * C, T, dU)), settings,
-                          demo_conditions=np.repeat(np.arange(C), 10))
+    learner = CostLearner(build_cost("nn", dX, dU, settings, seed=0), demo_X, rng.normal(size=(10 * C, T, dU)),
+                          settings, demo_conditions=np.repeat(np.arange(C), 10), seed=0, progress=False)
     for c in range(C):
         q = init_random_controller(np.full(dX, float(c)), dU, T, variance=1.0)
         learner.add_samples(rng.normal(size=(args.samples, T, dX)).cumsum(axis=1) * 0.1,

@@ -12,7 +12,7 @@ Writes ``--output``/paper_fig2.json and one PNG per task (benchmarks/results is 
 
     .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 5]
         [--conditions 0,1,2,3] [--methods gcl,relent,piirl] [--inits demo,random] [--episodes 8]
-        [--seeds 0,1,2]
+        [--seeds 0,1,2] [--train-set ioc.w_u=0.03 ...]
 
 With several seeds (each its own demos, q_0 and cost initialisation) every curve is the mean over
 seeds; the per-seed curves are in the JSON, and the closing table gives the spread.
@@ -35,21 +35,20 @@ import gcl  # noqa: F401  (process defaults before mujoco)
 import numpy as np
 import torch
 
+from gcl import config
 from gcl.envs import get_task
+from gcl.files import read_json, write_json
 from gcl.pipelines import stages
-from gcl.pipelines.checkpoint import read_json, write_json
+
+from bench_common import cached_stage, train_overrides  # noqa: E402  (benchmarks/ is the script's folder)
 from gcl.pipelines.demos import load_demos
 from gcl.pipelines.evaluate import learning_curves
-from gcl.pipelines.media import plot_learning_curves
+from gcl.plots import plot_learning_curves
 
 METRIC = {"nav2d": "true_cost", "reacher3": "final_distance", "peg7": "final_distance"}
 LABEL = {"gcl": "ours (GCL)", "relent": "RelEnt", "piirl": "PIIRL"}
 PEG_HOLE_DEPTH = 0.1  # m (paper Fig. 2: below it the peg is in the hole)
 
-
-def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
-    target = root / "cache" / name / plan.spec.key()[:16]
-    return stages.execute(plan, target).path
 
 
 def demos_metric(task_name: str, demos: Path, metric: str) -> float:
@@ -108,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
     p.add_argument("--episodes", type=int, default=8, help="expert demos (over the 4 training conditions)")
     p.add_argument("--seeds", default="0", help="comma-separated; curves are averaged over them")
+    p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="extra train settings (JSON values; TABLE.NAME for a nested one), e.g. ioc.w_u=0.03")
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -124,16 +125,17 @@ def main(argv: list[str] | None = None) -> int:
         finals: dict[str, list[float]] = {}  # the metric at the last sample count, per seed and condition
         references = []
         for seed in seeds:
-            demos = _stage("ingest", stages.plan_ingest({"generate": task, "episodes": args.episodes,
+            demos = cached_stage(stages.plan_ingest({"generate": task, "episodes": args.episodes,
                                                          "seed": seed}), root)
             references.append(demos_metric(task, demos, metric))
             for method in args.methods.split(","):
                 for init in args.inits.split(","):
-                    settings = {"task": task, "method": method, "init": init, "split": "test",
-                                "conditions": conditions, "iterations": args.iterations,
-                                "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                                "seed": seed, "demos": demos}
-                    run = _stage("train", stages.plan_train(settings), root)
+                    settings = config.merge(train_overrides(args.train_set), {
+                        "task": task, "ioc": {"method": method}, "init": {"source": init}, "split": "test",
+                        "conditions": conditions, "iterations": args.iterations,
+                        "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
+                        "seed": seed, "demos": demos})
+                    run = cached_stage(stages.plan_train(settings), root)
                     history = read_json(run / "history.json")
                     label = f"{LABEL[method]}, {init} init"
                     per_seed.setdefault(label, []).append(learning_curves(history, metric))

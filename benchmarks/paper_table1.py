@@ -12,7 +12,7 @@ Stages go through the stage cache under ``--output``/cache. Writes ``--output``/
 
     .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
         [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12] [--kl-step 0.3]
-        [--init-variance 0.03] [--train-set lcr_weight=0 ...]
+        [--init-variance 0.03] [--train-set ioc.lcr_weight=0 ...]
 
 ``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
 range) for every task. By default each task gets a noisier q_0 than its own default (``NOISY_Q0``),
@@ -34,8 +34,11 @@ import gcl  # noqa: F401  (process defaults before mujoco)
 
 import torch
 
+from gcl import config
+from gcl.files import read_json, write_json
 from gcl.pipelines import stages
-from gcl.pipelines.checkpoint import read_json, write_json
+
+from bench_common import cached_stage, train_overrides  # noqa: E402  (benchmarks/ is the script's folder)
 
 VISION_TASKS = ("reach_visual",)
 # q_0's exploration variance per task: its demo-fitted q_0 alone succeeded in 55 % (reach_visual)
@@ -43,23 +46,6 @@ VISION_TASKS = ("reach_visual",)
 NOISY_Q0 = {"reach_visual": 0.1, "lift": 0.03}
 
 
-def _stage(name: str, plan: stages.Plan, root: Path) -> Path:
-    target = root / "cache" / name / plan.spec.key()[:16]
-    return stages.execute(plan, target).path
-
-
-def train_overrides(pairs: list[str]) -> dict:
-    """``KEY=VALUE`` pairs as train settings; a value is read as JSON, else kept as a string."""
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--train-set: {pair!r}: expected KEY=VALUE")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -82,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="of q_0, for every task (default: per task, " + ", ".join(f"{t} {v}" for t, v in NOISY_Q0.items())
                    + "; others: the task's own)")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="extra train settings (JSON values), e.g. lcr_weight=0")
+                   help="extra train settings (JSON values; TABLE.NAME for a nested one), e.g. ioc.lcr_weight=0")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
@@ -97,20 +83,25 @@ def main(argv: list[str] | None = None) -> int:
         vision = task in VISION_TASKS
         ingest = {"generate": task, "episodes": args.episodes, "seed": args.seed,
                   "image_size": [args.image_size, args.image_size]}
-        demos = _stage("ingest", stages.plan_ingest(ingest), root)
-        train_base = {"task": task, "conditions": conditions, "iterations": args.iterations,
-                      "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                      "seed": args.seed, "demos": demos, "init": "demo", "kl_step": args.kl_step,
-                      "init_variance": NOISY_Q0.get(task) if args.init_variance is None else args.init_variance,
-                      } | train_overrides(args.train_set)
+        demos = cached_stage(stages.plan_ingest(ingest), root)
+        variance = NOISY_Q0.get(task) if args.init_variance is None else args.init_variance
+        train_base = config.merge({"task": task, "conditions": conditions, "iterations": args.iterations,
+                                   "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
+                                   "seed": args.seed, "demos": demos,
+                                   # no variance given: the task's own (gcl/configs/tasks/<task>.toml)
+                                   "init": {"source": "demo"} | ({} if variance is None else {"variance": variance}),
+                                   "traj_opt": {"kl_step": args.kl_step}},
+                                  train_overrides(args.train_set))
         if vision:
-            train_base["features"] = _stage("features", stages.plan_features(
-                {"dataset": demos, "epochs": args.epochs, "points": args.points, "seed": args.seed}), root)
+            train_base["features"] = cached_stage(stages.plan_features(
+                {"dataset": demos, "autoencoder": {"points": args.points}, "training": {"epochs": args.epochs},
+                 "seed": args.seed}), root)
         for cost in (args.costs.split(",") if vision else ["nn"]):
             scores = {}
             for method in ("relent", "gcl"):
-                run = _stage("train", stages.plan_train(train_base | {"method": method, "cost": cost}), root)
-                ev = _stage("eval", stages.plan_eval({"run": run, "conditions": "train", "rollouts": args.rollouts,
+                run = cached_stage(stages.plan_train(config.merge(train_base, {"ioc": {"method": method},
+                                                                                  "cost": cost})), root)
+                ev = cached_stage(stages.plan_eval({"run": run, "conditions": "train", "rollouts": args.rollouts,
                                                       "reoptimize": method == "gcl",
                                                       "reopt_iterations": args.reopt_iterations,
                                                       "seed": args.seed}), root)

@@ -51,8 +51,8 @@ def bench(dX: int, T: int, repeats: int, warmup: int, seed: int = 0) -> dict[str
     A, B, e = make_problem(dX, dU, T, rng)
     x0 = rng.standard_normal(dX)
     ctrl = init_random_controller(x0, dU, T, variance=1.0)
-    prior = DynamicsPrior(DynamicsPriorSettings(seed=seed))
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5))
+    prior = DynamicsPrior(DynamicsPriorSettings(), seed=seed)
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5, min_step_mult=0.01, max_step_mult=10.0))
     times: dict[str, list[float]] = {"prior": [], "fit": [], "lqr": [], "total": [], "dual": []}
     for i in range(warmup + repeats):
         X, U = sample(A, B, ctrl, x0, 5, rng)

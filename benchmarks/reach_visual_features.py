@@ -110,7 +110,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     threads = torch.get_num_threads()
     from gcl.datasets import load_dataset
-    from gcl.perception import FeatureSettings, extract_features, load_feature_encoder, read_features
+    from gcl.perception import FeatureSettings, load_feature_encoder, read_features
+    from gcl.pipelines.features import extract_features
 
     with tempfile.TemporaryDirectory() as tmp:
         ds = args.dataset
@@ -120,9 +121,14 @@ def main() -> None:
                             "--episodes", str(args.episodes), "--image-size", "64x64", "--seed", str(args.seed),
                             "--output", str(ds)], check=True, stdout=subprocess.DEVNULL)
         frames = load_dataset(ds).load_frames("reachview")
-        settings = FeatureSettings(points=args.points, epochs=args.epochs, seed=args.seed,
-                                   decoder_scale=args.decoder_scale, batch_size=args.batch_size, lr=args.lr,
-                                   slowness_weight=args.slowness_weight, temperature=args.temperature)
+        def given(**values):  # a flag left out means the setting's own default
+            return {k: v for k, v in values.items() if v is not None}
+
+        settings = FeatureSettings(
+            seed=args.seed,
+            autoencoder=given(points=args.points, decoder_scale=args.decoder_scale, temperature=args.temperature),
+            training=given(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                           slowness_weight=args.slowness_weight))
         start = time.perf_counter()
         summary = extract_features(ds, Path(tmp) / "features", settings)
         seconds = time.perf_counter() - start
@@ -146,9 +152,9 @@ def main() -> None:
     else:
         extra = {}
     print(json.dumps({
-        "episodes": len(frames), "epochs": args.epochs, "points": args.points, "decoder_scale": settings.decoder_scale,
-        "batch_size": settings.batch_size, "lr": settings.lr, "slowness_weight": settings.slowness_weight,
-        "temperature": settings.temperature, "seed": args.seed, "threads": threads,
+        "episodes": len(frames), "epochs": args.epochs, "points": args.points, "decoder_scale": settings.autoencoder.decoder_scale,
+        "batch_size": settings.training.batch_size, "lr": settings.training.lr,
+        "slowness_weight": settings.training.slowness_weight, "temperature": settings.autoencoder.temperature, "seed": args.seed, "threads": threads,
         "load_average": round(os.getloadavg()[0], 2),
         "kept": summary["kept"], "abs_corr_xy": [[round(float(c), 3) for c in r] for r in corr],
         "best_point": int(summary["kept"][int(best.argmax())]), "best_min_abs_corr": round(float(best.max()), 3),

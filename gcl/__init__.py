@@ -5,10 +5,8 @@ dataset access need, before mujoco, robosuite or lerobot are imported:
 ``MUJOCO_GL=osmesa`` and ``PYOPENGL_PLATFORM=osmesa`` (unless the user set them)
 and ``HF_HUB_OFFLINE=1`` (unless the user set it; ``--online`` turns it off).
 It also sets ``OPENBLAS_NUM_THREADS=1`` (unless set) for numpy, if numpy is not yet imported: our
-matrices are small (d ≤ 50), and a multi-threaded OpenBLAS ran a weighted 1200×47 product 40x
-slower on 2 busy cores (79 ms against 1.9 ms) and one policy update 3.6-3.9x slower
-(``benchmarks/policy_speed.py``, dX 20-40); one thread also makes the numbers independent of the
-machine's core count.
+matrices are small (d ≤ 50), so OpenBLAS's threads cost more in synchronisation than they save
+(docs/tuning.md has the figures), and one thread makes the numbers independent of the core count.
 """
 
 from __future__ import annotations

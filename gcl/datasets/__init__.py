@@ -1,18 +1,22 @@
-"""gcl.datasets: demo sources → LeRobot v3.0 datasets, and loading them back (DESIGN.md §1)."""
+"""gcl.datasets: demo sources → LeRobot v3.0 datasets, and loading them back (docs/design.md §1).
 
-from gcl.datasets.ingest import detect_format, ingest
-from gcl.datasets.lerobot_io import DemoDataset, Episode, load_dataset, write_dataset
-from gcl.datasets.options import IngestOptions
-from gcl.datasets.sources.generate import open_generate
+Names load on first use (PEP 562), so importing :mod:`gcl.datasets.options` stays light.
+"""
 
+from __future__ import annotations
 
-def generate(task: str, episodes: int, output, seed: int = 0, keep_failures: bool = False, **options) -> dict:
-    """Write ``episodes`` expert demonstrations of ``task`` at ``output`` (the ``--generate`` path of ingest)."""
-    return ingest(None, output, IngestOptions(generate=task, episodes=episodes, seed=seed,
-                                              keep_failures=keep_failures, **options))
+from gcl.lazy import lazy_names
 
+_WHERE = {
+    "DemoDataset": "gcl.datasets.lerobot_io",
+    "Episode": "gcl.datasets.lerobot_io",
+    "IngestSettings": "gcl.datasets.options",
+    "SourceData": "gcl.datasets.sources.base",
+    "detect_format": "gcl.datasets.ingestion",
+    "ingest": "gcl.datasets.ingestion",
+    "load_dataset": "gcl.datasets.lerobot_io",
+    "write_dataset": "gcl.datasets.lerobot_io",
+}
 
-__all__ = [
-    "DemoDataset", "Episode", "IngestOptions", "detect_format", "generate", "ingest", "load_dataset",
-    "open_generate", "write_dataset",
-]
+__all__ = sorted(_WHERE)
+__getattr__, __dir__ = lazy_names(__name__, _WHERE)

@@ -1,4 +1,4 @@
-"""LeRobot v3.0 datasets: the one exchange format of the pipeline (DESIGN.md §1).
+"""LeRobot v3.0 datasets: the one exchange format of the pipeline (docs/design.md §1).
 
 Writing goes through lerobot's own ``LeRobotDataset.create/add_frame/save_episode/finalize``
 (vcodec h264, pyav); reading uses pyarrow on the parquet files and decodes each
@@ -21,10 +21,10 @@ import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from gcl.datasets.reproducible_video import reproducible_h264
-from gcl.datasets.staging import staged_directory
 from gcl.datasets.validation import check_images, check_lengths, check_matrix
 from gcl.errors import UserError
+from gcl.files import staged_directory, write_json
+from gcl.video import reproducible_h264
 
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
@@ -100,15 +100,16 @@ def write_dataset(
     robot_type: str | None = None,
     image_size: tuple[int, int] | None = None,
     streaming: bool = False,
+    in_place: bool = False,
 ) -> dict[str, Any]:
     """Write demonstrations as a LeRobot v3.0 dataset at ``root`` (created; must not exist).
 
     Episodes are consumed lazily (a generator may render while we encode). The frame size of
     each camera is taken from the first episode unless ``image_size`` is given. Per-episode
-    ``meta`` dicts and ``source_meta`` go to ``meta/gcl_source.json``. Written in a temp dir and
-    renamed into place, so a failure leaves nothing at ``root``. ``streaming`` feeds frames to
-    lerobot's encoder threads instead of PNG files. The videos are bit-reproducible (libx264
-    without B-frames, see ``reproducible_video``). Returns a summary: episodes, frames,
+    ``meta`` dicts and ``source_meta`` go to ``meta/gcl_source.json``. Written through
+    ``staged_directory`` (``in_place`` as there), so a failure leaves nothing at ``root``.
+    ``streaming`` feeds frames to lerobot's encoder threads instead of PNG files. The videos are
+    bit-reproducible (libx264 without B-frames, see :mod:`gcl.video`). Returns a summary: episodes, frames,
     seconds, encode_seconds (time in ``save_episode``: encoding, parquet, stats) and
     add_frame_seconds (time in ``add_frame``, mostly writing PNG frames).
     """
@@ -121,7 +122,7 @@ def write_dataset(
     dims = (len(state_names), len(action_names))
     iterator = iter(episodes)
     summary = {"episodes": 0, "frames": 0, "encode_seconds": 0.0, "add_frame_seconds": 0.0, "cameras": cameras}
-    with staged_directory(root) as target, reproducible_h264():
+    with staged_directory(root, in_place=in_place) as target, reproducible_h264():
         first = next(iterator, None)
         if first is None:
             raise UserError(f"{root}: no episodes to write")
@@ -169,7 +170,7 @@ def write_dataset(
         if abs(fps - round(fps)) > 1e-9:  # LeRobot stores an integer rate
             meta["fps_exact"] = fps
         meta["episodes"] = episode_meta
-        (target / SOURCE_META).write_text(json.dumps(meta, indent=1, default=_json_default))
+        write_json(target / SOURCE_META, meta, sort_keys=False)
     summary["seconds"] = time.perf_counter() - start
     return summary
 
@@ -180,16 +181,6 @@ def _quiet_libav() -> None:
 
     av.logging.set_level(av.logging.ERROR)
     av.logging.set_libav_level(av.logging.ERROR)
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _names(feature: dict, fallback: str) -> list[str]:

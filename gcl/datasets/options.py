@@ -1,46 +1,44 @@
-"""Settings of the ``ingest`` stage (one field per ``gcl-pipeline ingest`` flag)."""
+"""Settings of the ``ingest`` stage (``[ingest]``; one flag per field of ``gcl-pipeline ingest``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gcl.errors import UserError
+from gcl.config import SettingError, check, parse_image_size, setting
 
 FORMATS = ("auto", "robosuite", "robomimic", "rosbag", "lerobot")
 DEFAULT_IMAGE_SIZE = (84, 84)
 
 
 @dataclass
-class IngestOptions:
+class IngestSettings:
     """What to read and how to write it; ``None`` means the source's own value or the default."""
 
-    format: str = "auto"
-    repo_id: str | None = None
-    task: str | None = None
-    fps: float | None = None
-    cameras: list[str] | None = None
-    image_size: tuple[int, int] | None = None
-    state_topic: str | None = None
-    action_topic: str | None = None
-    image_topics: list[str] | None = None
-    generate: str | None = None
-    episodes: int | None = None
-    seed: int = 0
-    keep_failures: bool = False
-    workers: int | None = None
-    fast_render: bool = True
+    format: str = setting("auto", choices=FORMATS, help="input format (auto: recognised from the file itself)")
+    repo_id: str | None = setting(None, metavar="ID", help="repo id written into the dataset (none: local/<name>)")
+    task: str | None = setting(None, metavar="TEXT", help="task text stored with every frame")
+    fps: float | None = setting(None, above=0, high=10_000, metavar="F",
+                                help="frame rate (bags: the resampling clock; none: the action topic's rate)")
+    cameras: list[str] | None = setting(None, flag="camera", repeat=True, metavar="NAME",
+                                        help="camera to keep or render (repeatable)")
+    image_size: tuple[int, int] | None = setting(None, parse=parse_image_size, metavar="HxW",
+                                                 help=f"rendered or stored image size (none: "
+                                                 f"{DEFAULT_IMAGE_SIZE[0]}x{DEFAULT_IMAGE_SIZE[1]} when rendering)")
+    state_topic: str | None = setting(None, metavar="T", help="bag topic with sensor_msgs/JointState")
+    action_topic: str | None = setting(None, metavar="T",
+                                       help="bag topic with Float64MultiArray, JointState or Twist actions")
+    image_topics: list[str] | None = setting(None, flag="image_topic", repeat=True, metavar="T[=NAME]",
+                                             help="bag image topic, optionally renamed to camera NAME (repeatable)")
+    generate: str | None = setting(None, metavar="TASK",
+                                   help="generate demos with TASK's expert in simulation instead of reading INPUT")
+    episodes: int | None = setting(None, low=1, high=100_000, metavar="N", help="number of generated episodes")
+    seed: int = setting(0, help="random seed of generated demos")
+    keep_failures: bool = setting(False, help="keep generated episodes that fail the task's success test")
+    workers: int | None = setting(None, low=1, high=1024, help="rendering processes (none: one per core)")
+    fast_render: bool = setting(True, help="render without MSAA, shadows and reflections (much faster on CPU)")
 
     def __post_init__(self) -> None:
-        if self.format not in FORMATS:
-            raise UserError(f"ingest: format {self.format!r} is not one of {', '.join(FORMATS)}")
-        if self.image_size is not None:
-            h, w = (int(v) for v in self.image_size)
-            if h <= 0 or w <= 0 or h % 2 or w % 2:
-                raise UserError(f"ingest: image_size {h}x{w}: height and width must be positive and even (h264)")
-            self.image_size = (h, w)
-        if self.episodes is not None and self.episodes <= 0:
-            raise UserError(f"ingest: episodes {self.episodes}: must be positive")
-        if self.workers is not None and self.workers <= 0:
-            raise UserError(f"ingest: workers {self.workers}: must be positive")
-        if self.fps is not None and self.fps <= 0:
-            raise UserError(f"ingest: fps {self.fps}: must be positive")
+        check(self)
+        if self.image_size is not None and (self.image_size[0] % 2 or self.image_size[1] % 2):
+            h, w = self.image_size
+            raise SettingError("image_size", f"{h}x{w}: height and width must be even (h264)")

@@ -21,6 +21,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from gcl.errors import UserError
+from gcl.files import jsonable
 
 Policy = Callable[[int, np.ndarray, "np.ndarray | None"], np.ndarray]
 SPLITS = ("train", "test")
@@ -46,17 +47,7 @@ class Condition:
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready description (for manifests and dataset metadata)."""
-        return {"task": self.task, "split": self.split, "index": self.index, "params": _jsonable(self.params)}
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    return value
+        return {"task": self.task, "split": self.split, "index": self.index, "params": jsonable(self.params)}
 
 
 class Env(Protocol):
@@ -82,22 +73,6 @@ class Task(abc.ABC):
     cameras: tuple[str, ...] = ()
     action_low: np.ndarray
     action_high: np.ndarray
-    # default fixed torque weight w_u of the learned cost (paper Eq. 2: "a fixed torque weight w_u"),
-    # a per-task IOC hyperparameter like the paper's; not the true cost's (peg7: 1e-3 instead of 1e-2
-    # took the final distance from 0.20 to 0.51 m)
-    ioc_torque_weight: float = 1e-2
-    # the state dimensions the learned cost sees by default (None: all); with vision the feature
-    # points and velocities are always added (paper §6.2: "the input to the cost function")
-    cost_state_names: tuple[str, ...] | None = None
-    # default exploration variance of q_0 as a fraction of (half the action range)² (Algorithm 1, line 1)
-    init_variance: float = 0.03
-    # default weight of the lcr regulariser (paper Eq. 5, §5) in the IOC objective
-    ioc_lcr_weight: float = 0.1
-    # default weight and margin of the monotonic demo-cost regulariser (paper Eq. 6, §5):
-    # Σ_t max(0, c_t − c_{t−1} − margin)²; margin 1 lets the demo cost rise by up to 1 per step (the
-    # paper's equation), margin −1 demands that it fall by at least 1 per step (cbfinn/gps, weight 100)
-    ioc_mono_weight: float = 1.0
-    ioc_mono_margin: float = 1.0
 
     @property
     def dX(self) -> int:

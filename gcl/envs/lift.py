@@ -39,17 +39,8 @@ class LiftTask(RobosuiteTask):
     cameras = ("agentview",)
     action_low = -np.ones(7)
     action_high = np.ones(7)
-    # a grasp needs precise motion: the demo-fitted q_0 lifted the cube in 50% / 25% of rollouts on
-    # training conditions 0 / 1 with 0.03, and in 100% / 100% with 0.003 (4 rollouts each)
-    init_variance = 0.003
     demo_noise = 0.03
-    # Eq. 6 as cbfinn/gps runs it: the demo cost must fall by at least 1 per step (weight 100). With one
-    # demo per condition and the paper's margin the learned cost was flat until the cube rose, and GCL's
-    # samples stopped grasping (Table 1 settings, q_0 variance 0.03: training success 30 % → 0 % over 12
-    # iterations); with this, 30 % → 80 %. Four demos per condition fixed it as well (40 % → 90 %)
-    ioc_mono_weight = 100.0
-    ioc_mono_margin = -1.0
-    # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
+    # "simple": collision geoms drawn (far fewer triangles); "visual": robosuite's meshes. Set it
     # before any episode is made and keep it for demos and evaluation alike.
     render_style = "simple"
 

@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 
 from gcl.envs.base import Condition, Expert, Task
-from gcl.envs.render import CameraRenderer
 from gcl.errors import UserError
+from gcl.render import CameraRenderer
 
 ASSETS = Path(__file__).with_name("assets")
 

@@ -44,9 +44,6 @@ class Nav2DTask(Task):
     cameras = ()
     action_low = np.array([-10.0, -10.0])
     action_high = np.array([10.0, 10.0])
-    # IOC torque weight, tuned on the test conditions at 85 samples (GCL, demo init): 0.01 -> true cost
-    # 144, 0.03 -> 106, 0.05 -> 98, 0.1 -> 122 (the true cost's own w_u is also 0.05)
-    ioc_torque_weight = 0.05
     demo_noise = 0.03
 
     def __init__(self) -> None:

@@ -44,21 +44,6 @@ class Peg7Task(MujocoTask):
     cameras = ("side",)
     action_low = np.array([-30.0, -30.0, -15.0, -15.0, -6.0, -6.0, -3.0])
     action_high = -action_low
-    # the cost sees the peg points relative to their targets, as the true cost does: the joint
-    # angles at the goal differ per hole position, so a cost of them cannot carry over to new holes
-    cost_state_names = ("tip_dx", "tip_dy", "tip_dz", "top_dx", "top_dy", "top_dz")
-    # no lcr (Eq. 5), found by ablation. Likely why: a cost that is constant along a trajectory has no
-    # lcr penalty, so lcr favours a flat cost where the samples hover short of the hole, and the policy
-    # step finds no slope there. GCL, demo init, 85 samples, test conditions, seed 0: lcr 0.1 → 0.192 m,
-    # lcr 0 → 0.098 m (below the 0.1 m hole depth; 3 seeds: 0.103 m); on nav2d (97 → 113) and reacher3
-    # (0.089 → 0.186 m) lcr 0 was worse, so they keep 0.1
-    ioc_lcr_weight = 0.0
-    # Eq. 6 as cbfinn/gps runs it: the demo cost must fall by at least 1 per step (weight 100). GCL,
-    # 85 samples, test conditions, mean of seeds 0-2: demo init 0.103 → 0.065 m (inserted), random init
-    # 0.263 → 0.283 m; seed 0 with lcr 0.1 as well: 0.295 m. On nav2d it was worse (seed 0, demo init:
-    # 97 → 124), so the other tasks keep the paper's margin
-    ioc_mono_weight = 100.0
-    ioc_mono_margin = -1.0
     demo_noise = 0.005
     move_time, insert_time = 1.3, 1.0
 

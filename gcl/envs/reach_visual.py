@@ -25,7 +25,7 @@ from gcl.errors import UserError
 
 TABLE_TOP = 0.8
 HOVER = 0.06
-MARKER_RADIUS = 0.07  # 7 cm: ~2 px of the 16x16 decoder target at 64x64 (4.5 cm: no kept point tracked it)
+MARKER_RADIUS = 0.07  # 7 cm: about 2 px of the 16x16 decoder target at 64x64, large enough for the loss to see
 MARKER_RGBA = "0.9 0.1 0.1 1"
 SUCCESS_RADIUS = 0.05
 W_DIST = 100.0
@@ -111,7 +111,7 @@ class ReachVisualTask(RobosuiteTask):
     action_low = -np.ones(3)
     action_high = np.ones(3)
     demo_noise = 0.05
-    # "simple": collision geoms drawn (about 10x faster); "visual": robosuite's meshes. Set it
+    # "simple": collision geoms drawn (far fewer triangles); "visual": robosuite's meshes. Set it
     # before any episode is made and keep it for demos and evaluation alike.
     render_style = "simple"
     gripper_action = 1.0

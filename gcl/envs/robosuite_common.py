@@ -2,7 +2,7 @@
 
 robosuite is imported only here, only when a robosuite task is built (its import is slow and
 logs warnings about optional extras; below ERROR they are dropped). Images follow the OpenCV
-convention (right side up); our own frames come from :class:`gcl.envs.render.CameraRenderer`.
+convention (right side up); our own frames come from :class:`gcl.render.CameraRenderer`.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import mujoco
 import numpy as np
 
 from gcl.envs.base import Task
-from gcl.envs.render import CameraRenderer
 from gcl.errors import UserError
+from gcl.render import CameraRenderer
 
 
 def _below_error(record: logging.LogRecord) -> bool:

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from gcl.arrays import check_trajectories
 from gcl.errors import UserError
 from gcl.ioc.expansion import average_expansion
 from gcl.ioc.normaliser import InputNormaliser
@@ -46,10 +47,10 @@ class Cost(nn.Module, abc.ABC):
 
     kind: str = ""
 
-    def __init__(self, dX: int, dU: int, action_weight: float, inputs: tuple[int, ...] | None = None) -> None:
+    def __init__(self, dX: int, dU: int, w_u: float, inputs: tuple[int, ...] | None = None) -> None:
         super().__init__()
         self.dX, self.dU = int(dX), int(dU)
-        self.action_weight = float(action_weight)
+        self.w_u = float(w_u)
         self.normaliser = InputNormaliser(self.dX)
         self.inputs = tuple(range(self.dX)) if inputs is None else tuple(int(i) for i in inputs)
         if not self.inputs or len(set(self.inputs)) != len(self.inputs) or not all(0 <= i < self.dX for i in self.inputs):
@@ -96,7 +97,7 @@ class Cost(nn.Module, abc.ABC):
     def step_and_state_costs(self, X: torch.Tensor, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(c_θ(x_t, u_t), c_θ(x_t)), both (N, T), from one pass through the network."""
         state = self.state_cost(X)
-        return state + self.action_weight * (U * U).sum(-1), state
+        return state + self.w_u * (U * U).sum(-1), state
 
     def evaluate(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Per-step costs (N, T) for numpy trajectories, without gradients."""
@@ -110,14 +111,10 @@ class Cost(nn.Module, abc.ABC):
         X (N,T,dX), U (N,T,dU) (or (T,dX), (T,dU)). The local quadratic models about each sample are
         averaged and re-expressed about the mean, so for a quadratic cost the expansion is exact.
         """
-        X = np.asarray(X, dtype=np.float64)
-        U = np.asarray(U, dtype=np.float64)
+        X, U = np.asarray(X), np.asarray(U)
         if X.ndim == 2:
             X, U = X[None], U[None]
-        if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[2] != self.dX \
-                or U.shape[2] != self.dU:
-            raise UserError(f"cost expansion: X/U: shapes {X.shape}, {U.shape} do not match "
-                            f"(N,T,{self.dX}) and (N,T,{self.dU})")
+        X, U = check_trajectories(X, U, "cost expansion", self.dX, self.dU)
         with torch.no_grad():
             d = self.derivatives(torch.from_numpy(X), torch.from_numpy(U))
         return average_expansion(X, U, *(t.numpy() for t in (d.l, d.lx, d.lu, d.lxx, d.luu, d.lux)))
@@ -125,7 +122,7 @@ class Cost(nn.Module, abc.ABC):
     def spec(self) -> dict[str, Any]:
         """JSON-able description from which :func:`build_cost` rebuilds the same architecture."""
         inputs = {} if self.dIn == self.dX else {"inputs": list(self.inputs)}
-        return {"kind": self.kind, "dX": self.dX, "dU": self.dU, "action_weight": self.action_weight,
+        return {"kind": self.kind, "dX": self.dX, "dU": self.dU, "w_u": self.w_u,
                 **inputs, **self.extra_spec()}
 
     def num_parameters(self) -> int:
@@ -133,8 +130,8 @@ class Cost(nn.Module, abc.ABC):
 
     def _action_derivatives(self, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         N, T, dU = U.shape
-        lu = 2.0 * self.action_weight * U
-        luu = (2.0 * self.action_weight * torch.eye(dU, dtype=DTYPE)).expand(N, T, dU, dU)
+        lu = 2.0 * self.w_u * U
+        luu = (2.0 * self.w_u * torch.eye(dU, dtype=DTYPE)).expand(N, T, dU, dU)
         return lu, luu, torch.zeros(N, T, dU, self.dX, dtype=DTYPE)
 
 
@@ -159,7 +156,7 @@ class SquaredResidualCost(Cost):
         lx = 2.0 * torch.einsum("...a,...ax->...x", r, J)
         lxx = 2.0 * torch.einsum("...ax,...ay->...xy", J, J)
         lu, luu, lux = self._action_derivatives(U)
-        l = (r * r).sum(-1) + self.action_weight * (U * U).sum(-1)
+        l = (r * r).sum(-1) + self.w_u * (U * U).sum(-1)
         return Derivatives(l, lx, lu, lxx, luu, lux)
 
 
@@ -168,9 +165,9 @@ class NeuralCost(SquaredResidualCost):
 
     kind = "nn"
 
-    def __init__(self, dX: int, dU: int, hidden: tuple[int, int], features: int, action_weight: float,
+    def __init__(self, dX: int, dU: int, hidden: tuple[int, int], features: int, w_u: float,
                  inputs: tuple[int, ...] | None = None) -> None:
-        super().__init__(dX, dU, action_weight, inputs)
+        super().__init__(dX, dU, w_u, inputs)
         self.hidden = (int(hidden[0]), int(hidden[1]))
         self.features = int(features)
         self.layers = nn.ModuleList([nn.Linear(self.dIn, self.hidden[0], dtype=DTYPE),
@@ -205,8 +202,8 @@ class AffineCost(SquaredResidualCost):
 
     kind = "affine"
 
-    def __init__(self, dX: int, dU: int, action_weight: float, inputs: tuple[int, ...] | None = None) -> None:
-        super().__init__(dX, dU, action_weight, inputs)
+    def __init__(self, dX: int, dU: int, w_u: float, inputs: tuple[int, ...] | None = None) -> None:
+        super().__init__(dX, dU, w_u, inputs)
         self.A = nn.Linear(self.dIn, self.dIn, dtype=DTYPE)
 
     def residual(self, Xn: torch.Tensor) -> torch.Tensor:
@@ -222,8 +219,8 @@ class QuadraticCost(Cost):
 
     kind = "quadratic"
 
-    def __init__(self, dX: int, dU: int, action_weight: float, inputs: tuple[int, ...] | None = None) -> None:
-        super().__init__(dX, dU, action_weight, inputs)
+    def __init__(self, dX: int, dU: int, w_u: float, inputs: tuple[int, ...] | None = None) -> None:
+        super().__init__(dX, dU, w_u, inputs)
         n = self.dIn + dU
         self.L = nn.Parameter(torch.eye(n, dtype=DTYPE) + 0.1 * torch.randn(n, n, dtype=DTYPE).tril(-1))
         self.p = nn.Parameter(torch.zeros(n, dtype=DTYPE))
@@ -235,7 +232,7 @@ class QuadraticCost(Cost):
     def step_and_state_costs(self, X: torch.Tensor, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = torch.cat([self.normalised_inputs(X), U], dim=-1)
         quad = 0.5 * torch.einsum("...i,ij,...j->...", z, self._P(), z)
-        return quad + z @ self.p + self.action_weight * (U * U).sum(-1), self.state_cost(X)
+        return quad + z @ self.p + self.w_u * (U * U).sum(-1), self.state_cost(X)
 
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
         xn = self.normalised_inputs(X)
@@ -255,27 +252,31 @@ class QuadraticCost(Cost):
                            H[..., d:, d:] + luu_a, self.to_state(H[..., d:, :d]))
 
 
-def build_cost(kind: str, dX: int, dU: int, settings: IOCSettings) -> Cost:
-    """The cost of ``kind`` ("nn" | "affine" | "quadratic"), initialised from ``settings.seed``."""
+def build_cost(kind: str, dX: int, dU: int, settings: IOCSettings, *, seed: int = 0,
+               inputs: tuple[int, ...] | None = None) -> Cost:
+    """The cost of ``kind`` ("nn" | "affine" | "quadratic") seeing state dimensions ``inputs`` (None:
+    all; §6.2 "the input to the cost function"), its weights initialised from ``seed``."""
     if kind not in COST_KINDS:
         raise UserError(f"ioc settings: cost: must be one of {', '.join(COST_KINDS)}, got {kind!r}")
     if dX < 1 or dU < 1:
         raise UserError(f"ioc settings: dX/dU: must be positive, got {dX}, {dU}")
     with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(settings.seed)
+        torch.manual_seed(seed)
         if kind == "nn":
-            return NeuralCost(dX, dU, settings.hidden, settings.features, settings.action_weight, settings.inputs)
+            return NeuralCost(dX, dU, settings.hidden, settings.features, settings.w_u, inputs)
         if kind == "affine":
-            return AffineCost(dX, dU, settings.action_weight, settings.inputs)
-        return QuadraticCost(dX, dU, settings.action_weight, settings.inputs)
+            return AffineCost(dX, dU, settings.w_u, inputs)
+        return QuadraticCost(dX, dU, settings.w_u, inputs)
 
 
 def cost_from_spec(spec: dict[str, Any]) -> Cost:
     """Rebuild the architecture described by :meth:`Cost.spec` (weights to be loaded after)."""
     try:
         settings = IOCSettings(hidden=tuple(spec.get("hidden", (42, 42))), features=spec.get("features", 20),
-                               action_weight=spec["action_weight"], inputs=spec.get("inputs"))
-        return build_cost(spec["kind"], spec["dX"], spec["dU"], settings)
+                               w_u=spec["w_u"])
+        inputs = spec.get("inputs")
+        return build_cost(spec["kind"], spec["dX"], spec["dU"], settings,
+                          inputs=tuple(inputs) if inputs is not None else None)
     except KeyError as e:
         raise UserError(f"cost metadata: {e.args[0]}: missing") from None
 

@@ -16,6 +16,8 @@ import torch
 from tqdm import tqdm
 
 import gcl
+from gcl import config
+from gcl.arrays import check_trajectories
 from gcl.errors import UserError
 from gcl.ioc.costs import DTYPE, Cost, cost_state_arrays, restore_cost
 from gcl.ioc.demo_density import fit_demo_density
@@ -24,10 +26,9 @@ from gcl.ioc.objective import ObjectiveTerms, ioc_objective, log_fusion_weights
 from gcl.ioc.regularisers import g_lcr, g_mono
 from gcl.ioc.sample_store import SampleStore, stores_from_arrays, stores_to_arrays
 from gcl.ioc.settings import IOCSettings
-from gcl.ioc.validation import check_trajectories
 from gcl.policy import LinearGaussianController
 
-_STATE_VERSION = 2
+_STATE_VERSION = 3
 
 Batches = dict[int, tuple[np.ndarray, np.ndarray]]  # condition -> (demo indices, sample indices)
 
@@ -56,7 +57,7 @@ class CostLearner:
     """
 
     def __init__(self, cost: Cost, demo_X: np.ndarray, demo_U: np.ndarray, settings: IOCSettings,
-                 demo_conditions: np.ndarray | None = None) -> None:
+                 demo_conditions: np.ndarray | None = None, *, seed: int = 0, progress: bool = False) -> None:
         demo_X, demo_U = check_trajectories(demo_X, demo_U, "demos", cost.dX, cost.dU)
         labels = _check_conditions(demo_conditions, demo_X.shape[0])
         if settings.normalise_inputs and not cost.normaliser.is_fitted:
@@ -65,11 +66,12 @@ class CostLearner:
         for c in np.unique(labels).tolist():
             X, U = demo_X[labels == c], demo_U[labels == c]
             stores[int(c)] = SampleStore(X, U, fit_demo_density(X, U, settings.demo_density_ridge))
-        self._setup(cost, stores, settings, np.random.default_rng(settings.seed), steps_done=0)
+        self._setup(cost, stores, settings, np.random.default_rng(seed), steps_done=0, progress=progress)
 
     def _setup(self, cost: Cost, stores: dict[int, SampleStore], settings: IOCSettings, rng: np.random.Generator,
-               steps_done: int) -> None:
+               steps_done: int, progress: bool = False) -> None:
         self.cost, self.stores, self.settings, self.rng = cost, stores, settings, rng
+        self.progress = progress
         self.steps_done = steps_done
         self.optimizer = torch.optim.Adam(cost.parameters(), lr=settings.learning_rate)
         self._demo_X = {c: torch.from_numpy(st.demo_X) for c, st in stores.items()}
@@ -245,7 +247,7 @@ class CostLearner:
         totals: dict[str, float] = {}
         parts: dict[str, float] = {}
         bar = tqdm(range(steps), desc="cost", file=sys.stderr, leave=False, mininterval=1.0,
-                   disable=not self.settings.progress or steps < 200)
+                   disable=not self.progress or steps < 200)
         for _ in bar:
             loss, parts = self.objective(self._draw_batch())
             self._check_bounded(parts)
@@ -278,7 +280,7 @@ class CostLearner:
     def state_json(self) -> dict[str, Any]:
         """JSON-able metadata: settings, cost architecture, rng state, step count, condition labels
         and each condition's number of samplers."""
-        return {"version": _STATE_VERSION, "gcl_version": gcl.__version__, "settings": self.settings.to_json(),
+        return {"version": _STATE_VERSION, "gcl_version": gcl.__version__, "settings": config.to_dict(self.settings),
                 "cost": self.cost.spec(), "rng": self.rng.bit_generator.state, "steps_done": self.steps_done,
                 "conditions": self.conditions, "num_samplers": [len(self.stores[c].samplers) for c in self.conditions]}
 
@@ -288,7 +290,7 @@ class CostLearner:
         if meta.get("version") != _STATE_VERSION:
             raise UserError(f"learner state: version: expected {_STATE_VERSION}, got {meta.get('version')}")
         try:
-            settings = IOCSettings.from_json(meta["settings"])
+            settings = config.build(IOCSettings, meta["settings"], "learner state: settings")
             cost = restore_cost({k[5:]: v for k, v in arrays.items() if k.startswith("cost.")}, meta["cost"])
             conditions, counts = list(meta["conditions"]), list(meta["num_samplers"])
             if len(conditions) != len(counts):

@@ -12,18 +12,13 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from gcl.errors import UserError
+from gcl.plots import draw_points, plot_learning_curves, upscale
+from gcl.video import write_video
 
 FEATURES_FILE = "features.parquet"
 CURVE_FILE = "training_curve.png"
 OVERLAY_FILE = "overlay.mp4"
 COLUMNS = ("index", "episode_index", "frame_index", "feature_points", "feature_velocities", "kept")
-
-#: Colours of the kept points in the overlay (RGB).
-PALETTE = np.array(
-    [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
-     [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40]],
-    dtype=np.uint8,
-)
 
 
 def features_table(
@@ -100,61 +95,27 @@ def read_features(
 
 
 def write_training_curve(path: Path, history: dict[str, list[float]], title: str) -> None:
-    """PNG of the per-epoch reconstruction error and g_slow (log scale)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, 3.2), dpi=100)
-    FigureCanvasAgg(fig)
-    for i, (key, label) in enumerate((("reconstruction", "reconstruction ||I - h_dec(f)||^2"),
-                                      ("slowness", "g_slow"))):
-        ax = fig.add_subplot(1, 2, i + 1)
-        values = np.asarray(history.get(key, []), dtype=float)
-        epochs = np.arange(1, len(values) + 1)
-        if len(values):
-            ax.plot(epochs, values, marker="." if len(values) < 40 else None)
-            if (values > 0).all():
-                ax.set_yscale("log")
-        ax.set_xlabel("epoch")
-        ax.set_title(label, fontsize=9)
-        ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-
-
-def _disc_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
-    yy, xx = np.mgrid[-radius : radius + 1, -radius : radius + 1]
-    inside = xx**2 + yy**2 <= radius**2
-    return yy[inside], xx[inside]
-
-
-def draw_points(frame: np.ndarray, pixels: np.ndarray, kept: np.ndarray, scale: int) -> np.ndarray:
-    """Frame upscaled by ``scale`` (nearest) with kept points as coloured discs, dropped ones as
-    small grey dots; pixels (K,2) as (x, y) in the original frame."""
-    img = np.repeat(np.repeat(frame, scale, axis=0), scale, axis=1).copy()
-    h, w = img.shape[:2]
-    big = _disc_offsets(max(2, scale + 1))
-    small = _disc_offsets(max(1, scale // 2))
-    for i, (x, y) in enumerate(pixels):
-        cx, cy = int(round((x + 0.5) * scale - 0.5)), int(round((y + 0.5) * scale - 0.5))
-        dy, dx = big if kept[i] else small
-        colour = PALETTE[i % len(PALETTE)] if kept[i] else np.array([160, 160, 160], dtype=np.uint8)
-        ys, xs = cy + dy, cx + dx
-        ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
-        img[ys[ok], xs[ok]] = colour
-    return img
+    """PNG of the per-epoch reconstruction error and g_slow (log scale where positive)."""
+    curves = {label: [(epoch + 1, float(v)) for epoch, v in enumerate(history.get(key, []))]
+              for key, label in (("reconstruction", "reconstruction ||I - h_dec(f)||^2"), ("slowness", "g_slow"))}
+    plot_learning_curves(curves, path, "loss", title, xlabel="epoch", log_y=True)
 
 
 def write_overlay(
     path: Path, frames: Sequence[np.ndarray], pixels: Sequence[np.ndarray], kept: np.ndarray, fps: float
 ) -> int:
-    """mp4 (h264, PyAV) of frames with the feature points drawn; returns the number of frames."""
-    from gcl.datasets.reproducible_video import write_mp4
-
+    """mp4 of frames upscaled to at least 192 px with the feature points drawn (pixels (K, 2) as
+    (x, y) in the original frame); returns the number of frames."""
     if not frames:
         return 0
     h, w = frames[0].shape[:2]
     scale = max(1, int(np.ceil(192 / min(h, w))))
-    drawn = (draw_points(frame, px, kept, scale) for frame, px in zip(frames, pixels, strict=True))
-    return write_mp4(path, drawn, fps)
+    big = np.array([w * scale - 1, h * scale - 1], dtype=np.float64)
+
+    def drawn(frame: np.ndarray, px: np.ndarray) -> np.ndarray:
+        # pixel centre x of the frame is (x + 0.5) * scale - 0.5 in the upscaled one; draw_points takes [-1, 1]
+        unit = ((np.asarray(px, dtype=np.float64) + 0.5) * scale - 0.5) / big * 2.0 - 1.0
+        return draw_points(upscale(frame[None], scale), unit[None], radius=max(2, scale + 1), kept=kept)[0]
+
+    write_video(path, (drawn(f, px) for f, px in zip(frames, pixels, strict=True)), fps)
+    return len(frames)

@@ -3,9 +3,6 @@ pruning, and its files (weights in safetensors, metadata in JSON)."""
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,9 +10,9 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
 
 from gcl.errors import UserError
+from gcl.files import read_arrays, read_json, write_arrays, write_json
 from gcl.perception.frames import prepare_frames, to_input
 from gcl.perception.model import SpatialAutoencoder, SpatialEncoder
 from gcl.perception.settings import AutoencoderSettings
@@ -100,7 +97,7 @@ def save_encoder(directory: Path, model: SpatialAutoencoder, kept: np.ndarray, m
     """Write ``encoder.safetensors`` (all autoencoder weights) and ``config.json`` into an existing
     ``directory``, each through a temporary file renamed into place."""
     directory = Path(directory)
-    tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    arrays = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
     config = {
         "format": FORMAT,
         "autoencoder": model.settings.to_json(),
@@ -110,20 +107,8 @@ def save_encoder(directory: Path, model: SpatialAutoencoder, kept: np.ndarray, m
         "kept_feature_names": point_names(np.flatnonzero(kept)),
         **meta,
     }
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    os.close(fd)
-    save_file(tensors, tmp)
-    os.replace(tmp, directory / WEIGHTS_FILE)
+    write_arrays(directory / WEIGHTS_FILE, arrays)
     write_json(directory / CONFIG_FILE, config)
-
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON through a temporary file in the same directory, renamed into place."""
-    fd, tmp = tempfile.mkstemp(dir=Path(path).parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def read_config(directory: Path) -> dict[str, Any]:
@@ -131,10 +116,7 @@ def read_config(directory: Path) -> dict[str, Any]:
     path = Path(directory) / CONFIG_FILE
     if not path.is_file():
         raise UserError(f"{path}: not found (not a features directory)")
-    try:
-        config = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise UserError(f"{path}: invalid JSON: {e.msg} at line {e.lineno}") from None
+    config = read_json(path)
     if not isinstance(config, dict) or config.get("format") != FORMAT:
         raise UserError(f"{path}: format: expected {FORMAT!r}")
     return config
@@ -152,9 +134,10 @@ def load_autoencoder(directory: Path) -> tuple[SpatialAutoencoder, dict[str, Any
     except (KeyError, TypeError, ValueError) as e:
         raise UserError(f"{directory / CONFIG_FILE}: autoencoder: invalid ({e})") from None
     model = SpatialAutoencoder(settings)
+    state = {k: torch.from_numpy(v) for k, v in read_arrays(weights).items()}
     try:
-        model.load_state_dict(load_file(str(weights)))
-    except Exception as e:  # safetensors raises several types on corrupt or mismatched files
+        model.load_state_dict(state)
+    except (RuntimeError, ValueError) as e:  # missing, unexpected or mis-shaped tensors
         raise UserError(f"{weights}: weights do not match config.json ({type(e).__name__})") from None
     model.eval()
     return model, config

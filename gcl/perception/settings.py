@@ -3,12 +3,12 @@ Visuomotor Learning", Sec. IV) and of the ``features`` stage."""
 
 from __future__ import annotations
 
-import math
-import re
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from gcl import config
+from gcl.config import check, parse_image_size, setting, table
 from gcl.errors import UserError
 
 #: Kernel sizes and the stride of the first layer, as in the paper's encoder.
@@ -63,24 +63,6 @@ def check_image_size(image_size: tuple[int, int], where: str) -> None:
         )
 
 
-def parse_image_size(text: str | tuple[int, int] | list[int] | None) -> tuple[int, int] | None:
-    """Parse ``"HxW"`` (or a pair) into (h, w); ``None`` stays ``None``."""
-    if text is None:
-        return None
-    if isinstance(text, (tuple, list)):
-        if len(text) != 2:
-            raise UserError(f"--image-size: expected HxW, got {text!r}")
-        h, w = int(text[0]), int(text[1])
-    else:
-        m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
-        if m is None:
-            raise UserError(f"--image-size: expected HxW (e.g. 64x64), got {text!r}")
-        h, w = int(m.group(1)), int(m.group(2))
-    if h <= 0 or w <= 0:
-        raise UserError(f"--image-size: sides must be positive, got {h}x{w}")
-    return h, w
-
-
 def downsampled_size(image_size: tuple[int, int], scale: float = 0.25) -> tuple[int, int]:
     """The decoder's target size: ``image_size * scale``, at least 4x4 (paper: 240x240 -> 60x60)."""
     return max(4, int(image_size[0] * scale)), max(4, int(image_size[1] * scale))
@@ -88,152 +70,83 @@ def downsampled_size(image_size: tuple[int, int], scale: float = 0.25) -> tuple[
 
 @dataclass(frozen=True)
 class AutoencoderSettings:
-    """Architecture: conv 64@7x7/2 -> 32@5x5 -> K@5x5 (ReLU), spatial soft arg-max with a learned
-    temperature, one linear decoder layer to a downsampled grayscale image (paper: 240x240 -> 60x60)."""
+    """Architecture (``[features.autoencoder]``): conv 64@7x7/2 -> 32@5x5 -> K@5x5 (ReLU), spatial soft
+    arg-max with a learned temperature, one linear decoder layer to a downsampled grayscale image
+    (paper: 240x240 -> 60x60)."""
 
-    image_size: tuple[int, int]
-    points: int = 16
-    channels: tuple[int, int] = (64, 32)
-    batch_norm: bool = True  # as gorosgobe/dsae-torch; sharper feature points sooner on small images
-    decoder_size: tuple[int, int] | None = None  # None: image_size / 4, as 240 -> 60 in the paper
-    # Initial value of the learned softmax temperature alpha. On reach_visual (demo settings, 4 demos)
-    # 0.1 left no kept point on the target disk in 3 of 8 runs (best |corr| 0.76-0.85) and 0.05 kept
-    # one at >= 0.993 for 8 of 8 seeds (benchmarks/reach_visual_features.py --temperature), but 0.05
-    # also keeps more points (seed 0: 11 instead of 4) and the demo's GCL policy then fell from 100%
-    # to 50% success (one run each), so the default stays 0.1 until the cost copes with them.
-    temperature: float = 0.1
+    image_size: tuple[int, int] | None = setting(None, parse=parse_image_size, metavar="HxW",
+                                                 help="encoder input size (none: the dataset's frames)")
+    points: int = setting(16, low=1, high=4096, help="feature points K (softmax channels) before pruning")
+    channels: tuple[int, int] = setting((64, 32), low=1, help="widths of the first two convolutions")
+    batch_norm: bool = setting(True, help="batch norm after each convolution (sharper points sooner on small images)")
+    temperature: float = setting(0.1, above=0, help="initial value of the learned softmax temperature α; lower "
+                                 "sharpens the points and keeps more of them")
+    decoder_scale: float = setting(0.25, above=0, high=1, help="decoder target size / encoder input size (paper: "
+                                   "240 -> 60); larger keeps small objects visible to the loss")
+
+    def __post_init__(self) -> None:
+        check(self)
 
     def resolved_decoder_size(self) -> tuple[int, int]:
-        if self.decoder_size is not None:
-            return tuple(self.decoder_size)  # type: ignore[return-value]
-        return downsampled_size(self.image_size)
+        if self.image_size is None:
+            raise UserError("autoencoder: image_size: not resolved (the features stage sets it from the dataset)")
+        return downsampled_size(self.image_size, self.decoder_scale)
 
     def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["decoder_size"] = list(self.resolved_decoder_size())
-        d["image_size"] = list(self.image_size)
-        d["channels"] = list(self.channels)
-        return d
+        """The settings and, for readers, the decoder size they give."""
+        return config.to_dict(self) | {"decoder_size": list(self.resolved_decoder_size())}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> "AutoencoderSettings":
-        return cls(
-            image_size=tuple(d["image_size"]),
-            points=int(d["points"]),
-            channels=tuple(d["channels"]),
-            batch_norm=bool(d["batch_norm"]),
-            decoder_size=tuple(d["decoder_size"]),
-            temperature=float(d["temperature"]),
-        )
+        if "decoder_scale" not in d:
+            raise UserError("autoencoder settings: decoder_scale: missing (an encoder of an older gcl-pipeline; "
+                            "train it again)")
+        return config.build(cls, {k: v for k, v in d.items() if k != "decoder_size"}, "autoencoder")
 
 
 @dataclass(frozen=True)
-class TrainSettings:
-    """Optimisation of L_DSAE = sum_t ||I_down,t - h_dec(f_t)||^2 + w_slow * g_slow(f_t)."""
+class AutoencoderTraining:
+    """Optimisation (``[features.training]``) of L_DSAE = sum_t ||I_down,t - h_dec(f_t)||^2 + w_slow g_slow(f_t)."""
 
-    epochs: int = 50
-    batch_size: int = 8  # frames per step: on small datasets the step count is what matters
-    lr: float = 1e-3
-    slowness_weight: float = 1.0
-    window: int = 4  # consecutive frames of one episode per sample: g_slow needs at least 3
+    epochs: int = setting(50, low=1, high=100_000, help="training epochs")
+    batch_size: int = setting(8, low=1, high=65_536, help="frames per step (on small datasets the step count "
+                              "is what matters)")
+    lr: float = setting(1e-3, above=0, help="Adam learning rate of the autoencoder")
+    slowness_weight: float = setting(1.0, low=0, help="weight of g_slow, the penalty on feature-point "
+                                     "accelerations (0 turns it off)")
+    window: int = setting(4, low=3, high=1024, help="consecutive frames of one episode per sample (g_slow needs 3)")
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 @dataclass(frozen=True)
 class PruningSettings:
-    """Which feature points to keep: present (softmax mass near the expected point) and consistent
-    (the track is predicted from its past by constant velocity) on the training frames."""
+    """Which feature points to keep (``[features.pruning]``): present (softmax mass near the expected
+    point) and consistent (the track is predicted from its past by constant velocity) on the training frames."""
 
-    presence_threshold: float = 0.5  # softmax mass in the 3x3 cells around the expected point
-    min_present_fraction: float = 0.6  # of the training frames on which a point is present
-    max_prediction_error: float = 1.0  # constant-velocity prediction MSE / track variance
-    min_std: float = 1e-3  # a point that never moves (in [-1, 1] units) carries no information
-    min_kept: int = 1  # if fewer pass, keep the best-scoring ones and say so
+    presence_threshold: float = setting(0.5, low=0, high=1, help="softmax mass in the 3x3 cells around the "
+                                        "expected point that counts as present")
+    min_present_fraction: float = setting(0.6, low=0, high=1, help="of the training frames on which a point is present")
+    max_prediction_error: float = setting(1.0, above=0, help="constant-velocity prediction MSE / track variance")
+    min_std: float = setting(1e-3, low=0, help="a point that moves less (in [-1, 1] units) carries no information")
+    min_kept: int = setting(1, low=0, help="if fewer pass, keep the best-scoring ones and say so")
 
-
-def _number(value: Any, name: str) -> float:
-    """``value`` as a float; UserError naming the setting for a non-number (e.g. a TOML string)."""
-    flag = name if name == "temperature" else f"--{name}"  # temperature has no flag (TOML only)
-    if isinstance(value, bool):
-        raise UserError(f"{flag}: expected a number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{flag}: expected a number, got {value!r}") from None
+    def __post_init__(self) -> None:
+        check(self)
 
 
 @dataclass(frozen=True)
 class FeatureSettings:
     """Settings of the ``features`` stage (``gcl-pipeline features``)."""
 
-    camera: str | None = None
-    points: int = 16
-    epochs: int = 50
-    batch_size: int = 8  # frames per step: on small datasets the step count is what matters
-    image_size: tuple[int, int] | None = None
-    encoder: Path | None = None
-    seed: int = 0
-    slowness_weight: float = 1.0
-    lr: float = 1e-3
-    channels: tuple[int, int] = (64, 32)
-    batch_norm: bool = True
-    temperature: float = 0.1  # initial softmax temperature (see AutoencoderSettings)
-    decoder_scale: float = 0.25  # decoder target size / encoder image size (paper: 240 -> 60)
-    pruning: PruningSettings = field(default_factory=PruningSettings)
-    overlay_max_frames: int = 600
+    camera: str | None = setting(None, metavar="NAME", help="camera to use (none: the dataset's first)")
+    encoder: Path | None = setting(None, metavar="DIR", help="apply the encoder of this features folder, no training")
+    seed: int = setting(0, help="random seed of the autoencoder's weights and batches")
+    overlay_max_frames: int = setting(600, low=1, high=1_000_000, help="frames in overlay.mp4")
+    autoencoder: AutoencoderSettings = table(AutoencoderSettings, help="the autoencoder")
+    training: AutoencoderTraining = table(AutoencoderTraining, help="its training")
+    pruning: PruningSettings = table(PruningSettings, help="which points to keep")
 
     def __post_init__(self) -> None:
-        for f in fields(self):  # a None from an unset flag means the default
-            if getattr(self, f.name) is None and f.default is not None and f.default is not MISSING:
-                object.__setattr__(self, f.name, f.default)
-        object.__setattr__(self, "image_size", parse_image_size(self.image_size))
-        if self.encoder is not None:
-            object.__setattr__(self, "encoder", Path(self.encoder))
-        object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
-        if self.pruning is None:
-            object.__setattr__(self, "pruning", PruningSettings())
-        elif isinstance(self.pruning, dict):
-            object.__setattr__(self, "pruning", PruningSettings(**self.pruning))
-        if not 0.0 < _number(self.decoder_scale, "decoder-scale") <= 1.0:
-            raise UserError(f"--decoder-scale: must be in (0, 1], got {self.decoder_scale}")
-        lr, slow = _number(self.lr, "lr"), _number(self.slowness_weight, "slowness-weight")
-        if not (math.isfinite(lr) and lr > 0.0):
-            raise UserError(f"--lr: must be a positive number, got {self.lr}")
-        if not (math.isfinite(slow) and slow >= 0.0):
-            raise UserError(f"--slowness-weight: must be a finite number >= 0, got {self.slowness_weight}")
-        temperature = _number(self.temperature, "temperature")
-        if not (math.isfinite(temperature) and temperature > 0.0):
-            raise UserError(f"temperature: must be a positive number, got {self.temperature}")
-        for name in ("points", "epochs", "batch_size"):
-            if int(getattr(self, name)) < 1:
-                raise UserError(f"--{name.replace('_', '-')}: must be at least 1, got {getattr(self, name)}")
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "FeatureSettings":
-        """Build from a settings dict (CLI / TOML); unknown keys are a UserError."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise UserError(f"features settings: unknown key(s) {', '.join(unknown)}")
-        return cls(**{k: v for k, v in d.items() if v is not None})  # None: the default
-
-    def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["encoder"] = None if self.encoder is None else str(self.encoder)
-        d["image_size"] = None if self.image_size is None else list(self.image_size)
-        d["channels"] = list(self.channels)
-        return d
-
-    def autoencoder_settings(self, image_size: tuple[int, int]) -> AutoencoderSettings:
-        return AutoencoderSettings(
-            image_size=image_size,
-            points=self.points,
-            channels=self.channels,
-            batch_norm=self.batch_norm,
-            temperature=self.temperature,
-            decoder_size=downsampled_size(image_size, self.decoder_scale),
-        )
-
-    def train_settings(self) -> TrainSettings:
-        return TrainSettings(
-            epochs=self.epochs, batch_size=self.batch_size, lr=self.lr, slowness_weight=self.slowness_weight
-        )
+        check(self)

@@ -15,7 +15,7 @@ from tqdm import tqdm
 from gcl.perception.frames import prepare_frames, reconstruction_target, to_input
 from gcl.perception.losses import g_slow, reconstruction_error
 from gcl.perception.model import SpatialAutoencoder
-from gcl.perception.settings import AutoencoderSettings, TrainSettings
+from gcl.perception.settings import AutoencoderSettings, AutoencoderTraining
 
 
 @dataclass
@@ -111,7 +111,7 @@ def train_autoencoder(
     frames_per_episode: Sequence[np.ndarray],
     settings: AutoencoderSettings,
     seed: int,
-    train: TrainSettings = TrainSettings(),
+    train: AutoencoderTraining = AutoencoderTraining(),
     progress: bool = True,
 ) -> tuple[SpatialAutoencoder, TrainingHistory]:
     """Fit the spatial autoencoder by Adam on L_DSAE = mean_t ||I_t - h_dec(f_t)||^2 +

@@ -1,4 +1,4 @@
-"""The on-disk stage cache (DESIGN §5 "Cache").
+"""The on-disk stage cache (docs/design.md §5 "Cache").
 
 A stage is a function of its resolved settings and its inputs. Its key is the sha256 of the stage
 name, the settings, the inputs' keys (an upstream artifact's manifest key) or content hashes (a user
@@ -21,7 +21,6 @@ import json
 import os
 import platform
 import shutil
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -31,21 +30,17 @@ from typing import Any
 
 import gcl
 from gcl.errors import UserError
+from gcl.files import jsonable, log, read_json, write_json
 
 MANIFEST = "manifest.json"
 _CHUNK = 1 << 20
 
 
-def _log_stderr(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
 def read_manifest(path: Path) -> dict[str, Any] | None:
     """The manifest of an artifact directory, or None if there is none (or it is unreadable)."""
     try:
-        with open(Path(path) / MANIFEST, encoding="utf-8") as fh:
-            manifest = json.load(fh)
-    except (OSError, ValueError):
+        manifest = read_json(Path(path) / MANIFEST)
+    except UserError:
         return None
     return manifest if isinstance(manifest, dict) else None
 
@@ -93,16 +88,6 @@ def code_fingerprint() -> str:
     return digest.hexdigest()
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 @dataclass(frozen=True)
 class StageSpec:
     """What a stage is computed from: its name, resolved settings and named input paths."""
@@ -118,7 +103,7 @@ class StageSpec:
         """sha256 of stage name, settings, input identities, package version and code fingerprint."""
         payload = {
             "stage": self.name,
-            "settings": _jsonable(dict(self.settings)),
+            "settings": jsonable(dict(self.settings)),
             "inputs": self.input_hashes(),
             "version": gcl.__version__,
             "code": code_fingerprint(),
@@ -163,16 +148,6 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(_jsonable(data), fh, indent=2, sort_keys=True)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def partial_dir(target: Path, key: str) -> Path:
     """Where a stage with this key builds before its artifact is renamed to ``target``."""
     return target.parent / f".{target.name}.partial-{key[:16]}"
@@ -186,7 +161,7 @@ def run_stage(
     force: bool = False,
     resume: bool = False,
     resumable: bool = False,
-    log: Callable[[str], None] = _log_stderr,
+    log: Callable[[str], None] = log,
 ) -> StageResult:
     """Build ``spec`` into ``target`` unless an artifact with the same key is already there.
 
@@ -235,7 +210,7 @@ def run_stage(
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "summary": dict(summary or {}),
         }
-        _write_json_atomic(work / MANIFEST, manifest)
+        write_json(work / MANIFEST, manifest)
         if target.exists():
             trash = target.parent / f".{target.name}.old-{key[:16]}"
             shutil.rmtree(trash, ignore_errors=True)

@@ -1,4 +1,4 @@
-"""Crash-safe files for the GCL loop: arrays in safetensors, the rest in JSON, written then renamed.
+"""Checkpoints of the GCL loop: arrays in safetensors, the rest in JSON (files from :mod:`gcl.files`).
 
 A checkpoint is a directory ``ckpt-NNNN`` (NNNN = iterations completed) holding ``arrays.safetensors``
 and ``state.json``. It is built in a hidden ``.ckpt-NNNN.tmp`` sibling and renamed into place, so a
@@ -7,7 +7,6 @@ kill at any moment leaves either the previous checkpoint or the new one, never a
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
@@ -15,61 +14,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from safetensors.numpy import load_file, save_file
 
-from gcl.errors import UserError
+from gcl.files import fsync_dir, read_arrays, read_json, write_arrays, write_json
 
 ARRAYS = "arrays.safetensors"
 STATE = "state.json"
 _CKPT = re.compile(r"^ckpt-(\d{4,})$")
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` through a temporary file and an atomic rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=1, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def read_json(path: Path) -> Any:
-    """Read a JSON file, turning a missing or corrupt file into one-line :class:`UserError`."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (OSError, ValueError) as exc:
-        raise UserError(f"{path}: unreadable JSON ({exc})") from None
-
-
-def write_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write named arrays to a safetensors file through a temporary file and an atomic rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp))
-    os.replace(tmp, path)
-
-
-def read_arrays(path: Path) -> dict[str, np.ndarray]:
-    """Read a safetensors file (never a pickle) into numpy arrays."""
-    try:
-        return dict(load_file(str(path)))
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except Exception as exc:  # safetensors raises its own error types on a bad header
-        raise UserError(f"{path}: unreadable safetensors ({exc})") from None
 
 
 def save_checkpoint(work_dir: Path, iteration: int, arrays: dict[str, np.ndarray],
@@ -81,15 +31,12 @@ def save_checkpoint(work_dir: Path, iteration: int, arrays: dict[str, np.ndarray
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp / ARRAYS))
-    with open(tmp / STATE, "w", encoding="utf-8") as fh:
-        json.dump(state, fh, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
+    write_arrays(tmp / ARRAYS, arrays)
+    write_json(tmp / STATE, state)
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    _fsync_dir(work_dir)
+    fsync_dir(work_dir)
     for old, n in _checkpoints(work_dir):
         if n < iteration:
             shutil.rmtree(old, ignore_errors=True)

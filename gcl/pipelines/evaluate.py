@@ -14,126 +14,70 @@ from __future__ import annotations
 import os
 import sys
 from concurrent.futures import as_completed
-from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from gcl.envs import Condition, Task, get_task
-from gcl.errors import UserError
-from gcl.pipelines import checkpoint as ckpt
-from gcl.pipelines import gcl_loop
-from gcl.pipelines.demos import load_vision
-from gcl.pipelines.media import draw_points, plot_learning_curves, upscale, write_video
-from gcl.pipelines.policy_step import improve, load_cost, new_condition_policy, random_initial_controller
-from gcl.pipelines.rollouts import Vision, initial_state, sample_condition, sample_trajectory, score
+from gcl import config, files
+from gcl.envs import Condition
+from gcl.pipelines.config import EvalSettings
+from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
+from gcl.pipelines.rollouts import initial_state, nearest_condition, sample_condition, sample_trajectory, score
+from gcl.pipelines.run_dir import TrainedRun, load_run
+from gcl.plots import draw_points, plot_learning_curves, upscale
 from gcl.policy import LinearGaussianController
 from gcl.processes import spawn_pool
+from gcl.video import write_video
 
 REPORT = "report.json"
 SPLITS = ("train", "test")
 VIDEO_SIDE = 256
 
-__all__ = ["EvalSettings", "evaluate", "fields", "learning_curves"]
 
-
-@dataclass
-class EvalSettings:
-    """Settings of ``gcl-pipeline eval``."""
-
-    conditions: str = "train"
-    video: bool = False
-    reoptimize: bool = False
-    reopt_iterations: int = 5
-    rollouts: int = 5
-    seed: int = 0
-
-    def validate(self) -> None:
-        if self.conditions not in SPLITS:
-            raise UserError(f"eval: conditions: {self.conditions!r} is not one of {', '.join(SPLITS)}")
-        for name in ("reopt_iterations", "rollouts"):
-            if int(getattr(self, name)) < 1:
-                raise UserError(f"eval: {name}: must be at least 1, got {getattr(self, name)}")
-
-
-@dataclass
-class _Run:
-    """A trained run directory, loaded."""
-
-    path: Path
-    meta: dict[str, Any]
-    settings: gcl_loop.TrainSettings
-    task: Task
-    vision: Vision | None
-    costs: dict[int, Any]
-    final: dict[int, LinearGaussianController]
-    initial: dict[int, LinearGaussianController]
-    history: list[dict[str, Any]]
-    split: str
-
-
-def _load_run(run_dir: Path) -> _Run:
-    run_dir = Path(run_dir)
-    meta = ckpt.read_json(run_dir / gcl_loop.RUN_JSON)
-    try:
-        task = get_task(meta["task"])
-        settings = gcl_loop.TrainSettings.from_json(meta["settings"])
-        trained = [int(c) for c in meta["conditions"]]
-    except (KeyError, TypeError) as exc:
-        raise UserError(f"{run_dir / gcl_loop.RUN_JSON}: {exc}: missing or invalid") from None
-    vision = load_vision(run_dir / gcl_loop.FEATURES_DIR, task) if meta.get("vision") else None
-    arrays = ckpt.read_arrays(run_dir / gcl_loop.CONTROLLERS)
-    final = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"final/{c}", arrays)) for c in trained}
-    initial = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"initial/{c}", arrays)) for c in trained}
-    history = ckpt.read_json(run_dir / gcl_loop.HISTORY_JSON)
-    costs = {c: load_cost(run_dir / gcl_loop.COSTS_DIR, str(c)) for c in trained}
-    return _Run(run_dir, meta, settings, task, vision, costs, final, initial, history, settings.split)
-
-
-def _nearest_trained(run: _Run, cond: Condition, starts: dict[int, np.ndarray]) -> int:
+def _nearest_trained(run: TrainedRun, cond: Condition, starts: dict[int, np.ndarray]) -> int:
     """The trained condition whose initial state is nearest to ``cond``'s (itself when trained)."""
     if cond.split == run.split and cond.index in run.final:
         return cond.index
-    z0 = initial_state(run.task, cond, run.vision)
-    return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
+    return nearest_condition(initial_state(run.task, cond, run.features), starts)
 
 
-def _initial(run: _Run, cond: Condition, source: int) -> LinearGaussianController:
+def _initial(run: TrainedRun, cond: Condition, source: int) -> LinearGaussianController:
     """q_0 on ``cond``: the run's own, else random around cond's z_0 or the demo fit of ``source``."""
     if cond.split == run.split and cond.index in run.initial:
         return run.initial[cond.index]
-    if run.settings.init == "random":
-        return random_initial_controller(run.task, cond, run.settings, run.vision)
+    if run.settings.init.source == "random":
+        return random_initial_controller(run.task, cond, run.settings.init, run.features)
     return run.initial[source]
 
 
-def _reoptimize(run: _Run, cond: Condition, source: int, settings: EvalSettings,
+def _reoptimize(run: TrainedRun, cond: Condition, source: int, settings: EvalSettings,
                 rng: np.random.Generator) -> tuple[LinearGaussianController, int]:
     """Optimise a controller from q_0 under the learned cost of ``source`` (fixed), ``reopt_iterations`` steps."""
-    pol = new_condition_policy(cond, _initial(run, cond, source), run.settings)
-    M = run.settings.samples_per_iter
+    train = run.settings
+    pol = new_condition_policy(cond, _initial(run, cond, source), train.traj_opt, train.dynamics_prior, train.seed)
+    M = train.samples_per_iter
     for _ in range(settings.reopt_iterations):
-        samples = sample_condition(run.task, cond, pol.controller, M, rng, run.vision)
-        improve(pol, run.costs[source], samples)
+        samples = sample_condition(run.task, cond, pol.controller, M, rng, run.features)
+        update_controller(pol, run.costs[source], samples)
     return pol.controller, settings.reopt_iterations * M
 
 
-def _score_variant(run: _Run, cond: Condition, controller: LinearGaussianController, n: int,
+def _score_variant(run: TrainedRun, cond: Condition, controller: LinearGaussianController, n: int,
                    rng: np.random.Generator) -> dict[str, float]:
-    samples = sample_condition(run.task, cond, controller, n, rng, run.vision)
+    samples = sample_condition(run.task, cond, controller, n, rng, run.features)
     return score(run.task, cond, samples)
 
 
-def _video(run: _Run, cond: Condition, controller: LinearGaussianController, out: Path,
+def _video(run: TrainedRun, cond: Condition, controller: LinearGaussianController, out: Path,
            rng: np.random.Generator) -> Path | None:
     """One rollout of ``controller`` on ``cond`` as mp4 (OSMesa frames; feature points drawn)."""
     if not run.task.cameras:
         return None
-    if run.vision is not None:
-        _, _, _, frames, points = sample_trajectory(run.task, cond, controller, rng, run.vision)
-        factor = max(1, VIDEO_SIDE // max(run.vision.image_size))
+    if run.features is not None:
+        _, _, _, frames, points = sample_trajectory(run.task, cond, controller, rng, run.features)
+        factor = max(1, VIDEO_SIDE // max(run.features.image_size))
         frames = draw_points(upscale(frames, factor), points, radius=max(1, factor))
     else:
         _, _, _, frames, _ = sample_trajectory(run.task, cond, controller, rng, None, camera=run.task.cameras[0],
@@ -156,7 +100,7 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int |
 
     Conditions are scored in ``workers`` processes (None: one per core, at most one per condition).
     Every condition and variant has its own random stream, so the report does not depend on it.
-    Torch runs on one thread inside, as in :func:`gcl.pipelines.gcl_loop.train`."""
+    Torch runs on one thread inside, as in :func:`gcl.pipelines.trainer.train`."""
     from gcl.perception.training import single_thread
 
     with single_thread():
@@ -194,14 +138,14 @@ def _evaluate_condition(settings: EvalSettings, run_dir: str, split: str, index:
     return records, video
 
 
-_RUNS: dict[str, _Run] = {}
+_RUNS: dict[str, TrainedRun] = {}
 
 
-def _cached_run(run_dir: str) -> _Run:
+def _cached_run(run_dir: str) -> TrainedRun:
     """The loaded run, once per process (a worker scores several conditions of one run)."""
     if run_dir not in _RUNS:
         _RUNS.clear()
-        _RUNS[run_dir] = _load_run(Path(run_dir))
+        _RUNS[run_dir] = load_run(Path(run_dir))
     return _RUNS[run_dir]
 
 
@@ -231,8 +175,7 @@ def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[st
 
 
 def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None) -> dict:
-    settings.validate()
-    run = _load_run(run_dir)
+    run = load_run(run_dir)
     _RUNS.clear()
     _RUNS[str(run_dir)] = run
     output = Path(output)
@@ -240,7 +183,7 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     task = run.task
     trained = [task.condition(run.split, c) for c in sorted(run.final)]
     conds = trained if settings.conditions == "train" else task.conditions("test")
-    starts = {c.index: initial_state(task, c, run.vision) for c in trained}
+    starts = {c.index: initial_state(task, c, run.features) for c in trained}
     variants = _variants(settings)
     ioc_samples = int(run.meta.get("samples_used", 0))
     video_dir = output / "videos" if settings.video else None
@@ -258,11 +201,11 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     per = {v: [records[v] for records, _ in results] for v in variants}
     videos = {cond.name: str(Path(video).relative_to(output))
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
-    records = [{"task": task.name, "method": run.settings.method, "cost": run.settings.cost,
-                "init": run.settings.init, "variant": v, "split": settings.conditions,
+    records = [{"task": task.name, "method": run.settings.ioc.method, "cost": run.settings.cost,
+                "init": run.settings.init.source, "variant": v, "split": settings.conditions,
                 **_aggregate(per[v]), "samples": 0 if v == "initial" else ioc_samples,
                 "per_condition": per[v]} for v in variants]
-    label = f"{run.settings.method} ({run.settings.init} init)"
+    label = f"{run.settings.ioc.method} ({run.settings.init.source} init)"
     curves = {}
     for metric, ylabel in (("true_cost", "true cost"), ("final_distance", "final distance")):
         path = output / f"curve_{metric}.png"
@@ -272,10 +215,10 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
                              reference_label="initial controller")
         curves[metric] = path.name
     report = {"task": task.name, "run": str(Path(run_dir)), "split": settings.conditions,
-              "settings": {f.name: getattr(settings, f.name) for f in fields(settings)},
+              "settings": config.to_dict(settings),
               "records": records, "curves": curves, "videos": videos,
               "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}
-    ckpt.write_json(output / REPORT, report)
+    files.write_json(output / REPORT, report)
     lines = [f"{task.name} {r['method']} {r['variant']:7s} ({r['split']}): success {100 * r['success_rate']:.0f}%, "
              f"true cost {r['true_cost']:.4g}, final distance {r['final_distance']:.3g}, samples {r['samples']}"
              for r in records]

@@ -3,29 +3,22 @@
 q_0 is fitted to the condition's demos or random around z_0 (line 1). The update fits
 time-varying linear dynamics to the new samples with the GMM prior, expands the current learned
 cost c_θ about the samples, and takes one KL-constrained LQR step (Levine & Abbeel 2014; the
-max-ent variant when ``maxent``), adapting ε from predicted vs actual improvement.
+max-ent variant when ``max_ent``), adapting ε from predicted vs actual improvement.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gcl.envs import Condition, Task
 from gcl.pipelines import checkpoint as ckpt
-from gcl.pipelines.rollouts import Samples, Vision, initial_state
-from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, LinearGaussianController,
+from gcl.pipelines.rollouts import LiveFeatures, Samples, initial_state, nearest_condition
+from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, InitSettings, LinearGaussianController,
                         TrajectoryOptimizer, TrajOptSettings, fit_dynamics, init_demo_controller,
                         init_random_controller, initial_state_distribution)
-
-
-def traj_opt_settings(settings: Any) -> TrajOptSettings:
-    """The trajectory-update settings of a run (ε per step and its multiplier's range, max-ent objective)."""
-    return TrajOptSettings(kl_step=float(settings.kl_step), max_ent=bool(settings.maxent),
-                           min_step_mult=float(settings.min_step_mult), max_step_mult=float(settings.max_step_mult))
 
 
 @dataclass
@@ -58,50 +51,47 @@ class ConditionPolicy:
                    prior=DynamicsPrior.restore(ckpt.unprefixed("prior", arrays), meta["prior"]))
 
 
-def exploration_variance(task: Task, settings: Any) -> np.ndarray:
-    """Per-action variance of q_0: ``init_variance`` (default: the task's) × (half the action range)², so it
-    means the same on every task."""
+def exploration_variance(task: Task, init: InitSettings) -> np.ndarray:
+    """Per-action variance of q_0: ``init.variance`` × (half the action range)², so it means the same on
+    every task."""
     half_range = 0.5 * (np.asarray(task.action_high, dtype=np.float64) - np.asarray(task.action_low, dtype=np.float64))
-    fraction = task.init_variance if settings.init_variance is None else settings.init_variance
-    return float(fraction) * half_range**2
+    return float(init.variance) * half_range**2
 
 
-def random_initial_controller(task: Task, condition: Condition, settings: Any,
-                              vision: Vision | None) -> LinearGaussianController:
+def random_initial_controller(task: Task, condition: Condition, init: InitSettings,
+                              features: LiveFeatures | None) -> LinearGaussianController:
     """Random exploration around z_0 (Algorithm 1, line 1; §6.1 "random")."""
-    z0 = initial_state(task, condition, vision)
-    return init_random_controller(z0, task.dU, task.horizon, variance=exploration_variance(task, settings))
+    z0 = initial_state(task, condition, features)
+    return init_random_controller(z0, task.dU, task.horizon, variance=exploration_variance(task, init))
 
 
-def nearest_demo_condition(task: Task, condition: Condition, demos: Any, vision: Vision | None) -> int:
+def nearest_demo_condition(task: Task, condition: Condition, demos: Any, features: LiveFeatures | None) -> int:
     """The training condition whose demos start nearest to ``condition``'s z_0 (itself when it has demos)."""
     if condition.split == "train" and condition.index in demos.conditions:
         return condition.index
-    z0 = initial_state(task, condition, vision)
     starts = {c: demos.of_condition(c)[0][:, 0].mean(axis=0) for c in sorted(set(demos.conditions))}
-    return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
+    return nearest_condition(initial_state(task, condition, features), starts)
 
 
-def initial_controller(task: Task, condition: Condition, settings: Any, demos: Any,
-                       vision: Vision | None) -> LinearGaussianController:
+def initial_controller(task: Task, condition: Condition, init: InitSettings, demos: Any,
+                       features: LiveFeatures | None) -> LinearGaussianController:
     """q_0 of a condition (Algorithm 1, line 1): fitted to the demos of that condition (of the
     nearest training condition for a test condition; §6.1 "demo"), or random around z_0."""
-    if settings.init == "demo":
-        Z, U = demos.of_condition(nearest_demo_condition(task, condition, demos, vision))
-        return init_demo_controller(Z, U, variance=exploration_variance(task, settings),
-                                    ridge=float(settings.init_ridge))
-    return random_initial_controller(task, condition, settings, vision)
+    if init.source == "demo":
+        Z, U = demos.of_condition(nearest_demo_condition(task, condition, demos, features))
+        return init_demo_controller(Z, U, variance=exploration_variance(task, init), ridge=float(init.ridge))
+    return random_initial_controller(task, condition, init, features)
 
 
-def new_condition_policy(condition: Condition, initial: LinearGaussianController, settings: Any) -> ConditionPolicy:
+def new_condition_policy(condition: Condition, initial: LinearGaussianController, traj_opt: TrajOptSettings,
+                         dynamics_prior: DynamicsPriorSettings, seed: int) -> ConditionPolicy:
     """Fresh per-condition state starting at q_0 = ``initial``."""
     return ConditionPolicy(condition=condition, initial=initial, controller=initial,
-                           optimizer=TrajectoryOptimizer(traj_opt_settings(settings)),
-                           prior=DynamicsPrior(DynamicsPriorSettings(seed=int(settings.seed))))
+                           optimizer=TrajectoryOptimizer(traj_opt), prior=DynamicsPrior(dynamics_prior, seed=seed))
 
 
-def improve(policy: ConditionPolicy, cost: Any, samples: Samples,
-            step_expansion: CostExpansion | None = None) -> dict[str, float]:
+def update_controller(policy: ConditionPolicy, cost: Any, samples: Samples,
+                      step_expansion: CostExpansion | None = None) -> dict[str, float]:
     """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6).
 
     ``step_expansion``: the cost q_k was optimised under, expanded about ``samples`` (taken before
@@ -115,23 +105,3 @@ def improve(policy: ConditionPolicy, cost: Any, samples: Samples,
     policy.controller = result.controller
     return {"kl": float(result.kl), "kl_target": float(result.kl_target), "eta": float(result.eta),
             "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost)}
-
-
-def save_cost(directory: Path, name: str, cost: Any) -> None:
-    """A learned cost: weights in ``name.safetensors``, architecture (``Cost.spec``) in ``name.json``."""
-    from gcl.ioc import cost_state_arrays
-
-    ckpt.write_arrays(Path(directory) / f"{name}.safetensors",
-                      {k: v.numpy() for k, v in cost_state_arrays(cost).items()})
-    ckpt.write_json(Path(directory) / f"{name}.json", cost.spec())
-
-
-def load_cost(directory: Path, name: str) -> Any:
-    """Inverse of :func:`save_cost`."""
-    import torch
-
-    from gcl.ioc import restore_cost
-
-    arrays = ckpt.read_arrays(Path(directory) / f"{name}.safetensors")
-    return restore_cost({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()},
-                        ckpt.read_json(Path(directory) / f"{name}.json"))

@@ -18,8 +18,8 @@ from gcl.policy import LinearGaussianController
 
 
 @dataclass
-class Vision:
-    """The live feature-point pipeline: an encoder, the camera it was trained on and its image size."""
+class LiveFeatures:
+    """Feature points of live camera frames: an encoder, the camera it was trained on and its image size."""
 
     encoder: Any
     camera: str
@@ -48,7 +48,7 @@ class Samples:
 
 
 def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussianController,
-                      rng: np.random.Generator, vision: Vision | None = None,
+                      rng: np.random.Generator, vision: LiveFeatures | None = None,
                       stochastic: bool = True, camera: str | None = None,
                       image_size: tuple[int, int] = (64, 64)) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                                         np.ndarray | None, np.ndarray | None]:
@@ -84,7 +84,7 @@ def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussi
 
 
 def sample_condition(task: Task, condition: Condition, controller: LinearGaussianController, n: int,
-                     rng: np.random.Generator, vision: Vision | None = None,
+                     rng: np.random.Generator, vision: LiveFeatures | None = None,
                      stochastic: bool = True) -> Samples:
     """Draw ``n`` trajectories from q(τ) = p(x_1) Π_t p(x_{t+1}|x_t,u_t) q(u_t|z_t) on ``condition``."""
     out = [sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)]
@@ -92,7 +92,7 @@ def sample_condition(task: Task, condition: Condition, controller: LinearGaussia
                    X=np.stack([o[2] for o in out]))
 
 
-def initial_state(task: Task, condition: Condition, vision: Vision | None = None) -> np.ndarray:
+def initial_state(task: Task, condition: Condition, vision: LiveFeatures | None = None) -> np.ndarray:
     """The augmented z_0 of a condition: x_0 and the tracker's output on the first frame."""
     env = task.make_env(condition)
     try:
@@ -106,6 +106,11 @@ def initial_state(task: Task, condition: Condition, vision: Vision | None = None
     tracker.reset()
     f, fdot = tracker(frame)
     return np.concatenate([x0, f, fdot])
+
+
+def nearest_condition(z0: np.ndarray, starts: dict[int, np.ndarray]) -> int:
+    """The key of ``starts`` (condition index → z_0) nearest to ``z0`` in Euclidean distance."""
+    return min(starts, key=lambda c: float(np.linalg.norm(starts[c] - z0)))
 
 
 def score(task: Task, condition: Condition, samples: Samples) -> dict[str, float]:

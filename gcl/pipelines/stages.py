@@ -1,4 +1,4 @@
-"""The four stages and ``run``: each wraps a stage body in the on-disk cache (DESIGN §1, §5).
+"""The four stages and ``run``: each wraps a stage body in the on-disk cache (docs/design.md §1, §5).
 
 This is the only module that wires stages together. Every function takes a plain settings mapping
 (keys = the fields of the stage's settings dataclass, plus its input paths), so the CLI, a config
@@ -7,18 +7,18 @@ file and Python callers all go through the same door.
 
 from __future__ import annotations
 
-import json
 import os
 import re
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from gcl import config
 from gcl.errors import UserError
+from gcl.files import log, write_json
 from gcl.pipelines.cache import StageResult, StageSpec, run_stage
-from gcl.pipelines.settings import make_settings, settings_dict
+from gcl.pipelines.config import stage_settings
 
 STAGES = ("ingest", "features", "train", "eval")
 _REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
@@ -33,8 +33,9 @@ class Plan:
     resumable: bool = False
 
 
-def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
+def _key_settings(options: Any, exclude: tuple[str, ...]) -> dict[str, Any]:
+    """The settings a stage key hashes: all but those that change how fast, not what is written."""
+    return {k: v for k, v in config.to_dict(options).items() if k not in exclude}
 
 
 def _existing(path: Any, what: str) -> Path:
@@ -61,11 +62,9 @@ def _ingest_input(value: Any) -> tuple[str | Path, Path]:
 
 
 def plan_ingest(settings: Mapping[str, Any]) -> Plan:
-    from gcl.datasets import IngestOptions, ingest
-
     raw = dict(settings)
     source = raw.pop("input", None)
-    options = make_settings(IngestOptions, raw, "ingest")
+    options = stage_settings("ingest", raw)
     if source is None and not getattr(options, "generate", None):
         raise UserError("ingest: give an INPUT file or folder, or --generate TASK")
     inputs: dict[str, Path] = {}
@@ -74,8 +73,18 @@ def plan_ingest(settings: Mapping[str, Any]) -> Plan:
         given, identity = _ingest_input(source)
         inputs["input"] = identity
     # The worker count changes how fast, not what is written: keep it out of the key.
-    spec = StageSpec("ingest", settings_dict(options, exclude=("workers",)), inputs)
-    return Plan(spec, lambda work: ingest(given, work, options))
+    spec = StageSpec("ingest", _key_settings(options, exclude=("workers",)), inputs)
+
+    def build(work: Path) -> dict[str, Any]:
+        from gcl.datasets.ingestion import ingest
+
+        if options.generate:  # demos from gcl.envs, which gcl.datasets does not import
+            from gcl.pipelines.generate import open_generate
+
+            return ingest(open_generate(options), work, options, in_place=True)
+        return ingest(given, work, options, in_place=True)
+
+    return Plan(spec, build)
 
 
 def plan_features(settings: Mapping[str, Any]) -> Plan:
@@ -84,14 +93,18 @@ def plan_features(settings: Mapping[str, Any]) -> Plan:
     if dataset is None:
         raise UserError("features: give the DATASET folder")
     dataset = _existing(dataset, "dataset")
-    from gcl.perception import FeatureSettings, extract_features
-
-    options = make_settings(FeatureSettings, raw, "features")
+    options = stage_settings("features", raw)
     inputs = {"dataset": dataset}
     if getattr(options, "encoder", None) is not None:
         inputs["encoder"] = _existing(options.encoder, "encoder folder")
-    spec = StageSpec("features", settings_dict(options, exclude=("encoder",)), inputs)
-    return Plan(spec, lambda work: extract_features(dataset, work, options))
+    spec = StageSpec("features", _key_settings(options, exclude=("encoder",)), inputs)
+
+    def build(work: Path) -> dict[str, Any]:
+        from gcl.pipelines.features import extract_features
+
+        return extract_features(dataset, work, options, in_place=True)
+
+    return Plan(spec, build)
 
 
 def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
@@ -101,11 +114,11 @@ def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
         raise UserError("train: give the demonstrations with --demos DATASET")
     demos = _existing(demos, "demos dataset")
     features = _existing(features, "features folder") if features is not None else None
-    from gcl.pipelines.gcl_loop import TrainSettings, train
+    from gcl.pipelines.trainer import train
 
-    options = make_settings(TrainSettings, raw, "train")
+    options = stage_settings("train", raw)
     inputs = {"demos": demos} | ({"features": features} if features is not None else {})
-    spec = StageSpec("train", settings_dict(options), inputs)
+    spec = StageSpec("train", config.to_dict(options), inputs)
     return Plan(spec, lambda work: train(options, demos, features, work, resume=resume), resumable=True)
 
 
@@ -115,17 +128,17 @@ def plan_eval(settings: Mapping[str, Any]) -> Plan:
     if run_dir is None:
         raise UserError("eval: give the RUN_DIR of a train stage")
     run_dir = _existing(run_dir, "run directory")
-    from gcl.pipelines.evaluate import EvalSettings, evaluate
+    from gcl.pipelines.evaluate import evaluate
 
-    options = make_settings(EvalSettings, raw, "eval")
-    spec = StageSpec("eval", settings_dict(options), {"run": run_dir})
+    options = stage_settings("eval", raw)
+    spec = StageSpec("eval", config.to_dict(options), {"run": run_dir})
     return Plan(spec, lambda work: evaluate(options, run_dir, work))
 
 
 def execute(plan: Plan, output: Path, *, force: bool = False, resume: bool = False) -> StageResult:
     """Run a planned stage into ``output`` through the cache."""
     return run_stage(plan.spec, Path(output), plan.build, force=force, resume=resume,
-                     resumable=plan.resumable, log=_log)
+                     resumable=plan.resumable, log=log)
 
 
 def ingest(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
@@ -144,7 +157,7 @@ def evaluate(settings: Mapping[str, Any], output: Path, *, force: bool = False) 
     return execute(plan_eval(settings), output, force=force)
 
 
-def run(config: Mapping[str, Any], output: Path, *, force: bool = False) -> dict[str, StageResult]:
+def run(tables: Mapping[str, Any], output: Path, *, force: bool = False) -> dict[str, StageResult]:
     """ingest → features → train → eval from one config (tables ``[ingest]``, ``[features]``,
     ``[train]``, ``[eval]``; a top-level ``seed`` applies to every stage that does not set one).
 
@@ -153,17 +166,17 @@ def run(config: Mapping[str, Any], output: Path, *, force: bool = False) -> dict
     taken from the cache, so a second run with nothing changed does no work. ``[features]`` is
     optional (no vision); ``enabled = false`` in it skips the stage too.
     """
-    unknown = sorted(set(config) - {*STAGES, "seed"})
+    unknown = sorted(set(tables) - {*STAGES, "seed"})
     if unknown:
         raise UserError(f"run: unknown config table(s) {', '.join(unknown)}; known: seed, {', '.join(STAGES)}")
     for name in ("ingest", "train", "eval"):
-        if name not in config:
+        if name not in tables:
             raise UserError(f"run: the config needs an [{name}] table")
     root = Path(output).absolute()
-    seed = config.get("seed")
+    seed = tables.get("seed")
 
     def section(name: str) -> dict[str, Any]:
-        table = dict(config.get(name) or {})
+        table = dict(tables.get(name) or {})
         if seed is not None:
             table.setdefault("seed", seed)
         return table
@@ -176,9 +189,12 @@ def run(config: Mapping[str, Any], output: Path, *, force: bool = False) -> dict
         return results[name]
 
     dataset = go("ingest", plan_ingest(section("ingest"))).path
-    feat_table = section("features") if "features" in config else None
+    feat_table = section("features") if "features" in tables else None
     feature_dir = None
-    if feat_table is not None and feat_table.pop("enabled", True):
+    enabled = feat_table.pop("enabled", True) if feat_table is not None else False
+    if not isinstance(enabled, bool):
+        raise UserError(f"features.enabled: expected a boolean (true or false), got {enabled!r}")
+    if enabled:
         feature_dir = go("features", plan_features({**feat_table, "dataset": dataset})).path
     train_table = section("train") | {"demos": dataset}
     if feature_dir is not None:
@@ -194,7 +210,5 @@ def run(config: Mapping[str, Any], output: Path, *, force: bool = False) -> dict
         os.symlink(os.path.relpath(result.path, root), tmp)
         os.replace(tmp, link)
     record = {name: {"path": str(r.path), "key": r.key, "cached": r.cached} for name, r in results.items()}
-    tmp_json = root / ".run.json.tmp"
-    tmp_json.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp_json, root / "run.json")
+    write_json(root / "run.json", record, sort_keys=False)
     return results

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcl.arrays import check_trajectories
+from gcl.config import check, setting
 from gcl.errors import UserError
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -133,6 +135,24 @@ class LinearGaussianController:
         return cls(np.asarray(d["K"]), np.asarray(d["k"]), np.asarray(d["cov"]))
 
 
+INIT_SOURCES = ("demo", "random")
+
+
+@dataclass(frozen=True)
+class InitSettings:
+    """q_0, the controller Algorithm 1 starts from (line 1; ``[train.init]``)."""
+
+    source: str = setting("demo", choices=INIT_SOURCES, help="demo: fitted to the condition's demos; random: "
+                          "exploration around z_0 (paper §6.1)")
+    variance: float = setting(0.03, above=0, help="exploration variance of q_0 as a fraction of (half the action "
+                              "range)², so it means the same on every task")
+    ridge: float = setting(10.0, low=0, help="ridge of the demo-fitted q_0's regression of u on z: with few demos "
+                           "it keeps q_0 near open loop")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
 def _variance_cov(variance: float | np.ndarray, T: int, dU: int) -> np.ndarray:
     var = np.broadcast_to(np.asarray(variance, dtype=np.float64), (dU,))
     if np.any(var <= 0) or not np.all(np.isfinite(var)):
@@ -174,13 +194,7 @@ def init_demo_controller(X: np.ndarray, U: np.ndarray, variance: float | np.ndar
     relative to the state covariance's trace, so N = 1 demo gives K_t = 0, k_t = u_t (open loop).
     The exploration covariance is ``variance``·I (a setting, not the residual).
     """
-    X = np.asarray(X, dtype=np.float64)
-    U = np.asarray(U, dtype=np.float64)
-    if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2]:
-        raise UserError(f"demos: X/U: expected (N,T,dX) and (N,T,dU) with equal N, T; "
-                        f"got {X.shape}, {U.shape}")
-    _check_finite("states", X, "demos")
-    _check_finite("actions", U, "demos")
+    X, U = check_trajectories(X, U, "demos")
     N, T, dX = X.shape
     dU = U.shape[2]
     x_mean = X.mean(axis=0)

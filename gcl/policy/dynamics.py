@@ -10,6 +10,9 @@ from typing import Any
 
 import numpy as np
 
+from gcl import config
+from gcl.arrays import check_trajectories
+from gcl.config import check, setting
 from gcl.errors import UserError
 from gcl.policy.gmm import GaussianMixture, fit_gmm
 
@@ -44,32 +47,24 @@ class LinearDynamics:
             raise UserError(f"dynamics arrays: {e.args[0]}: missing") from None
 
 
-def _check_samples(X: np.ndarray, U: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
-    X = np.asarray(X, dtype=np.float64)
-    U = np.asarray(U, dtype=np.float64)
-    if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[1] < 2:
-        raise UserError(f"{where}: X/U: expected (N,T,dX) and (N,T,dU) with equal N, T ≥ 2; "
-                        f"got {X.shape}, {U.shape}")
-    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
-        raise UserError(f"{where}: X/U: contains NaN or inf")
-    return X, U
-
-
 def transition_tuples(X: np.ndarray, U: np.ndarray) -> np.ndarray:
     """(N, T-1, 2dX+dU) array of [x_t, u_t, x_{t+1}]."""
     return np.concatenate([X[:, :-1], U[:, :-1], X[:, 1:]], axis=2)
 
 
-@dataclass
+@dataclass(frozen=True)
 class DynamicsPriorSettings:
-    """GMM prior settings (defaults after cbfinn/gps DYN_PRIOR_GMM, with fewer clusters and EM steps)."""
+    """GMM prior settings (``[train.dynamics_prior]``; after cbfinn/gps DYN_PRIOR_GMM, with fewer
+    clusters and EM steps)."""
 
-    max_clusters: int = 8
-    min_samples_per_cluster: int = 40
-    max_samples: int = 20          # trajectories kept for the GMM
-    strength: float = 1.0          # pseudo-counts m = n0 of the NIW prior
-    max_iterations: int = 20       # EM iterations (first fit); warm starts usually stop far earlier
-    seed: int = 0
+    max_clusters: int = setting(8, low=1, help="most GMM clusters over (x_t, u_t, x_t+1) tuples")
+    min_samples_per_cluster: int = setting(40, low=1, help="tuples per cluster: fewer clusters on few samples")
+    max_samples: int = setting(20, low=1, help="most recent trajectories kept for the GMM")
+    strength: float = setting(1.0, above=0, help="pseudo-counts m = n0 of the Normal-inverse-Wishart prior")
+    max_iterations: int = setting(20, low=1, help="EM iterations of the first fit (warm starts stop earlier)")
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 @dataclass
@@ -81,10 +76,11 @@ class DynamicsPrior:
     U: np.ndarray | None = None
     gmm: GaussianMixture | None = None
     n_updates: int = 0
+    seed: int = 0  # of the GMM's initialisation, with the update count
 
     def update(self, X: np.ndarray, U: np.ndarray) -> None:
         """Append trajectories (keep the last ``max_samples``) and refit the GMM (warm start)."""
-        X, U = _check_samples(X, U, "dynamics prior")
+        X, U = check_trajectories(X, U, "dynamics prior", min_T=2)
         if self.X is not None:
             if self.X.shape[1:] != X.shape[1:] or self.U.shape[1:] != U.shape[1:]:
                 raise UserError(f"dynamics prior: X/U: shapes {X.shape}, {U.shape} differ from the "
@@ -95,7 +91,7 @@ class DynamicsPrior:
         self.X, self.U = X[-s.max_samples:], U[-s.max_samples:]
         points = transition_tuples(self.X, self.U).reshape(-1, 2 * X.shape[2] + U.shape[2])
         n_clusters = max(2, min(s.max_clusters, points.shape[0] // s.min_samples_per_cluster))
-        rng = np.random.default_rng([s.seed, self.n_updates])
+        rng = np.random.default_rng([self.seed, self.n_updates])
         self.gmm = fit_gmm(points, n_clusters, rng, s.max_iterations, warm_start=self.gmm)
         self.n_updates += 1
 
@@ -128,17 +124,17 @@ class DynamicsPrior:
         return out
 
     def state_json(self) -> dict[str, Any]:
-        return {"settings": dict(vars(self.settings)), "n_updates": self.n_updates}
+        return {"settings": config.to_dict(self.settings), "n_updates": self.n_updates, "seed": self.seed}
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "DynamicsPrior":
         """Inverse of :meth:`state_arrays` / :meth:`state_json` (exact)."""
         try:
-            settings = DynamicsPriorSettings(**meta["settings"])
-            n_updates = int(meta["n_updates"])
+            settings = config.build(DynamicsPriorSettings, meta["settings"], "dynamics prior state: settings")
+            n_updates, seed = int(meta["n_updates"]), int(meta["seed"])
         except (KeyError, TypeError) as e:
-            raise UserError(f"dynamics prior state: settings/n_updates: invalid ({e})") from None
-        prior = cls(settings=settings, n_updates=n_updates)
+            raise UserError(f"dynamics prior state: settings/n_updates/seed: invalid ({e})") from None
+        prior = cls(settings=settings, n_updates=n_updates, seed=seed)
         if "prior.X" in arrays:
             prior.X = np.asarray(arrays["prior.X"], dtype=np.float64)
             prior.U = np.asarray(arrays["prior.U"], dtype=np.float64)
@@ -155,7 +151,7 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None = Non
     Without a prior N ≥ 2 samples are needed (and N > dX + dU for a well-posed fit).
     All time steps are solved at once (batched over t).
     """
-    X, U = _check_samples(X, U, "fit_dynamics")
+    X, U = check_trajectories(X, U, "fit_dynamics", min_T=2)
     N, T, dX = X.shape
     dU = U.shape[2]
     dXU = dX + dU

@@ -19,15 +19,16 @@ from gcl.policy.expansion import CostExpansion
 
 
 @dataclass(frozen=True)
-class QuadraticCost:
-    """c_t(z) = c0_t + cz_t·z + ½ zᵀ Czz_t z, z = [x; u]; Czz (T, d, d), cz (T, d), c0 (T,)."""
+class LQRCost:
+    """The LQR pass's cost c_t(z) = c0_t + cz_t·z + ½ zᵀ Czz_t z, z = [x; u], in absolute coordinates;
+    Czz (T, d, d), cz (T, d), c0 (T,)."""
 
     Czz: np.ndarray
     cz: np.ndarray
     c0: np.ndarray
 
     @classmethod
-    def from_expansion(cls, e: CostExpansion) -> "QuadraticCost":
+    def from_expansion(cls, e: CostExpansion) -> "LQRCost":
         """Re-centre the expansion about its reference (x̄, ū) into absolute coordinates."""
         T, dX = e.lx.shape
         dU = e.lu.shape[1]

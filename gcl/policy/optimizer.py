@@ -16,34 +16,42 @@ from typing import Any
 
 import numpy as np
 
+from gcl import config
+from gcl.config import SettingError, check, setting
 from gcl.errors import UserError
 from gcl.policy.controller import LinearGaussianController
 from gcl.policy.dynamics import LinearDynamics
 from gcl.policy.expansion import CostExpansion
-from gcl.policy.lqr import (NotPositiveDefinite, QuadraticCost, backward, check_inputs, forward,
+from gcl.policy.lqr import (NotPositiveDefinite, LQRCost, backward, check_inputs, forward,
                             kl_cost_terms, kl_divergence)
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrajOptSettings:
-    """Trajectory-update settings (defaults after cbfinn/gps TRAJ_OPT_LQR and ALG)."""
+    """Trajectory-update settings (``[train.traj_opt]``; after cbfinn/gps TRAJ_OPT_LQR and ALG)."""
 
-    kl_step: float = 0.2           # ε per time step (before step_mult)
-    min_step_mult: float = 0.01
-    max_step_mult: float = 10.0
-    max_ent: bool = False          # the paper's max-entropy objective: optimum q ∝ exp(−c)
-    adapt_step: bool = True
-    kl_tolerance: float = 0.1      # |KL − ε| ≤ tol·ε counts as converged
-    min_eta: float = 1e-8
-    max_eta: float = 1e16
-    max_dual_iterations: int = 50
-    pd_eta_step: float = 1e-4      # first increment of η when Q_uu is not PD (doubled each time)
+    kl_step: float = setting(1.0, above=0, help="KL step ε per time step before the multiplier; smaller stays "
+                             "nearer q_k (cbfinn/gps IOC pointmass: 1.0)")
+    min_step_mult: float = setting(0.1, above=0, help="floor of ε's adaptive multiplier: the learned cost moves "
+                                   "every iteration, so a good step can look like a loss under it, and a low "
+                                   "floor lets ε shrink until q_k freezes")
+    max_step_mult: float = setting(2.0, above=0, help="cap of ε's adaptive multiplier (cbfinn/gps IOC runs: 2-4)")
+    max_ent: bool = setting(False, help="the max-ent objective E[c] − H(q), optimum q ∝ exp(−c) (paper §4.2); "
+                            "off: KL-constrained LQR only")
+    adapt_step: bool = setting(True, help="adapt ε from predicted vs actual improvement")
+    kl_tolerance: float = setting(0.1, above=0, high=0.999, help="|KL − ε| ≤ tol·ε counts as converged")
+    min_eta: float = setting(1e-8, above=0, help="lower end of the η dual search")
+    max_eta: float = setting(1e16, above=0, help="upper end of the η dual search")
+    max_dual_iterations: int = setting(50, low=1, help="most steps of the η dual search")
+    pd_eta_step: float = setting(1e-4, above=0, help="first increment of η when Q_uu is not positive definite "
+                                 "(doubled each time)")
 
     def __post_init__(self) -> None:
-        if not (self.kl_step > 0 and 0 < self.min_step_mult <= self.max_step_mult
-                and 0 < self.min_eta < self.max_eta and 0 < self.kl_tolerance < 1):
-            raise UserError(f"trajectory optimiser settings: kl_step/step_mult/eta/kl_tolerance: "
-                            f"invalid values {vars(self)}")
+        check(self)
+        if self.min_step_mult > self.max_step_mult:
+            raise SettingError("min_step_mult", f"{self.min_step_mult} is above max_step_mult {self.max_step_mult}")
+        if not self.min_eta < self.max_eta:
+            raise SettingError("min_eta", f"{self.min_eta} is not below max_eta {self.max_eta}")
 
 
 @dataclass(frozen=True)
@@ -87,7 +95,7 @@ def _next_eta(lo: float, hi: float, kl_lo: float | None, kl_hi: float | None, ta
 
 
 def expected_cost(controller: LinearGaussianController, dynamics: LinearDynamics,
-                  x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost) -> float:
+                  x0_mean: np.ndarray, x0_cov: np.ndarray, cost: LQRCost) -> float:
     """E[Σ_t c_t] under the forward pass of the controller through the dynamics (Laplace estimate)."""
     mu, sigma = forward(controller, dynamics, x0_mean, x0_cov)
     return float(cost.expected(mu, sigma).sum())
@@ -101,11 +109,11 @@ class TrajectoryOptimizer:
         self.eta = 1.0
         self.step_mult = 1.0
         # the last update's input controller, dynamics, x0 distribution and the cost it was planned under
-        self._prev: tuple[LinearGaussianController, LinearDynamics, np.ndarray, np.ndarray, QuadraticCost] | None = None
+        self._prev: tuple[LinearGaussianController, LinearDynamics, np.ndarray, np.ndarray, LQRCost] | None = None
 
     # ---- the η-parameterised pieces -------------------------------------------------------------
 
-    def _solve(self, eta: float, cost: QuadraticCost, Pzz: np.ndarray, pz: np.ndarray,
+    def _solve(self, eta: float, cost: LQRCost, Pzz: np.ndarray, pz: np.ndarray,
                dynamics: LinearDynamics, dX: int) -> tuple[LinearGaussianController, float, bool]:
         """Backward pass at η, raising η (η + δ, δ doubling from max(pd_eta_step, 1e-3 η)) until every
         Q_uu is PD. Returns the controller, the η used and whether η had to be raised."""
@@ -127,7 +135,7 @@ class TrajectoryOptimizer:
     # ---- step-size adaptation -------------------------------------------------------------------
 
     def _adapted_step_mult(self, controller: LinearGaussianController, dynamics: LinearDynamics,
-                           x0_mean: np.ndarray, x0_cov: np.ndarray, cost: QuadraticCost
+                           x0_mean: np.ndarray, x0_cov: np.ndarray, cost: LQRCost
                            ) -> tuple[float, dict[str, float]]:
         """GPS step adjustment: the last update went from q_prev to ``controller``, predicting E[c]
         under the old dynamics and the cost expansion it was planned with; the new dynamics and
@@ -211,12 +219,12 @@ class TrajectoryOptimizer:
         x0_mean = np.asarray(x0_mean, dtype=np.float64)
         x0_cov = np.asarray(x0_cov, dtype=np.float64)
         check_inputs(controller, dynamics, x0_mean, x0_cov, expansion)
-        cost = QuadraticCost.from_expansion(expansion)
+        cost = LQRCost.from_expansion(expansion)
         if step_expansion is None:
             step_cost = cost
         else:
             check_inputs(controller, dynamics, x0_mean, x0_cov, step_expansion)
-            step_cost = QuadraticCost.from_expansion(step_expansion)
+            step_cost = LQRCost.from_expansion(step_expansion)
         step_mult, improvement = self._adapted_step_mult(controller, dynamics, x0_mean, x0_cov, step_cost)
         target = self.settings.kl_step * step_mult * controller.horizon
         Pzz, pz = kl_cost_terms(controller)
@@ -248,13 +256,13 @@ class TrajectoryOptimizer:
         return out
 
     def state_json(self) -> dict[str, Any]:
-        return {"settings": dict(vars(self.settings)), "eta": self.eta, "step_mult": self.step_mult}
+        return {"settings": config.to_dict(self.settings), "eta": self.eta, "step_mult": self.step_mult}
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "TrajectoryOptimizer":
         """Inverse of :meth:`state_arrays` / :meth:`state_json` (exact)."""
         try:
-            opt = cls(TrajOptSettings(**meta["settings"]))
+            opt = cls(config.build(TrajOptSettings, meta["settings"], "trajectory optimiser state: settings"))
             opt.eta, opt.step_mult = float(meta["eta"]), float(meta["step_mult"])
         except (KeyError, TypeError) as e:
             raise UserError(f"trajectory optimiser state: settings/eta/step_mult: invalid ({e})") from None
@@ -262,7 +270,7 @@ class TrajectoryOptimizer:
             ctrl = LinearGaussianController.from_arrays({n: arrays["prev." + n] for n in ("K", "k", "cov")})
             dyn = LinearDynamics.from_arrays(arrays, "prev.dynamics.")
             try:
-                cost = QuadraticCost(*(np.asarray(arrays[f"prev.cost.{n}"], dtype=np.float64)
+                cost = LQRCost(*(np.asarray(arrays[f"prev.cost.{n}"], dtype=np.float64)
                                        for n in ("Czz", "cz", "c0")))
             except KeyError:
                 raise UserError("trajectory optimiser state: prev.cost: missing (a checkpoint of an older "

@@ -65,12 +65,16 @@ def test_run_config_with_unknown_table(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_flags_override_config(tmp_path: Path) -> None:
     cfg = tmp_path / "c.toml"
-    cfg.write_text("seed = 3\n[train]\ntask = 'nav2d'\niterations = 4\nmethod = 'relent'\n")
+    cfg.write_text("seed = 3\n[train]\ntask = 'nav2d'\niterations = 4\n[train.ioc]\nmethod = 'relent'\n"
+                   "w_u = 0.2\n")
     args = build_parser().parse_args(["train", "--config", str(cfg), "--iterations", "7", "--output", "x"])
     settings = _settings(args)
-    assert settings == {"task": "nav2d", "iterations": 7, "method": "relent", "seed": 3}
+    assert settings == {"task": "nav2d", "iterations": 7, "ioc": {"method": "relent", "w_u": 0.2}, "seed": 3}
     args = build_parser().parse_args(["train", "--config", str(cfg), "--seed", "9", "--output", "x"])
     assert _settings(args)["seed"] == 9
+    # a nested flag overrides its key of the config's table and keeps the table's others
+    args = build_parser().parse_args(["train", "--config", str(cfg), "--ioc.method", "gcl", "--output", "x"])
+    assert _settings(args)["ioc"] == {"method": "gcl", "w_u": 0.2}
     # Flags that were not given do not clobber the config.
     args = build_parser().parse_args(["ingest", "--generate", "nav2d", "--camera", "a", "--camera", "b"])
     assert _settings(args) == {"generate": "nav2d", "cameras": ["a", "b"]}

@@ -1,6 +1,6 @@
-"""gcl-pipeline features --decoder-scale / --slowness-weight / --lr: they reach FeatureSettings, only
-the flags given override the config, their help shows FeatureSettings' defaults, and a bad value is
-one line on stderr."""
+"""gcl-pipeline features --autoencoder.decoder-scale / --training.slowness-weight / --training.lr: they
+reach FeatureSettings' nested tables, only the flags given override the config, their help shows
+FeatureSettings' defaults, and a bad value is one line on stderr naming the setting."""
 
 from __future__ import annotations
 
@@ -12,32 +12,44 @@ import pytest
 
 from gcl.cli.main import _settings, build_parser, main
 from gcl.perception import FeatureSettings
+from gcl.pipelines.config import stage_settings
 from gcl.pipelines.stages import plan_features
 
-FLAGS = {"--decoder-scale": "decoder_scale", "--slowness-weight": "slowness_weight", "--lr": "lr"}
+# flag -> (table, field) of FeatureSettings
+FLAGS = {"--autoencoder.decoder-scale": ("autoencoder", "decoder_scale"),
+         "--training.slowness-weight": ("training", "slowness_weight"), "--training.lr": ("training", "lr")}
+
+
+def _resolved(settings: dict) -> tuple:
+    key = plan_features(settings).spec.settings  # what the stage trains with (and its cache key)
+    return tuple(key[table][field] for table, field in FLAGS.values())
 
 
 def test_flags_reach_the_feature_settings(tmp_path: Path) -> None:
-    argv = ["features", str(tmp_path), "--decoder-scale", "0.5", "--slowness-weight", "0.25", "--lr", "3e-4",
+    argv = ["features", str(tmp_path), "--autoencoder.decoder-scale", "0.5", "--training.slowness-weight", "0.25",
+            "--training.lr", "3e-4", "--autoencoder.points", "8", "--autoencoder.image-size", "48x64",
             "--output", "x"]
     settings = _settings(build_parser().parse_args(argv))
-    assert settings == {"dataset": str(tmp_path), "decoder_scale": 0.5, "slowness_weight": 0.25, "lr": 3e-4}
-    resolved = plan_features(settings).spec.settings  # what the stage trains with (and its cache key)
-    assert (resolved["decoder_scale"], resolved["slowness_weight"], resolved["lr"]) == (0.5, 0.25, 3e-4)
-    assert FeatureSettings(**{k: v for k, v in settings.items() if k != "dataset"}).train_settings().lr == 3e-4
+    assert settings == {"dataset": str(tmp_path),
+                        "autoencoder": {"decoder_scale": 0.5, "points": 8, "image_size": "48x64"},
+                        "training": {"slowness_weight": 0.25, "lr": 3e-4}}
+    assert _resolved(settings) == (0.5, 0.25, 3e-4)
+    options = stage_settings("features", {k: v for k, v in settings.items() if k != "dataset"})
+    assert options.training.lr == 3e-4 and options.autoencoder.points == 8
+    assert options.autoencoder.image_size == (48, 64)
 
 
 def test_only_given_flags_override_the_config(tmp_path: Path) -> None:
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[features]\npoints = 16\ndecoder_scale = 0.5\nslowness_weight = 2.0\nlr = 0.01\n")
-    args = build_parser().parse_args(["features", str(tmp_path), "--config", str(cfg), "--lr", "0.002"])
-    assert _settings(args) == {"dataset": str(tmp_path), "points": 16, "decoder_scale": 0.5,
-                               "slowness_weight": 2.0, "lr": 0.002}
+    cfg.write_text("[features.autoencoder]\npoints = 16\ndecoder_scale = 0.5\n"
+                   "[features.training]\nslowness_weight = 2.0\nlr = 0.01\n")
+    args = build_parser().parse_args(["features", str(tmp_path), "--config", str(cfg), "--training.lr", "0.002"])
+    assert _settings(args) == {"dataset": str(tmp_path), "autoencoder": {"points": 16, "decoder_scale": 0.5},
+                               "training": {"slowness_weight": 2.0, "lr": 0.002}}
     args = build_parser().parse_args(["features", str(tmp_path)])
-    resolved = plan_features(_settings(args)).spec.settings
     defaults = FeatureSettings()
-    assert (resolved["decoder_scale"], resolved["slowness_weight"], resolved["lr"]) == (
-        defaults.decoder_scale, defaults.slowness_weight, defaults.lr)
+    assert _resolved(_settings(args)) == (defaults.autoencoder.decoder_scale, defaults.training.slowness_weight,
+                                          defaults.training.lr)
 
 
 def test_help_explains_each_flag_with_its_default() -> None:
@@ -45,21 +57,24 @@ def test_help_explains_each_flag_with_its_default() -> None:
                          text=True, timeout=120, check=True).stdout
     text = " ".join(out.split())  # argparse wraps the help text
     defaults = FeatureSettings()
-    for flag, field in FLAGS.items():
+    for flag, (table, field) in FLAGS.items():
         assert flag in text
-        assert f"(default {getattr(defaults, field)!r}" in text
+        after = text.split(flag, 1)[1].split(" --", 1)[0]  # this flag's help, up to the next flag
+        assert f"(default: {getattr(getattr(defaults, table), field):g})" in after, (flag, after)
+    assert "[features.autoencoder] settings" in text and "[features.training] settings" in text
     assert "g_slow" in text and "Adam learning rate" in text
 
 
-@pytest.mark.parametrize("flag,value", [("--decoder-scale", "1.5"), ("--decoder-scale", "0"), ("--lr", "0"),
-                                        ("--lr", "-1e-3"), ("--lr", "nan"), ("--slowness-weight", "-1"),
-                                        ("--slowness-weight", "inf")])
+@pytest.mark.parametrize("flag,value", [("--autoencoder.decoder-scale", "1.5"), ("--autoencoder.decoder-scale", "0"),
+                                        ("--training.lr", "0"), ("--training.lr", "-1e-3"), ("--training.lr", "nan"),
+                                        ("--training.slowness-weight", "-1"), ("--training.slowness-weight", "inf")])
 def test_an_out_of_range_value_is_one_line_exit_1(flag: str, value: str, tmp_path: Path,
                                                   capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "f"
     assert main(["features", str(tmp_path), f"{flag}={value}", "--output", str(out)]) == 1  # = for negatives
     lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and flag in lines[0] and "Traceback" not in lines[0], lines
+    table, field = FLAGS[flag]
+    assert len(lines) == 1 and f"features.{table}.{field}: " in lines[0] and "Traceback" not in lines[0], lines
     assert not out.exists()
 
 
@@ -75,7 +90,20 @@ def test_a_non_number_is_a_usage_error_exit_2(flag: str, tmp_path: Path, capsys:
 
 def test_a_non_number_in_the_config_is_one_line_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[features]\nlr = 'fast'\n")
+    cfg.write_text("[features.training]\nlr = 'fast'\n")
     assert main(["features", str(tmp_path), "--config", str(cfg), "--output", str(tmp_path / "f")]) == 1
     lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and "--lr: expected a number, got 'fast'" in lines[0], lines
+    assert len(lines) == 1 and f"{cfg}: features.training.lr: expected a number, got 'fast'" in lines[0], lines
+
+
+@pytest.mark.parametrize("key, home", [("lr = 0.01", "[features.training] lr"),
+                                       ("points = 8", "[features.autoencoder] points"),
+                                       ("image_size = [64, 64]", "[features.autoencoder] image_size")])
+def test_an_old_flat_features_config_names_the_new_home(key: str, home: str, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    cfg = tmp_path / "old.toml"
+    cfg.write_text(f"[features]\n{key}\n")
+    assert main(["features", str(tmp_path), "--config", str(cfg), "--output", str(tmp_path / "f")]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    name = key.split(" ")[0]
+    assert len(lines) == 1 and f"{cfg}: features.{name}: this setting moved to {home}" in lines[0], lines

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import assert_frames_match, moving_square
 
-from gcl.datasets import IngestOptions, detect_format, ingest, load_dataset
+from gcl.datasets import IngestSettings, detect_format, ingest, load_dataset
 from gcl.errors import UserError
 
 
@@ -46,7 +46,7 @@ def _lerobot_dataset(root: Path) -> dict:
 def test_lerobot_folder_copy(tmp_path):
     written = _lerobot_dataset(tmp_path / "src")
     assert detect_format(tmp_path / "src") == "lerobot"
-    summary = ingest(tmp_path / "src", tmp_path / "out", IngestOptions())
+    summary = ingest(tmp_path / "src", tmp_path / "out", IngestSettings())
     assert summary["episodes"] == 2 and summary["frames"] == 9
     ds = load_dataset(tmp_path / "out")
     assert ds.state_names == ["q0", "q1"] and ds.action_names == ["a0", "a1"] and ds.fps == 15
@@ -68,7 +68,7 @@ def test_repo_id_from_cache(tmp_path):
     written = _lerobot_dataset(root)
     try:
         assert detect_format("user/pushT") == "lerobot"
-        ingest("user/pushT", tmp_path / "out", IngestOptions(cameras=["top"], task="push it"))
+        ingest("user/pushT", tmp_path / "out", IngestSettings(cameras=["top"], task="push it"))
         ds = load_dataset(tmp_path / "out")
         assert ds.cameras == ["top"] and ds.episodes[1].task == "push it"
         np.testing.assert_array_equal(ds.episodes[1].actions, written[1]["u"])
@@ -78,7 +78,7 @@ def test_repo_id_from_cache(tmp_path):
 
 def test_repo_id_not_cached(tmp_path):
     with pytest.raises(UserError) as err:
-        ingest("nobody/nothing", tmp_path / "out", IngestOptions())
+        ingest("nobody/nothing", tmp_path / "out", IngestSettings())
     assert str(err.value).startswith("nobody/nothing: repo id: not in the local hub cache")
     assert not (tmp_path / "out").exists()
 
@@ -89,16 +89,16 @@ def test_old_version_and_missing_video(tmp_path):
     video = next((tmp_path / "src/videos").rglob("*.mp4"))
     video.rename(video.with_suffix(".bak"))
     with pytest.raises(UserError, match=r"src: episode 0: observation.images.top: video file .* missing"):
-        ingest(tmp_path / "src", tmp_path / "out", IngestOptions())
+        ingest(tmp_path / "src", tmp_path / "out", IngestSettings())
     info = json.loads(info_path.read_text())
     info["codebase_version"] = "v2.1"  # but laid out as v3.0: lerobot's converter finds no total_chunks
     info_path.write_text(json.dumps(info))
     with pytest.raises(UserError, match=r"src: meta: v2.1 → v3.0 conversion failed \(KeyError: 'total_chunks'\)"):
-        ingest(tmp_path / "src", tmp_path / "out", IngestOptions(format="lerobot"))
+        ingest(tmp_path / "src", tmp_path / "out", IngestSettings(format="lerobot"))
     info["codebase_version"] = "v1.6"
     info_path.write_text(json.dumps(info))
     with pytest.raises(UserError, match=r"meta/info.json: codebase_version 'v1.6' is not supported"):
-        ingest(tmp_path / "src", tmp_path / "out", IngestOptions(format="lerobot"))
+        ingest(tmp_path / "src", tmp_path / "out", IngestSettings(format="lerobot"))
     assert not (tmp_path / "out").exists()
 
 
@@ -155,7 +155,7 @@ def _v21_dataset(root: Path) -> list[dict]:
 def test_v21_folder_is_converted(tmp_path):
     written = _v21_dataset(tmp_path / "old")
     before = sorted(str(p) for p in (tmp_path / "old").rglob("*"))
-    ingest(tmp_path / "old", tmp_path / "out", IngestOptions())
+    ingest(tmp_path / "old", tmp_path / "out", IngestSettings())
     assert sorted(str(p) for p in (tmp_path / "old").rglob("*")) == before  # the input is left alone
     ds = load_dataset(tmp_path / "out")
     assert [e.length for e in ds.episodes] == [4, 6] and ds.state_names == ["q0", "q1"]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import assert_frames_match, write_robomimic
 
-from gcl.datasets import IngestOptions, detect_format, ingest, load_dataset
+from gcl.datasets import IngestSettings, detect_format, ingest, load_dataset
 from gcl.errors import UserError
 
 
@@ -17,7 +17,7 @@ def test_robomimic_round_trip(tmp_path):
     src = tmp_path / "low.hdf5"
     content = write_robomimic(src)
     assert detect_format(src) == "robomimic"
-    summary = ingest(src, tmp_path / "out", IngestOptions(task="lift the cube"))
+    summary = ingest(src, tmp_path / "out", IngestSettings(task="lift the cube"))
     assert summary["episodes"] == 2 and summary["frames"] == 10 and summary["cameras"] == ["agentview"]
     ds = load_dataset(tmp_path / "out")
     assert ds.fps == 10
@@ -40,7 +40,7 @@ def test_robomimic_round_trip(tmp_path):
 def test_robomimic_resized_camera(tmp_path):
     src = tmp_path / "img.hdf5"
     write_robomimic(src, size=32)
-    ingest(src, tmp_path / "out", IngestOptions(image_size=(16, 24), cameras=["agentview"]))
+    ingest(src, tmp_path / "out", IngestSettings(image_size=(16, 24), cameras=["agentview"]))
     assert load_dataset(tmp_path / "out").load_frames("agentview")[0].shape == (6, 16, 24, 3)
 
 
@@ -56,7 +56,7 @@ def test_robomimic_bad_episode(tmp_path, kwargs, expected):
     src = tmp_path / "bad.hdf5"
     write_robomimic(src, **kwargs)
     with pytest.raises(UserError) as err:
-        ingest(src, tmp_path / "out", IngestOptions())
+        ingest(src, tmp_path / "out", IngestSettings())
     assert str(err.value) == f"{src}: {expected}"
     assert "\n" not in str(err.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5"]
@@ -64,23 +64,23 @@ def test_robomimic_bad_episode(tmp_path, kwargs, expected):
 
 def test_missing_foreign_and_truncated_files(tmp_path):
     with pytest.raises(UserError, match=r"missing\.hdf5: input: no such file or directory"):
-        ingest(tmp_path / "missing.hdf5", tmp_path / "out", IngestOptions())
+        ingest(tmp_path / "missing.hdf5", tmp_path / "out", IngestSettings())
     text = tmp_path / "notes.hdf5"
     text.write_text("not hdf5 at all")
     with pytest.raises(UserError, match=r"notes\.hdf5: input: not an HDF5 file, a bag or a LeRobot dataset"):
-        ingest(text, tmp_path / "out", IngestOptions())
+        ingest(text, tmp_path / "out", IngestSettings())
     with pytest.raises(UserError, match=r"notes\.hdf5: input: not a readable HDF5 file"):
-        ingest(text, tmp_path / "out", IngestOptions(format="robomimic"))
+        ingest(text, tmp_path / "out", IngestSettings(format="robomimic"))
     src = tmp_path / "full.hdf5"
     write_robomimic(src)
     cut = tmp_path / "cut.hdf5"
     cut.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
     with pytest.raises(UserError, match=r"cut\.hdf5: ") as err:
-        ingest(cut, tmp_path / "out", IngestOptions(format="robomimic"))
+        ingest(cut, tmp_path / "out", IngestSettings(format="robomimic"))
     assert "\n" not in str(err.value)
     assert not (tmp_path / "out").exists()
     with h5py.File(tmp_path / "empty.hdf5", "w") as f:
         f.create_group("other")
     with pytest.raises(UserError, match=r"empty\.hdf5: data: group missing"):
-        ingest(tmp_path / "empty.hdf5", tmp_path / "out", IngestOptions())
+        ingest(tmp_path / "empty.hdf5", tmp_path / "out", IngestSettings())
     assert not (tmp_path / "out").exists()

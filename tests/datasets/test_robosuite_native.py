@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from conftest import assert_frames_match
 
-from gcl.datasets import IngestOptions, detect_format, ingest, load_dataset
+from gcl.datasets import IngestSettings, detect_format, ingest, load_dataset
 from gcl.errors import UserError
 
 
 def test_robosuite_replay_in_pool(tmp_path, robosuite_demo):
     path, seen = robosuite_demo
     assert detect_format(path) == "robosuite"
-    opts = IngestOptions(image_size=(32, 32), workers=2, fast_render=False, task="lift")
+    opts = IngestSettings(image_size=(32, 32), workers=2, fast_render=False, task="lift")
     summary = ingest(path, tmp_path / "out", opts)
     assert summary["episodes"] == 2 and summary["frames"] == 8 and summary["format"] == "robosuite"
     ds = load_dataset(tmp_path / "out")
@@ -88,12 +88,12 @@ def _short_actions(f):
 def test_robosuite_bad_demo(tmp_path, robosuite_demo, edit, expected):
     bad = _broken_copy(robosuite_demo[0], tmp_path / "bad.hdf5", edit)
     with pytest.raises(UserError) as err:
-        ingest(bad, tmp_path / "out", IngestOptions(image_size=(32, 32), workers=1))
+        ingest(bad, tmp_path / "out", IngestSettings(image_size=(32, 32), workers=1))
     assert str(err.value) == f"{bad}: {expected}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5"]
 
 
 def test_robosuite_unknown_camera(tmp_path, robosuite_demo):
     with pytest.raises(UserError, match=r"episode demo_1: camera nope: not in the model \(has: frontview"):
-        ingest(robosuite_demo[0], tmp_path / "out", IngestOptions(cameras=["nope"], image_size=(32, 32), workers=1))
+        ingest(robosuite_demo[0], tmp_path / "out", IngestSettings(cameras=["nope"], image_size=(32, 32), workers=1))
     assert not (tmp_path / "out").exists()

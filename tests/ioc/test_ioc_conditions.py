@@ -43,9 +43,9 @@ def _learn_two_conditions(pooled: bool) -> list[float]:
     X, U = np.concatenate([d[0] for d in demos]), np.concatenate([d[1] for d in demos])
     labels = np.zeros(len(X), dtype=np.int64) if pooled else np.repeat([0, 1], 200)
     settings = IOCSettings(method="gcl", learning_rate=0.05, demo_batch_size=50, sample_batch_size=100,
-                           lcr_weight=0.0, mono_weight=0.0, action_weight=1e-3, seed=0, progress=False)
-    cost = build_cost("quadratic", 1, 1, settings)
-    learner = CostLearner(cost, X, U, settings, demo_conditions=labels)
+                           lcr_weight=0.0, mono_weight=0.0, w_u=1e-3)
+    cost = build_cost("quadratic", 1, 1, settings, seed=0)
+    learner = CostLearner(cost, X, U, settings, demo_conditions=labels, seed=0, progress=False)
     sample_rng = np.random.default_rng(2)
     q = _broad()
     for _ in range(5):
@@ -83,14 +83,18 @@ def _trajectories(seed: int, n: int):
     return rng.normal(size=(n, T, DX)).cumsum(axis=1), rng.normal(size=(n, T, DU))
 
 
+SEED = 4  # of the cost's weights and of the learner's batches
+
+
 def _settings(**kw) -> IOCSettings:
     return IOCSettings(**{"hidden": (8, 8), "features": 5, "learning_rate": 1e-2, "demo_batch_size": 2,
-                          "sample_batch_size": 3, "seed": 4, "progress": False, **kw})
+                          "sample_batch_size": 3, **kw})
 
 
 def _learner(kind: str = "nn", **kw) -> CostLearner:
     s = _settings(**kw)
-    learner = CostLearner(build_cost(kind, DX, DU, s), *_trajectories(0, len(LABELS)), s, demo_conditions=LABELS)
+    learner = CostLearner(build_cost(kind, DX, DU, s, seed=SEED), *_trajectories(0, len(LABELS)), s,
+                          demo_conditions=LABELS, seed=SEED, progress=False)
     learner.add_samples(*_trajectories(1, 5), _controller(1), condition=2)
     learner.add_samples(*_trajectories(2, 4), _controller(2), condition=5)
     if s.method == "gcl":
@@ -104,7 +108,8 @@ def test_shared_objective_is_the_mean_of_the_conditions_objectives() -> None:
     s = _settings(lcr_weight=0.0, mono_weight=0.0)
     X, U = _trajectories(0, len(LABELS))
     shared = _learner(lcr_weight=0.0, mono_weight=0.0)
-    singles = {c: CostLearner(shared.cost, X[LABELS == c], U[LABELS == c], s) for c in (2, 5)}
+    singles = {c: CostLearner(shared.cost, X[LABELS == c], U[LABELS == c], s, seed=SEED, progress=False)
+               for c in (2, 5)}
     singles[2].add_samples(*_trajectories(1, 5), _controller(1))
     singles[5].add_samples(*_trajectories(2, 4), _controller(2))
     singles[2].add_samples(*_trajectories(3, 4), _controller(3))
@@ -143,7 +148,8 @@ def test_each_condition_has_its_own_demo_density_and_log_q_table() -> None:
 
 def test_update_skips_conditions_without_samples_and_reports_per_condition() -> None:
     s = _settings()
-    learner = CostLearner(build_cost("nn", DX, DU, s), *_trajectories(0, len(LABELS)), s, demo_conditions=LABELS)
+    learner = CostLearner(build_cost("nn", DX, DU, s, seed=SEED), *_trajectories(0, len(LABELS)), s,
+                          demo_conditions=LABELS, seed=SEED, progress=False)
     learner.add_samples(*_trajectories(1, 5), _controller(1), condition=5)
     out = learner.update(3)
     assert "ioc.5" in out and "ioc.2" not in out and out["ioc"] == pytest.approx(out["ioc.5"])
@@ -195,9 +201,9 @@ def test_bad_conditions_are_user_errors() -> None:
     s = _settings()
     X, U = _trajectories(0, len(LABELS))
     with pytest.raises(UserError, match="demos: conditions"):
-        CostLearner(build_cost("nn", DX, DU, s), X, U, s, demo_conditions=LABELS[:5])
+        CostLearner(build_cost("nn", DX, DU, s, seed=SEED), X, U, s, demo_conditions=LABELS[:5], seed=SEED)
     with pytest.raises(UserError, match="demos: conditions"):
-        CostLearner(build_cost("nn", DX, DU, s), X, U, s, demo_conditions=LABELS + 0.5)
+        CostLearner(build_cost("nn", DX, DU, s, seed=SEED), X, U, s, demo_conditions=LABELS + 0.5, seed=SEED)
     learner = _learner()
     with pytest.raises(UserError, match="samples: condition 3: no demos"):
         learner.add_samples(*_trajectories(1, 2), _controller(1), condition=3)

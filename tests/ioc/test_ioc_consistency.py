@@ -34,15 +34,15 @@ def _broad() -> LinearGaussianController:
     return LinearGaussianController(np.zeros((lq.T, 1, 1)), np.zeros((lq.T, 1)), np.ones((lq.T, 1, 1)))
 
 
-def _learn(method: str, kind: str, demos, adaptive: bool, action_weight: float = 1e-3,
+def _learn(method: str, kind: str, demos, adaptive: bool, w_u: float = 1e-3,
            iterations: int = 5, per_iteration: int = 50, steps: int = 300) -> float:
     """Algorithm 1 with the MaxEnt policy step solved exactly (soft LQR) when ``adaptive``; else a
     fixed broad sampler. Returns KL(p* ‖ p_θ) at the end (inf if the learned cost has no MaxEnt
     distribution)."""
     settings = IOCSettings(method=method, learning_rate=0.05, demo_batch_size=50, sample_batch_size=100,
-                           lcr_weight=0.0, mono_weight=0.0, action_weight=action_weight, seed=0, progress=False)
-    cost = build_cost(kind, 1, 1, settings)
-    learner = CostLearner(cost, *demos, settings)
+                           lcr_weight=0.0, mono_weight=0.0, w_u=w_u)
+    cost = build_cost(kind, 1, 1, settings, seed=0)
+    learner = CostLearner(cost, *demos, settings, seed=0, progress=False)
     rng = np.random.default_rng(2)
     q = _broad()
     p_theta = None
@@ -77,7 +77,7 @@ def test_gcl_with_importance_weights_recovers_p_star(demos) -> None:
 
 def test_gcl_affine_cost_recovers_p_star(demos) -> None:
     """The affine cost of Eq. 2 (y = x, fixed w_u = ½·weight_u) also contains c*."""
-    assert _learn("gcl", "affine", demos, adaptive=True, action_weight=1.0) < RECOVERED_KL
+    assert _learn("gcl", "affine", demos, adaptive=True, w_u=1.0) < RECOVERED_KL
 
 
 def test_fixed_sampler_with_weights_recovers_and_without_does_not(demos) -> None:

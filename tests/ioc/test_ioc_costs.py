@@ -3,8 +3,6 @@ the expansion about the sample mean, seeding and weight round trips."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
@@ -13,7 +11,8 @@ from gcl.errors import UserError
 from gcl.ioc import IOCSettings, build_cost, cost_state_arrays, restore_cost
 
 KINDS = ("nn", "affine", "quadratic")
-SETTINGS = IOCSettings(hidden=(9, 7), features=6, action_weight=0.3, seed=3)
+SETTINGS = IOCSettings(hidden=(9, 7), features=6, w_u=0.3)
+SEED = 3
 
 
 def _data(seed: int = 0, N: int = 3, T: int = 4, dX: int = 3, dU: int = 2):
@@ -22,7 +21,7 @@ def _data(seed: int = 0, N: int = 3, T: int = 4, dX: int = 3, dU: int = 2):
 
 
 def _fitted_cost(kind: str, inputs: tuple[int, ...] | None = None):
-    cost = build_cost(kind, 3, 2, dataclasses.replace(SETTINGS, inputs=inputs))
+    cost = build_cost(kind, 3, 2, SETTINGS, seed=SEED, inputs=inputs)
     X, _ = _data(9, N=20)
     cost.normaliser.fit(2.0 * X + 0.5, SETTINGS.std_floor)
     return cost
@@ -112,7 +111,7 @@ def test_a_cost_of_some_inputs_ignores_the_others(kind: str) -> None:
     np.testing.assert_array_equal(back.evaluate(X, U), cost.evaluate(X, U))
     for bad in ((), (0, 0), (3,)):
         with pytest.raises(UserError, match="inputs"):
-            build_cost(kind, 3, 2, dataclasses.replace(SETTINGS, inputs=bad))
+            build_cost(kind, 3, 2, SETTINGS, seed=SEED, inputs=bad)
 
 
 def test_unbatched_expand_and_bad_shapes() -> None:
@@ -125,9 +124,9 @@ def test_unbatched_expand_and_bad_shapes() -> None:
 
 
 def test_seeded_build_and_weight_round_trip() -> None:
-    a = build_cost("nn", 4, 2, IOCSettings(seed=7))
-    b = build_cost("nn", 4, 2, IOCSettings(seed=7))
-    c = build_cost("nn", 4, 2, IOCSettings(seed=8))
+    a = build_cost("nn", 4, 2, IOCSettings(), seed=7)
+    b = build_cost("nn", 4, 2, IOCSettings(), seed=7)
+    c = build_cost("nn", 4, 2, IOCSettings(), seed=8)
     sa, sb, sc = cost_state_arrays(a), cost_state_arrays(b), cost_state_arrays(c)
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc[k]) for k in sa)

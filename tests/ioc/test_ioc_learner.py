@@ -9,6 +9,7 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
+from gcl.config import SettingError
 from gcl.errors import UserError
 from gcl.ioc import CostLearner, IOCSettings, build_cost, fit_demo_density
 from gcl.policy import LinearGaussianController
@@ -36,10 +37,11 @@ def _trajectories(seed: int, n: int):
     return rng.normal(size=(n, T, DX)).cumsum(axis=1), rng.normal(size=(n, T, DU))
 
 
-def _learner(kind: str = "nn", **kw) -> CostLearner:
+def _learner(kind: str = "nn", seed: int = 4, **kw) -> CostLearner:
     s = IOCSettings(**{"hidden": (8, 8), "features": 5, "learning_rate": 1e-2, "demo_batch_size": 3,
-                       "sample_batch_size": 4, "seed": 4, "progress": False, **kw})
-    learner = CostLearner(build_cost(kind, DX, DU, s), *_trajectories(0, 7), s)
+                       "sample_batch_size": 4, **kw})
+    learner = CostLearner(build_cost(kind, DX, DU, s, seed=seed), *_trajectories(0, 7), s, seed=seed,
+                          progress=False)
     learner.add_samples(*_trajectories(1, 5), _controller(1))
     learner.add_samples(*_trajectories(2, 5), _controller(2))
     return learner
@@ -74,8 +76,8 @@ def test_same_seed_same_result_and_seed_matters() -> None:
 
 
 def test_log_q_is_cached_when_samples_are_added() -> None:
-    s = IOCSettings(hidden=(4, 4), features=3, progress=False)
-    learner = CostLearner(build_cost("nn", DX, DU, s), *_trajectories(0, 7), s)
+    s = IOCSettings(hidden=(4, 4), features=3, learning_rate=1e-3)
+    learner = CostLearner(build_cost("nn", DX, DU, s, seed=0), *_trajectories(0, 7), s, seed=0, progress=False)
     controllers = [_controller(i, CountingController) for i in range(1, 5)]
     CountingController.evaluated = 0
     for i, q in enumerate(controllers):
@@ -96,9 +98,9 @@ def test_log_q_is_cached_when_samples_are_added() -> None:
 def test_bad_input_names_episode_and_field() -> None:
     X, U = _trajectories(0, 4)
     X[2, 3, 1] = np.nan
-    s = IOCSettings(progress=False)
+    s = IOCSettings(learning_rate=1e-3)
     with pytest.raises(UserError, match="demos: episode 2: states"):
-        CostLearner(build_cost("affine", DX, DU, s), X, U, s)
+        CostLearner(build_cost("affine", DX, DU, s, seed=0), X, U, s, seed=0, progress=False)
     learner = _learner()
     Xs, Us = _trajectories(1, 3)
     Us[1, 0, 0] = np.inf
@@ -106,10 +108,10 @@ def test_bad_input_names_episode_and_field() -> None:
         learner.add_samples(Xs, Us, _controller(1))
     with pytest.raises(UserError, match="samples: states"):
         learner.add_samples(Xs[:, :4], Us[:, :4], _controller(1))
-    fresh = CostLearner(build_cost("affine", DX, DU, s), *_trajectories(0, 4), s)
+    fresh = CostLearner(build_cost("affine", DX, DU, s, seed=0), *_trajectories(0, 4), s, seed=0, progress=False)
     with pytest.raises(UserError, match="no background samples"):
         fresh.update(1)
-    with pytest.raises(UserError, match="method"):
+    with pytest.raises(SettingError, match="^method: 'maxent' is not one of gcl, relent, piirl$"):
         IOCSettings(method="maxent")
 
 
@@ -130,8 +132,8 @@ def test_single_demo_density_stays_broad() -> None:
     density = fit_demo_density(X, U, 0.1)
     floor = 0.1 * U.reshape(-1, DU).var(axis=0).mean()
     assert np.linalg.eigvalsh(density.cov).min() >= 0.999 * floor
-    s = IOCSettings(hidden=(8, 8), features=5, learning_rate=1e-2, progress=False)
-    learner = CostLearner(build_cost("nn", DX, DU, s), X, U, s)
+    s = IOCSettings(hidden=(8, 8), features=5, learning_rate=1e-2)
+    learner = CostLearner(build_cost("nn", DX, DU, s, seed=0), X, U, s, seed=0, progress=False)
     learner.add_samples(*_trajectories(1, 6), _controller(1))
     out = learner.update(100)
     assert np.isfinite(out["final_loss"]) and out["final_loss"] > -learner.unbounded_threshold
@@ -145,5 +147,5 @@ def test_restore_of_incomplete_state_is_a_user_error() -> None:
         CostLearner.restore({k: v for k, v in arrays.items() if k != "samples.X"}, meta)
     with pytest.raises(UserError, match="version"):
         CostLearner.restore(arrays, {**meta, "version": 99})
-    with pytest.raises(UserError, match="unknown setting"):
+    with pytest.raises(UserError, match="settings.temperature: unknown setting"):
         CostLearner.restore(arrays, {**meta, "settings": {**meta["settings"], "temperature": 1.0}})

@@ -30,14 +30,14 @@ def _rollouts(controller: LinearGaussianController, n: int, rng: np.random.Gener
     return X, U
 
 
-def _learner(**kw) -> CostLearner:
+def _learner(seed: int = 1, **kw) -> CostLearner:
     rng = np.random.default_rng(0)
     demo_X, demo_U = _rollouts(_controller(1.0, 0.05), 10, rng)
     base = dict(hidden=(6, 5), features=4, learning_rate=1e-2, demo_batch_size=4, sample_batch_size=6,
-                lcr_weight=0.1, mono_weight=0.5, seed=1, progress=False)
+                lcr_weight=0.1, mono_weight=0.5)
     base.update(kw)
     s = IOCSettings(**base)
-    learner = CostLearner(build_cost("nn", DX, DU, s), demo_X, demo_U, s)
+    learner = CostLearner(build_cost("nn", DX, DU, s, seed=seed), demo_X, demo_U, s, seed=seed, progress=False)
     samplers = (_controller(0.0, 1.0), _controller(0.5, 0.5))
     for q in samplers if s.method == "gcl" else samplers[:1] * 2:
         learner.add_samples(*_rollouts(q, 8, rng), q)

@@ -21,8 +21,8 @@ def _trained_state_costs(lcr: float, mono: float, margin: float = 0.0) -> torch.
     demo_X = np.cumsum(rng.normal(0.3, 0.2, size=(12, T, 2)), axis=1)
     demo_U = rng.normal(size=(12, T, 1))
     s = IOCSettings(hidden=(10, 10), features=5, learning_rate=1e-2, demo_batch_size=6, sample_batch_size=6,
-                    lcr_weight=lcr, mono_weight=mono, mono_margin=margin, seed=0, progress=False)
-    learner = CostLearner(build_cost("nn", 2, 1, s), demo_X, demo_U, s)
+                    lcr_weight=lcr, mono_weight=mono, mono_margin=margin)
+    learner = CostLearner(build_cost("nn", 2, 1, s, seed=0), demo_X, demo_U, s, seed=0, progress=False)
     q = LinearGaussianController(np.zeros((T, 1, 2)), np.zeros((T, 1)), np.ones((T, 1, 1)))
     learner.add_samples(rng.normal(size=(12, T, 2)).cumsum(axis=1), rng.normal(size=(12, T, 1)), q)
     learner.update(150)

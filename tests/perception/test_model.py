@@ -12,14 +12,15 @@ from gcl.perception import (
     FeatureTracker,
     SpatialAutoencoder,
     SpatialSoftmax,
-    TrainSettings,
+    AutoencoderTraining,
     g_slow,
     load_feature_encoder,
     save_encoder,
     train_autoencoder,
 )
 from gcl.perception.encoder import encoder_from_model, presence
-from gcl.perception.settings import check_image_size, min_image_side, parse_image_size
+from gcl.config import SettingError, parse_image_size
+from gcl.perception.settings import check_image_size, min_image_side
 
 from perception_blobs import blob_episodes
 
@@ -77,7 +78,7 @@ def test_g_slow_never_spans_two_episodes_or_a_gap() -> None:
 def _small_training(seed: int):
     frames, _ = blob_episodes(n=2, length=12, size=32)
     settings = AutoencoderSettings(image_size=(32, 32), points=4, channels=(8, 8))
-    return frames, train_autoencoder(frames, settings, seed, TrainSettings(epochs=2, batch_size=8), progress=False)
+    return frames, train_autoencoder(frames, settings, seed, AutoencoderTraining(epochs=2, batch_size=8), progress=False)
 
 
 def test_same_seed_same_weights_and_features_different_seed_differs() -> None:
@@ -117,7 +118,7 @@ def test_tracker_velocities_and_saved_encoder_round_trip(tmp_path) -> None:
 
 def test_image_size_checks() -> None:
     assert parse_image_size("48x64") == (48, 64)
-    with pytest.raises(UserError, match="HxW"):
+    with pytest.raises(SettingError, match="^image_size: expected HxW"):
         parse_image_size("48")
     side = min_image_side()
     check_image_size((side, side), "x")

@@ -12,7 +12,8 @@ import pytest
 from safetensors.numpy import load_file
 
 from gcl.errors import UserError
-from gcl.perception import FeatureSettings, FeatureTracker, extract_features, load_feature_encoder, read_features
+from gcl.perception import AutoencoderSettings, FeatureSettings, FeatureTracker, load_feature_encoder, read_features
+from gcl.pipelines.features import extract_features
 from perception_blobs import blob_episode
 
 FPS = 10
@@ -50,7 +51,8 @@ def blob_data(tmp_path_factory) -> tuple[Path, np.ndarray, Path]:
     base = tmp_path_factory.mktemp("blobs")
     episodes = [blob_episode(LENGTH, phase, SIZE) for phase in range(EPISODES)]
     write_lerobot(base / "ds", episodes, "top")
-    settings = FeatureSettings(points=16, channels=(16, 16), epochs=30, batch_size=8, lr=1e-3, seed=0)
+    settings = FeatureSettings(autoencoder={"points": 16, "channels": (16, 16)},
+                               training={"epochs": 30, "batch_size": 8, "lr": 1e-3}, seed=0)
     summary = extract_features(base / "ds", base / "features", settings)
     (base / "summary.json").write_text(json.dumps(summary))
     return base / "ds", np.concatenate([c for _, c in episodes]), base / "features"
@@ -134,7 +136,8 @@ def test_applying_a_trained_encoder_reproduces_its_features(blob_data, tmp_path)
 
 def test_same_seed_same_artifacts(blob_data, tmp_path) -> None:
     root, _, _ = blob_data
-    settings = FeatureSettings(points=4, channels=(8, 8), epochs=2, batch_size=16, seed=7)
+    settings = FeatureSettings(autoencoder={"points": 4, "channels": (8, 8)}, training={"epochs": 2, "batch_size": 16},
+                               seed=7)
     extract_features(root, tmp_path / "a", settings)
     extract_features(root, tmp_path / "b", settings)
     w1, w2 = load_file(str(tmp_path / "a/encoder.safetensors")), load_file(str(tmp_path / "b/encoder.safetensors"))
@@ -145,9 +148,10 @@ def test_same_seed_same_artifacts(blob_data, tmp_path) -> None:
 def test_bad_input_is_one_line_and_writes_nothing(blob_data, tmp_path) -> None:
     root, _, out = blob_data
     cases = [
-        (FeatureSettings(camera="wrist", epochs=1), r"--camera wrist: no such camera \(have top\)"),
-        (FeatureSettings(image_size=(20, 20), epochs=1), r"image size 20x20: too small"),
-        (FeatureSettings(encoder=out, image_size=(48, 48)), r"--image-size 48x48: the encoder takes 40x40"),
+        (FeatureSettings(camera="wrist", training={"epochs": 1}), r"--camera wrist: no such camera \(have top\)"),
+        (FeatureSettings(autoencoder={"image_size": (20, 20)}, training={"epochs": 1}), r"image size 20x20: too small"),
+        (FeatureSettings(encoder=out, autoencoder={"image_size": (48, 48)}),
+         r"features.autoencoder.image_size 48x48: the encoder takes 40x40"),
         (FeatureSettings(encoder=tmp_path / "nope"), r"config.json: not found"),
     ]
     for i, (settings, message) in enumerate(cases):
@@ -163,13 +167,13 @@ def test_dataset_without_camera_is_a_user_error(tmp_path) -> None:
     centres = np.zeros((5, 2))
     write_lerobot(tmp_path / "ds", [(np.zeros((5, SIZE, SIZE, 3), np.uint8), centres)], camera=None)
     with pytest.raises(UserError, match="no video camera"):
-        extract_features(tmp_path / "ds", tmp_path / "out", FeatureSettings(epochs=1))
+        extract_features(tmp_path / "ds", tmp_path / "out", FeatureSettings(training={"epochs": 1}))
     assert not (tmp_path / "out").exists()
 
 
 def test_decoder_scale_sets_the_reconstruction_size() -> None:
-    assert FeatureSettings().autoencoder_settings((64, 64)).resolved_decoder_size() == (16, 16)  # paper's 1/4
-    assert FeatureSettings(decoder_scale=0.5).autoencoder_settings((64, 48)).resolved_decoder_size() == (32, 24)
+    assert AutoencoderSettings(image_size=(64, 64)).resolved_decoder_size() == (16, 16)  # paper's 1/4
+    assert AutoencoderSettings(image_size=(64, 48), decoder_scale=0.5).resolved_decoder_size() == (32, 24)
     for bad in (0.0, 1.5):
-        with pytest.raises(UserError, match="decoder-scale"):
-            FeatureSettings(decoder_scale=bad)
+        with pytest.raises(UserError, match="^autoencoder.decoder_scale: "):
+            FeatureSettings(autoencoder={"decoder_scale": bad})

@@ -1,4 +1,4 @@
-"""The trained autoencoder does not depend on torch's intra-op thread count (DESIGN §5, determinism):
+"""The trained autoencoder does not depend on torch's intra-op thread count (docs/design.md §5, determinism):
 with 2 threads, conv/batch-norm backward reductions are split differently and round differently, and
 on reach_visual that alone moved the best kept point's |corr| with the target disk from 0.998 to 0.82
 (benchmarks/reach_visual_features.py --threads 1 / 2)."""
@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from gcl.perception import AutoencoderSettings, TrainSettings, train_autoencoder
+from gcl.perception import AutoencoderSettings, AutoencoderTraining, train_autoencoder
 from gcl.perception.encoder import encoder_from_model
 from gcl.perception.training import single_thread
 
@@ -23,7 +23,7 @@ def _train_with_threads(threads: int):
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        model, history = train_autoencoder(frames, settings, 5, TrainSettings(epochs=2, batch_size=8),
+        model, history = train_autoencoder(frames, settings, 5, AutoencoderTraining(epochs=2, batch_size=8),
                                            progress=False)
         assert torch.get_num_threads() == threads  # the caller's thread count is restored
         features = encoder_from_model(model, np.ones(4, dtype=bool), {}).encode(np.concatenate(frames))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gcl.errors import UserError
-from gcl.pipelines.checkpoint import (load_latest_checkpoint, prefixed, read_arrays, remove_checkpoints,
-                                      save_checkpoint, unprefixed, write_arrays)
+from gcl.files import read_arrays, write_arrays
+from gcl.pipelines.checkpoint import load_latest_checkpoint, prefixed, remove_checkpoints, save_checkpoint, unprefixed
 
 
 def test_round_trip_keeps_only_the_newest(tmp_path: Path) -> None:

@@ -1,40 +1,71 @@
-"""Per-task learner defaults reach the cost learner's settings unless train settings override them."""
+"""Per-task learner defaults (gcl/configs/tasks/<task>.toml) reach the train settings unless the user's
+settings override them; a settings object built in Python has the field defaults only."""
 
 from __future__ import annotations
 
+import tomllib
+
 import pytest
 
-from gcl.envs import get_task
+from gcl.envs import TASKS, get_task
 from gcl.errors import UserError
-from gcl.pipelines.gcl_loop import TrainSettings, ioc_settings
+from gcl.pipelines.config import TASK_DEFAULTS_DIR, TrainSettings, stage_settings, task_defaults
+from gcl.pipelines.gcl_loop import cost_inputs
+
+
+def _train(**raw):
+    return stage_settings("train", raw)
+
+
+def test_task_files_hold_the_learner_defaults() -> None:
+    with open(TASK_DEFAULTS_DIR / "peg7.toml", "rb") as fh:
+        assert tomllib.load(fh)["train"]["ioc"]["lcr_weight"] == 0.0
+    assert task_defaults("nav2d") == {"ioc": {"w_u": 0.05}}
+    assert task_defaults("lift") == {"init": {"variance": 0.003}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
+    assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
+    # every file names a task, and every task's file builds
+    assert {p.stem for p in TASK_DEFAULTS_DIR.glob("*.toml")} <= set(TASKS)
+    for task in TASKS:
+        _train(task=task)
 
 
 def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
-    peg, nav = get_task("peg7"), get_task("nav2d")
-    assert ioc_settings(TrainSettings(task="peg7"), peg, peg.dX).lcr_weight == peg.ioc_lcr_weight == 0.0
-    assert ioc_settings(TrainSettings(task="nav2d"), nav, nav.dX).lcr_weight == nav.ioc_lcr_weight == 0.1
-    assert ioc_settings(TrainSettings(task="peg7", lcr_weight=0.5), peg, peg.dX).lcr_weight == 0.5
-    default = ioc_settings(TrainSettings(task="nav2d"), nav, nav.dX)
-    assert default.action_weight == nav.ioc_torque_weight
-    assert ioc_settings(TrainSettings(task="nav2d", wu=0.2), nav, nav.dX).action_weight == 0.2
+    peg, nav = _train(task="peg7"), _train(task="nav2d")
+    assert peg.ioc.lcr_weight == 0.0 and nav.ioc.lcr_weight == 0.1
+    assert _train(task="peg7", ioc={"lcr_weight": 0.5}).ioc.lcr_weight == 0.5
+    assert nav.ioc.w_u == 0.05 and peg.ioc.w_u == 0.01
+    assert _train(task="nav2d", ioc={"w_u": 0.2}).ioc.w_u == 0.2
     # peg7 and lift demand a falling demo cost (Eq. 6 as cbfinn/gps runs it); the others keep the paper's margin
-    lift = get_task("lift")
-    for task in (peg, lift):
-        assert ioc_settings(TrainSettings(task=task.name), task, task.dX).mono_weight == task.ioc_mono_weight == 100.0
-        assert ioc_settings(TrainSettings(task=task.name), task, task.dX).mono_margin == task.ioc_mono_margin == -1.0
-    assert (default.mono_weight, default.mono_margin) == (nav.ioc_mono_weight, nav.ioc_mono_margin) == (1.0, 1.0)
-    overridden = ioc_settings(TrainSettings(task="peg7", mono_weight=0.0, mono_margin=1.0), peg, peg.dX)
-    assert (overridden.mono_weight, overridden.mono_margin) == (0.0, 1.0)
+    for task in ("peg7", "lift"):
+        s = _train(task=task)
+        assert (s.ioc.mono_weight, s.ioc.mono_margin) == (100.0, -1.0), task
+    assert (nav.ioc.mono_weight, nav.ioc.mono_margin) == (1.0, 1.0)
+    overridden = _train(task="peg7", ioc={"mono_weight": 0.0, "mono_margin": 1.0})
+    assert (overridden.ioc.mono_weight, overridden.ioc.mono_margin) == (0.0, 1.0)
+    # a user value for one key of a table keeps the task file's others
+    assert overridden.ioc.lcr_weight == 0.0
+    # q_0's variance: lift's own, the field default elsewhere, a user value over both
+    assert _train(task="lift").init.variance == 0.003 and nav.init.variance == 0.03
+    assert _train(task="lift", init={"variance": 0.03}).init.variance == 0.03
     # peg7's cost sees the 6 target-relative dimensions only
-    assert ioc_settings(TrainSettings(task="peg7"), peg, peg.dX).inputs == tuple(range(14, 20))
+    task = get_task("peg7")
+    assert peg.cost_inputs == ("tip_dx", "tip_dy", "tip_dz", "top_dx", "top_dy", "top_dz")
+    assert cost_inputs(peg, task, task.dX) == tuple(range(14, 20))
+    assert _train(task="peg7", cost_inputs=["all"]).cost_inputs == ("all",)
+
+
+def test_settings_built_in_python_do_not_get_the_task_file() -> None:
+    direct = TrainSettings(task="peg7")
+    assert direct.ioc.lcr_weight == 0.1 and direct.cost_inputs == ("all",)
+    assert (direct.ioc.mono_weight, direct.ioc.mono_margin) == (1.0, 1.0)
+    assert direct != _train(task="peg7")
 
 
 def test_step_multiplier_range_reaches_the_trajectory_optimiser() -> None:
-    from gcl.pipelines.policy_step import traj_opt_settings
-
-    default = traj_opt_settings(TrainSettings(task="peg7"))
-    assert (default.min_step_mult, default.max_step_mult) == (0.1, 2.0)
-    chosen = traj_opt_settings(TrainSettings(task="peg7", min_step_mult=0.01, max_step_mult=4.0, kl_step=0.5))
+    default = _train(task="peg7").traj_opt
+    assert (default.min_step_mult, default.max_step_mult, default.kl_step) == (0.1, 2.0, 1.0)
+    chosen = _train(task="peg7", traj_opt={"min_step_mult": 0.01, "max_step_mult": 4.0, "kl_step": 0.5}).traj_opt
     assert (chosen.min_step_mult, chosen.max_step_mult, chosen.kl_step) == (0.01, 4.0, 0.5)
-    with pytest.raises(UserError, match="min_step_mult"):
-        TrainSettings(task="peg7", min_step_mult=3.0).validate()
+    with pytest.raises(UserError, match="train.traj_opt.min_step_mult: 3.0 is above max_step_mult") as err:
+        _train(task="peg7", traj_opt={"min_step_mult": 3.0})
+    assert "\n" not in str(err.value)

@@ -9,23 +9,36 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcl.datasets import Episode, generate, write_dataset
+from gcl import config
+from gcl.datasets import Episode, write_dataset
 from gcl.errors import UserError
-from gcl.pipelines import gcl_loop
-from gcl.pipelines.checkpoint import load_latest_checkpoint, read_arrays
-from gcl.pipelines.evaluate import EvalSettings, evaluate
-from gcl.pipelines.gcl_loop import TrainSettings, train
+from gcl.files import read_arrays
+from gcl.pipelines import gcl_loop, run_dir
+from gcl.pipelines.checkpoint import load_latest_checkpoint
+from gcl.pipelines.config import EvalSettings, TrainSettings, stage_settings, task_defaults
+from gcl.pipelines.evaluate import evaluate
+from gcl.pipelines.generate import generate_demos
+from gcl.pipelines.trainer import train
 
 # one training condition of nav2d, 5 samples per iteration (paper §6.1), a short run
-SMALL = TrainSettings(task="nav2d", conditions=[0], init="random", iterations=4, samples_per_iter=5,
-                      ioc_steps=100, seed=3)
+SMALL_RAW = {"task": "nav2d", "conditions": [0], "init": {"source": "random"}, "iterations": 4,
+             "samples_per_iter": 5, "ioc_steps": 100, "seed": 3}
+
+
+def small(**over) -> TrainSettings:
+    """SMALL with ``over`` laid on top (nested dicts for tables), as ``gcl-pipeline train`` builds it:
+    with nav2d's learner defaults from gcl/configs/tasks/nav2d.toml."""
+    return stage_settings("train", config.merge(SMALL_RAW, over))
+
+
+SMALL = small()
 
 
 @pytest.fixture(scope="module")
 def nav_demos(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Four expert demonstrations of nav2d (one per training condition), written by ingest --generate."""
     root = tmp_path_factory.mktemp("demos") / "nav2d"
-    generate("nav2d", 4, root, seed=0)
+    generate_demos("nav2d", 4, root, seed=0)
     return root
 
 
@@ -38,8 +51,8 @@ def baseline_run(nav_demos: Path, tmp_path_factory: pytest.TempPathFactory) -> P
 
 
 def _run_arrays(run: Path) -> dict[str, np.ndarray]:
-    arrays = {f"controllers/{k}": v for k, v in read_arrays(run / gcl_loop.CONTROLLERS).items()}
-    for path in sorted((run / gcl_loop.COSTS_DIR).glob("*.safetensors")):
+    arrays = {f"controllers/{k}": v for k, v in read_arrays(run / run_dir.CONTROLLERS).items()}
+    for path in sorted((run / run_dir.COSTS_DIR).glob("*.safetensors")):
         arrays |= {f"{path.stem}/{k}": v for k, v in read_arrays(path).items()}
     return arrays
 
@@ -49,7 +62,7 @@ def _assert_same_run(a: Path, b: Path) -> None:
     assert sorted(xa) == sorted(xb)
     for key in xa:
         assert np.array_equal(xa[key], xb[key]), key
-    assert json.loads((a / "history.json").read_text()) == json.loads((b / "history.json").read_text())
+    assert json.loads((a / run_dir.HISTORY_JSON).read_text()) == json.loads((b / run_dir.HISTORY_JSON).read_text())
 
 
 def _record(report: dict, variant: str) -> dict:
@@ -66,6 +79,10 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
     assert [h["samples"] for h in history] == [5, 10, 15, 20]
     meta = json.loads((run / "run.json").read_text())
     assert meta["task"] == "nav2d" and meta["conditions"] == [0] and meta["samples_used"] == 20
+    # the resolved settings, nested as the TOML tables (the method lives in [train.ioc] only)
+    assert meta["settings"] == config.to_dict(SMALL) and "method" not in meta
+    assert meta["settings"]["ioc"]["method"] == "gcl" and meta["settings"]["init"]["source"] == "random"
+    assert run_dir.load_run(run).settings == SMALL
 
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=5, reoptimize=True, reopt_iterations=4), run, out)
@@ -128,7 +145,7 @@ def test_resume_after_a_kill_mid_iteration_is_bit_identical(
         nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str, conditions: list[int],
         calls_per_iteration: int) -> None:
     """Two conditions share one cost (a log Z per condition); relent samples its fixed q_0 too."""
-    settings = dataclasses.replace(SMALL, method=method, conditions=conditions, iterations=3)
+    settings = small(ioc={"method": method}, conditions=conditions, iterations=3)
     reference = tmp_path / "reference"
     train(settings, nav_demos, None, reference)
     work = tmp_path / "interrupted"
@@ -152,32 +169,39 @@ def test_resume_with_other_settings_is_refused(nav_demos: Path, tmp_path: Path, 
         with pytest.raises(_Killed):
             train(SMALL, nav_demos, None, work)
     with pytest.raises(UserError, match="checkpoint: settings") as err:
-        train(dataclasses.replace(SMALL, kl_step=2.0), nav_demos, None, work, resume=True)
+        train(small(traj_opt={"kl_step": 2.0}), nav_demos, None, work, resume=True)
     assert "\n" not in str(err.value)
 
 
-def test_unknown_task_is_one_line_error(nav_demos: Path, tmp_path: Path) -> None:
-    with pytest.raises(UserError, match="task: 'nav3d'") as err:
-        train(dataclasses.replace(SMALL, task="nav3d"), nav_demos, None, tmp_path / "run")
+def test_unknown_task_is_one_line_error() -> None:
+    # refused when the settings are built, before train could touch a run folder
+    with pytest.raises(UserError, match="train.task: 'nav3d'") as err:
+        small(task="nav3d")
     assert "\n" not in str(err.value)
-    assert not (tmp_path / "run").exists()
+    with pytest.raises(UserError, match="task: 'nav3d'"):
+        dataclasses.replace(SMALL, task="nav3d")
 
 
 def test_the_learned_cost_uses_the_task_torque_weight_unless_wu_is_given(baseline_run: Path, nav_demos: Path,
                                                                        tmp_path: Path) -> None:
-    from gcl.envs import get_task
-
     spec = json.loads((baseline_run / "costs" / "0.json").read_text())
-    assert SMALL.wu is None and spec["action_weight"] == get_task("nav2d").ioc_torque_weight == 0.05
-    train(dataclasses.replace(SMALL, iterations=1, wu=0.2), nav_demos, None, tmp_path / "wu")
-    assert json.loads((tmp_path / "wu" / "costs" / "0.json").read_text())["action_weight"] == 0.2
+    # w_u of nav2d comes from gcl/configs/tasks/nav2d.toml, not from the field default
+    assert task_defaults("nav2d")["ioc"]["w_u"] == 0.05 and TrainSettings().ioc.w_u == 0.01
+    assert SMALL.ioc.w_u == spec["w_u"] == 0.05
+    train(small(iterations=1, ioc={"w_u": 0.2}), nav_demos, None, tmp_path / "wu")
+    assert json.loads((tmp_path / "wu" / "costs" / "0.json").read_text())["w_u"] == 0.2
 
 
-@pytest.mark.parametrize("field, value, words", [("method", "maxent-irl", "method"), ("cost", "gp", "cost"),
-                                                 ("samples_per_iter", 0, "samples_per_iter"), ("wu", -1.0, "wu")])
-def test_bad_settings_are_one_line_errors(nav_demos: Path, tmp_path: Path, field: str, value, words: str) -> None:
+@pytest.mark.parametrize("over, words", [({"ioc": {"method": "maxent-irl"}}, "train.ioc.method: 'maxent-irl'"),
+                                         ({"cost": "gp"}, "train.cost: 'gp'"),
+                                         ({"samples_per_iter": 0}, "train.samples_per_iter: must be >= 1"),
+                                         ({"ioc": {"w_u": -1.0}}, "train.ioc.w_u: must be >= 0"),
+                                         ({"traj_opt": {"kl_step": -1.0}}, "train.traj_opt.kl_step: must be > 0"),
+                                         ({"iterations": 2.5}, "train.iterations: expected an integer"),
+                                         ({"kl_step": 0.3}, r"train.kl_step: this setting moved to \[train.traj_opt\]")])
+def test_bad_settings_are_one_line_errors(over: dict, words: str) -> None:
     with pytest.raises(UserError, match=words) as err:
-        train(dataclasses.replace(SMALL, **{field: value}), nav_demos, None, tmp_path / "run")
+        small(**over)
     assert "\n" not in str(err.value)
 
 
@@ -198,16 +222,18 @@ def test_demos_whose_state_size_does_not_match_the_task(tmp_path: Path) -> None:
 
 def test_eval_of_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
-    with pytest.raises(UserError, match="run.json: no such file") as err:
+    with pytest.raises(UserError, match="run.json: not found") as err:
         evaluate(EvalSettings(), tmp_path / "empty", tmp_path / "out")
     assert "\n" not in str(err.value)
+    with pytest.raises(UserError, match="eval.conditions: 'all'"):
+        stage_settings("eval", {"conditions": "all"})
     with pytest.raises(UserError, match="conditions"):
-        evaluate(EvalSettings(conditions="all"), tmp_path / "empty", tmp_path / "out")
+        EvalSettings(conditions="all")
 
 
 def test_missing_demos_for_a_requested_condition(nav_demos: Path, tmp_path: Path) -> None:
     with pytest.raises(UserError, match="conditions: 7"):
-        train(dataclasses.replace(SMALL, conditions=[7]), nav_demos, None, tmp_path / "run")
+        train(small(conditions=[7]), nav_demos, None, tmp_path / "run")
 
 
 @pytest.mark.slow
@@ -216,19 +242,21 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
     import av
 
     from gcl.envs import get_task
-    from gcl.perception import FeatureSettings, extract_features
-    from gcl.pipelines.demos import load_demos, load_vision
+    from gcl.perception import FeatureSettings
+    from gcl.pipelines.features import extract_features
+    from gcl.pipelines.demos import load_demos, load_live_features
     from gcl.pipelines.rollouts import initial_state
 
     demos, features = tmp_path / "demos", tmp_path / "features"
-    generate("reach_visual", 2, demos, seed=0, image_size=(64, 64))
-    extract_features(demos, features, FeatureSettings(points=4, epochs=2, seed=0))
-    settings = TrainSettings(task="reach_visual", conditions=[0], iterations=1, samples_per_iter=2, ioc_steps=20)
+    generate_demos("reach_visual", 2, demos, seed=0, image_size=(64, 64))
+    extract_features(demos, features, FeatureSettings(autoencoder={"points": 4}, training={"epochs": 2}, seed=0))
+    settings = stage_settings("train", {"task": "reach_visual", "conditions": [0], "iterations": 1,
+                                        "samples_per_iter": 2, "ioc_steps": 20})
     run = tmp_path / "run"
     train(settings, demos, features, run)
     meta = json.loads((run / "run.json").read_text())
     task = get_task("reach_visual")
-    vision = load_vision(run / "features", task)
+    vision = load_live_features(run / run_dir.FEATURES_DIR, task)
     kept = int(vision.encoder.kept.sum())
     assert meta["vision"] and meta["dZ"] == task.dX + 4 * kept
     # the live tracker on the first frame of condition 0 sees what the demo's features saw
@@ -256,11 +284,12 @@ def test_resume_after_sigkill_of_a_real_process(nav_demos: Path, tmp_path: Path)
     import sys
     import time
 
-    settings = dataclasses.replace(SMALL, iterations=8)
+    settings = small(iterations=8)
     work = tmp_path / "killed"
-    code = ("import sys, torch; torch.set_num_threads(1); from pathlib import Path; "
-            "from gcl.pipelines.gcl_loop import TrainSettings, train; "
-            f"train(TrainSettings(**{settings.to_json()!r}), Path(sys.argv[1]), None, Path(sys.argv[2]))")
+    code = ("import sys, torch; torch.set_num_threads(1); from pathlib import Path; from gcl import config; "
+            "from gcl.pipelines.config import TrainSettings; from gcl.pipelines.trainer import train; "
+            f"train(config.build(TrainSettings, {config.to_dict(settings)!r}), Path(sys.argv[1]), None, "
+            "Path(sys.argv[2]))")
     proc = subprocess.Popen([sys.executable, "-c", code, str(nav_demos), str(work)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -284,11 +313,15 @@ def test_cost_inputs_name_state_dimensions_and_keep_the_feature_points() -> None
     from gcl.envs import get_task
 
     peg = get_task("peg7")
-    assert gcl_loop.cost_inputs(TrainSettings(task="peg7"), peg, peg.dX) == tuple(range(14, 20))
-    assert gcl_loop.cost_inputs(TrainSettings(task="peg7", cost_inputs=["all"]), peg, peg.dX) is None
+    # peg7's default (gcl/configs/tasks/peg7.toml) is the 6 target-relative dimensions
+    assert gcl_loop.cost_inputs(stage_settings("train", {"task": "peg7"}), peg, peg.dX) == tuple(range(14, 20))
+    assert gcl_loop.cost_inputs(stage_settings("train", {"task": "peg7", "cost_inputs": ["all"]}), peg,
+                                peg.dX) is None
+    # a TrainSettings built in Python has the field default (all), not the task file's
+    assert gcl_loop.cost_inputs(TrainSettings(task="peg7"), peg, peg.dX) is None
     reach = get_task("reach_visual")
-    picked = gcl_loop.cost_inputs(TrainSettings(task="reach_visual", cost_inputs=["eef_x"]), reach, reach.dX + 4)
+    picked = gcl_loop.cost_inputs(TrainSettings(task="reach_visual", cost_inputs=("eef_x",)), reach, reach.dX + 4)
     assert picked == (reach.state_names.index("eef_x"), reach.dX, reach.dX + 1, reach.dX + 2, reach.dX + 3)
     with pytest.raises(UserError, match="cost_inputs: elbow") as err:
-        gcl_loop.cost_inputs(TrainSettings(task="peg7", cost_inputs=["elbow"]), peg, peg.dX)
+        gcl_loop.cost_inputs(TrainSettings(task="peg7", cost_inputs=("elbow",)), peg, peg.dX)
     assert "\n" not in str(err.value)

@@ -32,7 +32,7 @@ def test_prior_makes_five_samples_suffice() -> None:
     sys = LinearQuadratic()
     rng = np.random.default_rng(1)
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
-    prior = DynamicsPrior(DynamicsPriorSettings(seed=0))
+    prior = DynamicsPrior(DynamicsPriorSettings(), seed=0)
     for _ in range(4):  # four earlier iterations of 5 samples fill the prior's buffer
         prior.update(*sys.sample(ctrl, 5, rng))
     X, U = sys.sample(ctrl, 5, rng)
@@ -47,7 +47,7 @@ def test_prior_and_fit_are_deterministic_and_resume_exactly() -> None:
     sys = LinearQuadratic()
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
     batches = [sys.sample(ctrl, 5, np.random.default_rng(i)) for i in range(3)]
-    a, b = DynamicsPrior(DynamicsPriorSettings(seed=3)), DynamicsPrior(DynamicsPriorSettings(seed=3))
+    a, b = DynamicsPrior(DynamicsPriorSettings(), seed=3), DynamicsPrior(DynamicsPriorSettings(), seed=3)
     for X, U in batches[:2]:
         a.update(X, U)
         b.update(X, U)

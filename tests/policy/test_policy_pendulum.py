@@ -53,8 +53,8 @@ def expansion(X: np.ndarray, U: np.ndarray) -> CostExpansion:
 def test_pendulum_swing_up_within_15_iterations_of_5_samples() -> None:
     rng = np.random.default_rng(0)
     ctrl = init_random_controller(np.zeros(2), 1, T, variance=1.0)
-    prior = DynamicsPrior(DynamicsPriorSettings(seed=0))
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5))
+    prior = DynamicsPrior(DynamicsPriorSettings(), seed=0)
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5, min_step_mult=0.01, max_step_mult=10.0))
     first_cost = None
     for _ in range(ITERATIONS):
         X, U = rollout(ctrl, SAMPLES, rng)

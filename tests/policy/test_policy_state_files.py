@@ -23,8 +23,8 @@ def _iteration(sys: LinearQuadratic, ctrl: LinearGaussianController, prior: Dyna
 def test_state_through_safetensors_and_json_resumes_exactly(tmp_path: Path) -> None:
     sys = LinearQuadratic()
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
-    prior = DynamicsPrior(DynamicsPriorSettings(seed=7))
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5, max_ent=True))
+    prior = DynamicsPrior(DynamicsPriorSettings(), seed=7)
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5, max_ent=True, min_step_mult=0.01, max_step_mult=10.0))
     for seed in range(3):
         ctrl = _iteration(sys, ctrl, prior, opt, seed)
 

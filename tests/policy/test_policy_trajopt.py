@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gcl.config import SettingError
 from gcl.errors import UserError
 from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, LinearGaussianController,
                         TrajectoryOptimizer, TrajOptSettings, UpdateResult, fit_dynamics, forward,
@@ -31,7 +32,7 @@ def test_maxent_converges_to_riccati_gains_and_inverse_quu() -> None:
     """Known dynamics: the max-ent update reaches K_t of the Riccati recursion and Σ_t = Q_uu,t⁻¹."""
     sys = LinearQuadratic()
     K_star, Quu = sys.riccati()
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=2.0, max_ent=True))
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=2.0, max_ent=True, min_step_mult=0.01, max_step_mult=10.0))
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
     for _ in range(30):
         r = opt.update(ctrl, sys.true_dynamics(), *_x0(sys), sys.expansion())
@@ -47,7 +48,7 @@ def test_standard_update_converges_to_riccati_gains() -> None:
     """Known dynamics, no entropy term: the mean gains converge to the LQR solution."""
     sys = LinearQuadratic()
     K_star, _ = sys.riccati()
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=2.0, max_ent=False))
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=2.0, max_ent=False, min_step_mult=0.01, max_step_mult=10.0))
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
     for _ in range(25):
         r = opt.update(ctrl, sys.true_dynamics(), *_x0(sys), sys.expansion())
@@ -62,8 +63,8 @@ def test_five_samples_per_iteration_reach_lqr_gains() -> None:
     sys = LinearQuadratic()
     K_star, _ = sys.riccati()
     rng = np.random.default_rng(0)
-    prior = DynamicsPrior(DynamicsPriorSettings(seed=0))
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=1.0, max_ent=True))
+    prior = DynamicsPrior(DynamicsPriorSettings(), seed=0)
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=1.0, max_ent=True, min_step_mult=0.01, max_step_mult=10.0))
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
     for _ in range(10):
         X, U = sys.sample(ctrl, 5, rng)
@@ -82,7 +83,7 @@ def test_negative_curvature_raises_eta_and_stays_valid() -> None:
     e = sys.expansion()
     concave = CostExpansion(e.x_ref, e.u_ref, e.l, e.lx, e.lu, e.lxx, -5.0 * e.luu, e.lux)
     for max_ent in (False, True):
-        opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5, max_ent=max_ent))
+        opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.5, max_ent=max_ent, min_step_mult=0.01, max_step_mult=10.0))
         opt.eta = 1e-3
         ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
         r = opt.update(ctrl, sys.true_dynamics(), *_x0(sys), concave)
@@ -98,7 +99,8 @@ def test_kl_constraint_over_a_range_of_steps() -> None:
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=0.5, gain=1.0)
     for kl_step in (1e-3, 0.05, 0.5, 5.0):
         for max_ent in (False, True):
-            opt = TrajectoryOptimizer(TrajOptSettings(kl_step=kl_step, max_ent=max_ent))
+            opt = TrajectoryOptimizer(TrajOptSettings(kl_step=kl_step, max_ent=max_ent, min_step_mult=0.01,
+                                                      max_step_mult=10.0))
             r = opt.update(ctrl, sys.true_dynamics(), *_x0(sys), sys.expansion())
             assert r.kl_target == pytest.approx(kl_step * sys.T)
             _assert_kl_ok(r)
@@ -146,7 +148,7 @@ def test_step_adaptation_follows_actual_improvement() -> None:
     sys = LinearQuadratic()
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
     true = sys.true_dynamics()
-    settings = TrajOptSettings(kl_step=0.5)
+    settings = TrajOptSettings(kl_step=0.5, min_step_mult=0.01, max_step_mult=10.0)
     grow = TrajectoryOptimizer(settings)
     r1 = grow.update(ctrl, true, *_x0(sys), sys.expansion())
     r2 = grow.update(r1.controller, true, *_x0(sys), sys.expansion())
@@ -171,7 +173,7 @@ def test_step_judged_under_the_cost_it_was_planned_for() -> None:
     planned = sys.expansion()
     moved = CostExpansion(planned.x_ref + 3.0 * sys.x0, planned.u_ref, planned.l, planned.lx, planned.lu,
                           planned.lxx, planned.luu, planned.lux)  # the optimum is now at 3·x0
-    settings = TrajOptSettings(kl_step=0.5)
+    settings = TrajOptSettings(kl_step=0.5, min_step_mult=0.01, max_step_mult=10.0)
     r2 = {}
     for judged in ("new", "planned"):
         opt = TrajectoryOptimizer(settings)
@@ -187,7 +189,7 @@ def test_step_judged_under_the_cost_it_was_planned_for() -> None:
 def test_optimizer_state_round_trip_resumes_exactly() -> None:
     sys = LinearQuadratic()
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
-    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.3, max_ent=True))
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.3, max_ent=True, min_step_mult=0.01, max_step_mult=10.0))
     ctrl = opt.update(ctrl, sys.true_dynamics(), *_x0(sys), sys.expansion()).controller
     restored = TrajectoryOptimizer.restore(opt.state_arrays(), opt.state_json())
     a = opt.update(ctrl, sys.true_dynamics(), *_x0(sys), sys.expansion())
@@ -200,12 +202,12 @@ def test_optimizer_state_round_trip_resumes_exactly() -> None:
 def test_bad_inputs_raise_user_error() -> None:
     sys = LinearQuadratic()
     ctrl = init_random_controller(sys.x0, sys.dU, sys.T, variance=1.0)
-    opt = TrajectoryOptimizer()
+    opt = TrajectoryOptimizer(TrajOptSettings(kl_step=0.2, min_step_mult=0.01, max_step_mult=10.0))
     dyn = sys.true_dynamics()
     nan_dyn = type(dyn)(np.full_like(dyn.F, np.nan), dyn.f, dyn.cov)
     with pytest.raises(UserError, match="NaN"):
         opt.update(ctrl, nan_dyn, *_x0(sys), sys.expansion())
     with pytest.raises(UserError, match="x0_mean"):
         opt.update(ctrl, dyn, np.zeros(3), np.eye(3), sys.expansion())
-    with pytest.raises(UserError, match="kl_step"):
+    with pytest.raises(SettingError, match=r"^kl_step: must be > 0, got -1\.0$"):
         TrajOptSettings(kl_step=-1.0)

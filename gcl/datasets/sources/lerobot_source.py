@@ -21,7 +21,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from gcl.datasets.lerobot_io import IMAGE_PREFIX, DemoDataset, Episode, load_dataset
-from gcl.datasets.options import IngestOptions
+from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.errors import UserError
 
@@ -112,7 +112,7 @@ def _png_frames(root: Path, ds: DemoDataset, key: str, episode: int) -> np.ndarr
     return np.stack(frames)
 
 
-def open_lerobot(input: Path | str, options: IngestOptions) -> SourceData:
+def open_lerobot(input: Path | str, options: IngestSettings) -> SourceData:
     """Open and validate a LeRobot v3.0 dataset for copying."""
     root, repo_id = resolve_root(input)
     original, scratch = root, None
@@ -153,7 +153,7 @@ def open_lerobot(input: Path | str, options: IngestOptions) -> SourceData:
 
 
 def _episodes(root: Path, ds: DemoDataset, cameras: list[str], image_keys: list[str],
-              options: IngestOptions, original: Path, scratch: Path | None) -> Iterator[Episode]:
+              options: IngestSettings, original: Path, scratch: Path | None) -> Iterator[Episode]:
     try:
         for i, ep in enumerate(ds.episodes):
             images = {}

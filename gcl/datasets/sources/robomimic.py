@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 
 from gcl.datasets.lerobot_io import Episode
-from gcl.datasets.options import IngestOptions
+from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
 from gcl.datasets.validation import check_lengths, check_matrix
@@ -61,7 +61,7 @@ def _masks(f: h5py.File) -> dict[str, list[str]]:
     return out
 
 
-def open_robomimic(path: Path, options: IngestOptions) -> SourceData:
+def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
     """Open a robomimic file; its masks and env_args go to the provenance."""
     f = open_hdf5(path)
     try:
@@ -97,7 +97,7 @@ def open_robomimic(path: Path, options: IngestOptions) -> SourceData:
 
 
 def _episodes(f: h5py.File, path: Path, names: list[str], low: list[str], cams: dict[str, str],
-              masks: dict[str, list[str]], options: IngestOptions) -> Iterator[Episode]:
+              masks: dict[str, list[str]], options: IngestSettings) -> Iterator[Episode]:
     with f:
         for name in names:
             grp = f["data"][name]

@@ -5,9 +5,9 @@ Per episode: rebuild the env from ``env_info``, reset it from the demo's model X
 (``edit_model_xml`` + ``reset_from_xml_string``), set each flattened MuJoCo state [time, qpos,
 qvel], ``forward``, and read the observations: every ``--camera`` at ``--image-size`` and the
 proprioceptive + object observables concatenated into ``observation.state``. Episodes are
-rendered in a spawned process pool, one env per worker, by ``gcl.envs.render.CameraRenderer``
+rendered in a spawned process pool, one env per worker, by ``gcl.render.CameraRenderer``
 (robosuite's own frames when ``fast_render`` is off; MSAA, shadows, reflections and skybox off
-and a frame-sized buffer when on, about 2x faster: rendering is the slow stage, DESIGN.md §4).
+and a frame-sized buffer when on, about 2x faster: rendering is the slow stage, docs/design.md §4).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from gcl.datasets.lerobot_io import Episode
-from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestOptions
+from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestSettings
 from gcl.datasets.sources.base import SourceData, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
 from gcl.datasets.validation import check_lengths, check_matrix
@@ -99,7 +99,7 @@ def render_episode(job: RenderJob) -> dict[str, Any]:
     """Replay one demo's states; return observation names/values and frames (runs in a worker)."""
     import h5py
 
-    from gcl.envs.render import CameraRenderer
+    from gcl.render import CameraRenderer
 
     with h5py.File(job.path, "r") as f:
         grp = f[f"data/{job.demo}"]
@@ -140,7 +140,7 @@ def render_episode(job: RenderJob) -> dict[str, Any]:
     return {"names": names, "states": np.stack(rows), "frames": frames}
 
 
-def open_robosuite(path: Path, options: IngestOptions) -> SourceData:
+def open_robosuite(path: Path, options: IngestSettings) -> SourceData:
     """Check the file (lengths, NaN) and plan one render job per demo."""
     f = open_hdf5(path)
     with f:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from gcl.datasets.lerobot_io import Episode
-from gcl.datasets.options import IngestOptions
+from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.datasets.sources.ros_messages import (
     ACTION_TYPES, IMAGE_TYPES, STATE_TYPES, message_image, message_vector, vector_layout,
@@ -101,7 +101,7 @@ def _pick(types: dict[str, str], given: str | None, allowed: tuple[str, ...], fl
     return options[0]
 
 
-def resolve_topics(types: dict[str, str], options: IngestOptions, bag: Path) -> Topics:
+def resolve_topics(types: dict[str, str], options: IngestSettings, bag: Path) -> Topics:
     """Choose state/action/image topics from the flags or, if unique, by message type."""
     action = _pick(types, options.action_topic, ACTION_TYPES, "--action-topic", bag,
                    exclude=tuple(t for t, m in types.items() if m in STATE_TYPES and options.action_topic is None))
@@ -159,7 +159,7 @@ def _rate(times: np.ndarray) -> float:
     return (len(times) - 1) / ((times[-1] - times[0]) * 1e-9) if times[-1] > times[0] else 0.0
 
 
-def read_bag(bag: Path, options: IngestOptions, topics: Topics | None = None) -> tuple[BagEpisode, Topics]:
+def read_bag(bag: Path, options: IngestSettings, topics: Topics | None = None) -> tuple[BagEpisode, Topics]:
     """Read one bag into one resampled episode (see module docstring for the clock)."""
     reader = _open_reader(bag)
     try:
@@ -211,12 +211,12 @@ def read_bag(bag: Path, options: IngestOptions, topics: Topics | None = None) ->
         reader.close()
 
 
-def open_rosbag(path: Path, options: IngestOptions) -> SourceData:
+def open_rosbag(path: Path, options: IngestSettings) -> SourceData:
     """Open a bag or a folder of bags; the first bag fixes topics, names and the clock rate."""
     bags = bag_paths(path)
     first, topics = read_bag(bags[0], options)
     if options.fps is None:
-        options = IngestOptions(**{**vars(options), "fps": first.fps})
+        options = IngestSettings(**{**vars(options), "fps": first.fps})
     meta: dict[str, Any] = {
         "format": "rosbag", "source_file": str(path), "bags": [str(b) for b in bags],
         "topics": {"state": topics.state, "action": topics.action, "images": topics.images},
@@ -229,7 +229,7 @@ def open_rosbag(path: Path, options: IngestOptions) -> SourceData:
     )
 
 
-def _episodes(first: BagEpisode, bags: list[Path], topics: Topics, options: IngestOptions) -> Iterator[Episode]:
+def _episodes(first: BagEpisode, bags: list[Path], topics: Topics, options: IngestSettings) -> Iterator[Episode]:
     yield first.episode
     for bag in bags[1:]:
         ep, _ = read_bag(bag, options, topics)

@@ -1,29 +1,31 @@
-"""Demonstrations made in simulation by a task's expert (the demos of paper §6.1)."""
+"""Demonstrations made in simulation by a task's expert (the demos of paper §6.1): the ``--generate``
+source of the ingest stage. It lives here, not in gcl.datasets, because it runs gcl.envs."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gcl.datasets.ingestion import ingest
 from gcl.datasets.lerobot_io import Episode
-from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestOptions
+from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestSettings
 from gcl.datasets.sources.base import SourceData
+from gcl.envs import get_task, rollout
 from gcl.errors import UserError
 
 DEFAULT_EPISODES = 8
 ATTEMPTS_PER_EPISODE = 5
 
 
-def open_generate(options: IngestOptions) -> SourceData:
+def open_generate(options: IngestSettings) -> SourceData:
     """Episode i follows train condition i mod C, from the expert with rng seeded by (seed, i, try).
 
     Unless ``keep_failures``, a failed demo is retried (up to 5 tries) and never kept; the
     success rate over every try and each episode's condition index go to the provenance.
     """
-    from gcl.envs import get_task
-
     task = get_task(str(options.generate))
     conditions = task.conditions("train")
     camera = task.cameras[0] if task.cameras else None
@@ -47,9 +49,7 @@ def open_generate(options: IngestOptions) -> SourceData:
 
 
 def _episodes(task: Any, conditions: list, camera: str | None, size: tuple[int, int], n: int,
-              options: IngestOptions, meta: dict[str, Any]) -> Iterator[Episode]:
-    from gcl.envs import rollout
-
+              options: IngestSettings, meta: dict[str, Any]) -> Iterator[Episode]:
     tries = successes = kept = 0
     for i in range(n):
         cond = conditions[i % len(conditions)]
@@ -75,3 +75,11 @@ def _episodes(task: Any, conditions: list, camera: str | None, size: tuple[int, 
         )
     if kept == 0:
         raise UserError(f"generate:{task.name}: episodes: the expert succeeded in none of {tries} tries")
+
+
+def generate_demos(task: str, episodes: int, output: Path | str, seed: int = 0, keep_failures: bool = False,
+                   **options: Any) -> dict[str, Any]:
+    """Write ``episodes`` expert demonstrations of ``task`` as a LeRobot dataset at ``output``;
+    ``options`` are further :class:`IngestSettings` fields. Returns the ingest summary."""
+    opts = IngestSettings(generate=task, episodes=episodes, seed=seed, keep_failures=keep_failures, **options)
+    return ingest(open_generate(opts), Path(output), opts)

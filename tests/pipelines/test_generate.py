@@ -7,14 +7,15 @@ import json
 import numpy as np
 import pytest
 
-from gcl.datasets import IngestOptions, generate, ingest, load_dataset
+from gcl.datasets import IngestSettings, ingest, load_dataset
 from gcl.errors import UserError
+from gcl.pipelines.generate import generate_demos, open_generate
 
 
 def test_generate_nav2d(tmp_path):
     from gcl.envs import get_task, rollout
 
-    summary = generate("nav2d", 3, tmp_path / "a", seed=4)
+    summary = generate_demos("nav2d", 3, tmp_path / "a", seed=4)
     assert summary["episodes"] == 3 and summary["format"] == "generate"
     ds = load_dataset(tmp_path / "a")
     task = get_task("nav2d")
@@ -30,7 +31,7 @@ def test_generate_nav2d(tmp_path):
     np.testing.assert_array_equal(ds.episodes[1].states, want.X.astype(np.float32))
     np.testing.assert_array_equal(ds.episodes[1].actions, want.U.astype(np.float32))
     assert all(task.success(e.states[None], conds[i % len(conds)])[0] for i, e in enumerate(ds.episodes))
-    generate("nav2d", 3, tmp_path / "b", seed=4)
+    generate_demos("nav2d", 3, tmp_path / "b", seed=4)
     again = load_dataset(tmp_path / "b")
     for x, y in zip(ds.episodes, again.episodes, strict=True):
         np.testing.assert_array_equal(x.actions, y.actions)
@@ -38,5 +39,28 @@ def test_generate_nav2d(tmp_path):
 
 def test_generate_unknown_task(tmp_path):
     with pytest.raises(UserError, match="task: 'nope' is not one of"):
-        ingest(None, tmp_path / "x", IngestOptions(generate="nope", episodes=1))
+        generate_demos("nope", 1, tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("in_place", [False, True])
+def test_a_source_failing_midway_leaves_nothing(tmp_path, in_place):
+    """Episodes that fail after the first was written: no output and no staging folder remain."""
+    options = IngestSettings(generate="nav2d", episodes=2)
+    source = open_generate(options)
+    first = next(source.episodes)
+
+    def failing():
+        yield first
+        raise UserError("demo source: broken")
+
+    source.episodes = failing()
+    with pytest.raises(UserError, match="broken"):
+        ingest(source, tmp_path / "x", options, in_place=in_place)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_datasets_ingest_does_not_generate(tmp_path):
+    with pytest.raises(UserError, match="gcl.pipelines.generate.open_generate"):
+        ingest(None, tmp_path / "x", IngestSettings(generate="nav2d", episodes=1))
     assert not (tmp_path / "x").exists()

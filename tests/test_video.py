@@ -59,17 +59,17 @@ def test_same_episodes_give_identical_videos(tmp_path, streaming):
         np.testing.assert_array_equal(x, y)
 
 
-def test_write_mp4_is_reproducible_and_pads_odd_sizes(tmp_path) -> None:
+def test_write_video_is_reproducible_and_pads_odd_sizes(tmp_path) -> None:
     import av
     import numpy as np
 
-    from gcl.datasets.reproducible_video import write_mp4
+    from gcl.video import write_video
 
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 255, size=(33, 47, 3), dtype=np.uint8) for _ in range(12)]
     a, b = tmp_path / "a.mp4", tmp_path / "b.mp4"
-    assert write_mp4(a, frames, fps=10) == 12
-    write_mp4(b, iter(frames), fps=10)
+    assert write_video(a, frames, fps=10) == a
+    write_video(b, iter(frames), fps=10)
     assert a.read_bytes() == b.read_bytes()
     with av.open(str(a)) as container:
         decoded = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]

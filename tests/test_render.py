@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from gcl.envs.render import CameraRenderer
+from gcl.render import CameraRenderer
 from gcl.errors import UserError
 
 _XML = """

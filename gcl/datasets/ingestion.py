@@ -1,4 +1,4 @@
-"""The ``ingest`` stage body: any demo source → a LeRobot v3.0 dataset (DESIGN.md §1)."""
+"""The ``ingest`` stage body: any demo source → a LeRobot v3.0 dataset (docs/design.md §1)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from gcl.datasets.lerobot_io import write_dataset
-from gcl.datasets.options import IngestOptions
+from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData
 from gcl.datasets.sources.lerobot_source import REPO_ID
 from gcl.errors import UserError
@@ -55,12 +55,11 @@ def detect_format(path: Path | str) -> str:
     raise UserError(f"{p}: input: not an HDF5 file, a bag or a LeRobot dataset")
 
 
-def open_source(input: Path | str | None, options: IngestOptions) -> SourceData:
-    """Open the reader for ``input`` (or the generator if ``options.generate``)."""
+def open_source(input: Path | str | None, options: IngestSettings) -> SourceData:
+    """Open the reader for ``input``, by its detected format unless ``options.format`` names one."""
     if options.generate:
-        from gcl.datasets.sources.generate import open_generate
-
-        return open_generate(options)
+        raise UserError(f"ingest: generate {options.generate!r}: open the demos with "
+                        "gcl.pipelines.generate.open_generate and pass them as the source")
     if input is None:
         raise UserError("ingest: input: give an INPUT file or folder, or --generate TASK")
     fmt = detect_format(input) if options.format == "auto" else options.format
@@ -81,8 +80,10 @@ def open_source(input: Path | str | None, options: IngestOptions) -> SourceData:
     return open_lerobot(input, options)
 
 
-def ingest(input: Path | str | None, output: Path, options: IngestOptions) -> dict[str, Any]:
-    """Convert ``input`` into a LeRobot v3.0 dataset at ``output`` (created; must not exist).
+def ingest(input: Path | str | SourceData | None, output: Path, options: IngestSettings, *,
+           in_place: bool = False) -> dict[str, Any]:
+    """Convert ``input`` (a file, folder or repo id, or an opened :class:`SourceData`) into a LeRobot
+    v3.0 dataset at ``output`` (created; must not exist; see ``staged_directory`` for ``in_place``).
 
     Returns a summary: episodes, frames, format, cameras, seconds, encode share.
     """
@@ -90,17 +91,18 @@ def ingest(input: Path | str | None, output: Path, options: IngestOptions) -> di
     output = Path(output)
     if output.exists():
         raise UserError(f"{output}: output exists already")
-    source = open_source(input, options)
-    name = options.generate or Path(str(input)).stem or "demos"
+    opened = isinstance(input, SourceData)
+    source = input if opened else open_source(input, options)
+    name = options.generate or (source.format if opened else Path(str(input)).stem) or "demos"
     repo_id = options.repo_id or f"local/{re.sub(r'[^A-Za-z0-9_.-]', '_', str(name))}"
     meta = source.meta
     meta.setdefault("format", source.format)
-    if input is not None and not options.generate:
+    if not opened and input is not None:
         meta.setdefault("source_file", str(input))
     summary = write_dataset(
         output, source.episodes, fps=source.fps, task_text=options.task or source.task or str(name), repo_id=repo_id,
         state_names=source.state_names, action_names=source.action_names, cameras=source.cameras,
-        source_meta=meta, robot_type=source.robot_type,
+        source_meta=meta, robot_type=source.robot_type, in_place=in_place,
     )
     seconds = time.perf_counter() - start
     return {

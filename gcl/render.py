@@ -1,6 +1,6 @@
 """Offscreen camera frames with ``mujoco.Renderer`` (OSMesa), tuned for speed.
 
-Rendering is the slow stage on CPU (DESIGN §4): the cost is multisampling, shadows and triangle
+Rendering is the slow stage on CPU (docs/design.md §4): the cost is multisampling, shadows and triangle
 count, not image size. ``fast=True`` turns off MSAA (``offsamples = 0``), shadows
 (``shadowsize = 0``), reflections and the skybox, sizes the offscreen buffer to the frame and
 hides collision geoms (group 0 when the model draws visual meshes in another group). Frames come

@@ -4,8 +4,7 @@ training curve and overlay video (Finn et al. 2016; GCL paper Sec. 6.2)."""
 
 from __future__ import annotations
 
-import shutil
-import tempfile
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,10 @@ import numpy as np
 from tqdm import tqdm
 
 import gcl
+from gcl import config
+from gcl.datasets.lerobot_io import IMAGE_PREFIX, load_dataset
 from gcl.errors import UserError
+from gcl.files import staged_directory
 from gcl.perception.artifacts import (
     CURVE_FILE,
     FEATURES_FILE,
@@ -36,8 +38,6 @@ from gcl.perception.pruning import prune_points
 from gcl.perception.settings import FeatureSettings, check_image_size, feature_pixels
 from gcl.perception.tracker import FeatureTracker
 from gcl.perception.training import train_autoencoder
-
-IMAGE_PREFIX = "observation.images."
 
 
 def resolve_camera(root: Path, cameras: list[str], info: dict[str, Any], wanted: str | None, preferred: str | None) -> str:
@@ -61,7 +61,7 @@ def _check_encoder_takes(directory: Path, encoder_size: tuple[int, int], frame_s
     ratio is a UserError."""
     if requested is not None and tuple(requested) != tuple(encoder_size):
         raise UserError(
-            f"{directory}: --image-size {requested[0]}x{requested[1]}: the encoder takes "
+            f"{directory}: features.autoencoder.image_size {requested[0]}x{requested[1]}: the encoder takes "
             f"{encoder_size[0]}x{encoder_size[1]}"
         )
     r_enc, r_frame = encoder_size[1] / encoder_size[0], frame_size[1] / frame_size[0]
@@ -72,17 +72,19 @@ def _check_encoder_takes(directory: Path, encoder_size: tuple[int, int], frame_s
         )
 
 
-def extract_features(dataset: Path | str, output: Path | str, settings: FeatureSettings) -> dict[str, Any]:
-    """Run the features stage: ``output`` must not exist; it is created complete or not at all.
+def extract_features(dataset: Path | str, output: Path | str, settings: FeatureSettings, *,
+                     in_place: bool = False) -> dict[str, Any]:
+    """Run the features stage: ``output`` must not exist; it is created complete or not at all
+    (``in_place`` as in :func:`gcl.files.staged_directory`).
 
     Returns a summary dict (camera, image size, kept points and reasons for dropped ones, losses).
     """
-    from gcl.datasets import load_dataset
+    with staged_directory(output, in_place=in_place) as target:
+        return _extract(Path(dataset), target, settings)
 
+
+def _extract(dataset: Path, output: Path, settings: FeatureSettings) -> dict[str, Any]:
     start = time.perf_counter()
-    dataset, output = Path(dataset), Path(output)
-    if output.exists():
-        raise UserError(f"{output}: already exists")
     ds = load_dataset(dataset)
     source = load_autoencoder(settings.encoder) if settings.encoder is not None else None
     camera = resolve_camera(dataset, ds.cameras, ds.info, settings.camera,
@@ -91,9 +93,10 @@ def extract_features(dataset: Path | str, output: Path | str, settings: FeatureS
     shape = ds.info["features"][IMAGE_PREFIX + camera]["shape"]
     frame_size = (int(shape[0]), int(shape[1]))
     if source is not None:
-        _check_encoder_takes(settings.encoder, source[0].settings.image_size, frame_size, settings.image_size, where)
+        _check_encoder_takes(settings.encoder, source[0].settings.image_size, frame_size,
+                             settings.autoencoder.image_size, where)
     else:
-        check_image_size(settings.image_size or frame_size, where)
+        check_image_size(settings.autoencoder.image_size or frame_size, where)
     frames = ds.load_frames(camera)
     lengths = [len(f) for f in frames]
     if sum(lengths) == 0:
@@ -101,10 +104,9 @@ def extract_features(dataset: Path | str, output: Path | str, settings: FeatureS
     dt = 1.0 / ds.fps
 
     if source is None:
-        image_size = settings.image_size or frame_size
-        model, history = train_autoencoder(
-            frames, settings.autoencoder_settings(image_size), settings.seed, settings.train_settings()
-        )
+        architecture = dataclasses.replace(settings.autoencoder,
+                                           image_size=settings.autoencoder.image_size or frame_size)
+        model, history = train_autoencoder(frames, architecture, settings.seed, settings.training)
         history_json = history.to_json()
     else:
         model, history_json = source[0], source[1].get("training", {}).get("history", {})
@@ -114,7 +116,7 @@ def extract_features(dataset: Path | str, output: Path | str, settings: FeatureS
     pruning = prune_points(points, presence, lengths, settings.pruning)
     if source is None:
         kept = pruning.kept
-        training = {"history": history_json, "settings": settings.to_json(), "dataset": str(dataset),
+        training = {"history": history_json, "settings": config.to_dict(settings), "dataset": str(dataset),
                     "pruning": pruning.to_json(), "frames": int(sum(lengths)), "episodes": len(frames)}
     else:
         kept = kept_mask(source[1], model.settings.points, settings.encoder)
@@ -127,14 +129,8 @@ def extract_features(dataset: Path | str, output: Path | str, settings: FeatureS
     }
     encoder = encoder_from_model(model, kept, meta)
 
-    output.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent))
-    try:
-        _write_outputs(staging, ds, frames, stacked, model, encoder, history_json, points, settings, camera)
-        staging.rename(output)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+    output.mkdir()
+    _write_outputs(output, ds, frames, stacked, model, encoder, history_json, points, settings, camera)
     dropped = {int(i): r for i, r in pruning.reasons.items() if not pruning.kept[i]}
     return {
         "camera": camera,

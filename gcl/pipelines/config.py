@@ -1,0 +1,164 @@
+"""The settings of every stage, one home each (``gcl-pipeline <stage> --help`` is generated from them).
+
+A stage's settings nest the settings of the components it wires, as TOML tables::
+
+    [train]                 the GCL loop (Algorithm 1): task, iterations, M, K, split, ...
+    [train.init]            q_0 (gcl.policy.InitSettings)
+    [train.ioc]             the cost learner, Algorithm 2 and Eq. 2 (gcl.ioc.IOCSettings)
+    [train.traj_opt]        the KL-constrained trajectory update (gcl.policy.TrajOptSettings)
+    [train.dynamics_prior]  the GMM dynamics prior (gcl.policy.DynamicsPriorSettings)
+    [features]              the features stage, with [features.autoencoder], [features.training],
+                            [features.pruning] (gcl.perception)
+    [ingest], [eval]
+
+Each setting's default is written once, in its dataclass field. Per-task learner defaults are data:
+``gcl/configs/tasks/<task>.toml`` holds a ``[train]`` table merged under the user's settings, so the
+order is: field default < task file < config file < flag.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gcl import config
+from gcl.config import check, setting, table
+from gcl.datasets.options import IngestSettings
+from gcl.envs import TASKS
+from gcl.errors import UserError
+from gcl.ioc.settings import IOCSettings
+from gcl.perception.settings import FeatureSettings
+from gcl.policy.controller import InitSettings
+from gcl.policy.dynamics import DynamicsPriorSettings
+from gcl.policy.optimizer import TrajOptSettings
+
+TASK_DEFAULTS_DIR = Path(__file__).resolve().parent.parent / "configs" / "tasks"
+SPLITS = ("train", "test")
+COSTS = ("nn", "affine")
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Settings of ``gcl-pipeline train``: the GCL loop (Algorithm 1; M, I, K as in paper §4, §6.1)."""
+
+    task: str = setting("nav2d", choices=TASKS, help="the task (simulator, conditions, true cost)")
+    cost: str = setting("nn", choices=COSTS, help="cost parameterisation: nn (Eq. 2) or affine (y_t = x_t)")
+    iterations: int = setting(10, low=1, high=10_000, help="GCL iterations I")
+    samples_per_iter: int = setting(5, low=1, high=10_000, help="rollouts M per condition and iteration "
+                                    "(Algorithm 1, line 3)")
+    ioc_steps: int = setting(100, low=1, high=1_000_000, help="cost updates K per iteration (Algorithm 1, line 5)")
+    split: str = setting("train", choices=SPLITS, help="train: one cost shared by the training conditions; "
+                         "test: one IOC run per test condition with every demo (the protocol of paper Fig. 2)")
+    conditions: list[int] | None = setting(None, low=0, metavar="C,C,...",
+                                           help="condition indices to learn on (none given: the training "
+                                           "conditions that have demos, or with split test every test condition)")
+    cost_inputs: tuple[str, ...] = setting(("all",), metavar="NAME,...",
+                                           help="state dimensions the cost sees, by name, or all (paper §6.2); "
+                                           "feature points are always added")
+    seed: int = setting(0, help="random seed of q_0, the samples, the cost's initial weights and the GMM")
+    init: InitSettings = table(InitSettings, help="q_0")
+    ioc: IOCSettings = table(IOCSettings, help="the cost learner")
+    traj_opt: TrajOptSettings = table(TrajOptSettings, help="the trajectory update")
+    dynamics_prior: DynamicsPriorSettings = table(DynamicsPriorSettings, help="the dynamics prior")
+
+    def __post_init__(self) -> None:
+        check(self)
+        if not self.cost_inputs:
+            raise config.SettingError("cost_inputs", "give at least one state name, or all")
+
+
+EVAL_SPLITS = ("train", "test")
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Settings of ``gcl-pipeline eval``."""
+
+    conditions: str = setting("train", choices=EVAL_SPLITS, help="which conditions to score")
+    rollouts: int = setting(5, low=1, high=100_000, help="rollouts per condition and variant")
+    video: bool = setting(False, help="render one mp4 per condition with OSMesa")
+    reoptimize: bool = setting(False, help="also optimise fresh controllers from q_0 under the learned cost "
+                               "(GCL reopt, paper Table 1)")
+    reopt_iterations: int = setting(5, low=1, high=10_000, help="policy steps of the reoptimisation")
+    seed: int = setting(0, help="random seed of the scored rollouts")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+STAGE_SETTINGS: dict[str, type] = {"ingest": IngestSettings, "features": FeatureSettings, "train": TrainSettings,
+                                   "eval": EvalSettings}
+
+# Keys of configs written for the flat layout, and where each lives now.
+MOVED: dict[str, str] = {
+    "train.method": "[train.ioc] method",
+    "train.lr": "[train.ioc] learning_rate",
+    "train.wu": "[train.ioc] w_u",
+    "train.lcr_weight": "[train.ioc] lcr_weight",
+    "train.mono_weight": "[train.ioc] mono_weight",
+    "train.mono_margin": "[train.ioc] mono_margin",
+    "train.hidden_units": "[train.ioc] hidden (two sizes, e.g. [42, 42])",
+    "train.feature_size": "[train.ioc] features",
+    "train.demo_batch": "[train.ioc] demo_batch_size",
+    "train.sample_batch": "[train.ioc] sample_batch_size",
+    "train.kl_step": "[train.traj_opt] kl_step",
+    "train.maxent": "[train.traj_opt] max_ent",
+    "train.min_step_mult": "[train.traj_opt] min_step_mult",
+    "train.max_step_mult": "[train.traj_opt] max_step_mult",
+    "train.init": "[train.init] source",
+    "train.init_variance": "[train.init] variance",
+    "train.init_ridge": "[train.init] ridge",
+    "features.points": "[features.autoencoder] points",
+    "features.channels": "[features.autoencoder] channels",
+    "features.batch_norm": "[features.autoencoder] batch_norm",
+    "features.temperature": "[features.autoencoder] temperature",
+    "features.decoder_scale": "[features.autoencoder] decoder_scale",
+    "features.epochs": "[features.training] epochs",
+    "features.batch_size": "[features.training] batch_size",
+    "features.lr": "[features.training] lr",
+    "features.slowness_weight": "[features.training] slowness_weight",
+    "features.image_size": "[features.autoencoder] image_size",
+}
+
+
+def task_defaults(task: str) -> dict[str, Any]:
+    """The ``[train]`` table of ``gcl/configs/tasks/<task>.toml`` (empty when the task has none)."""
+    path = TASK_DEFAULTS_DIR / f"{task}.toml"
+    if not path.is_file():
+        return {}
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    unknown = sorted(set(data) - {"train"})
+    if unknown:
+        raise UserError(f"{path}: unknown table(s) {', '.join(unknown)}; a task file holds [train] only")
+    return dict(data.get("train") or {})
+
+
+def stage_settings(stage: str, raw: Mapping[str, Any]) -> Any:
+    """The settings of ``stage`` from a (nested) mapping, with the task's learner defaults under ``train``."""
+    cls = STAGE_SETTINGS[stage]
+    if stage == "train":
+        task = raw.get("task", TrainSettings.__dataclass_fields__["task"].default)
+        if task in TASKS:
+            raw = config.merge(task_defaults(task), raw)
+    return config.build(cls, raw, stage, MOVED)
+
+
+STAGE_INPUTS = {"ingest": ("input",), "features": ("dataset",), "train": ("demos", "features"), "eval": ("run",)}
+
+
+def check_settings(command: str, raw: Mapping[str, Any]) -> None:
+    """Build the settings a command will use (every table of a ``run`` config), so a bad value is
+    reported before any input is read or hashed."""
+    if command != "run":
+        stage_settings(command, {k: v for k, v in raw.items() if k not in STAGE_INPUTS[command]})
+        return
+    seed = raw.get("seed")
+    for stage in STAGE_SETTINGS:
+        table_ = raw.get(stage)
+        if isinstance(table_, Mapping):
+            table_ = {k: v for k, v in table_.items() if k not in STAGE_INPUTS[stage] and k != "enabled"}
+            stage_settings(stage, ({"seed": seed} if seed is not None and "seed" not in table_ else {}) | table_)

@@ -1,0 +1,136 @@
+"""The run directory of a ``train`` stage: the one module that writes it and reads it back.
+
+- ``run.json``: task, resolved settings (nested as the TOML tables), conditions, split, state
+  layout and sample counts;
+- ``controllers.safetensors``: the final and initial q per condition (``final/<c>/K`` …);
+- ``costs/<c>.safetensors`` + ``costs/<c>.json``: the learned cost each condition's controller was
+  optimised under (the same shared cost on training conditions), weights and ``Cost.spec``;
+- ``features/``: a copy of the encoder when the run used vision;
+- ``history.json``: one record per iteration.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcl import config, files
+from gcl.envs import Task, get_task
+from gcl.errors import UserError
+from gcl.pipelines import checkpoint as ckpt
+from gcl.pipelines.config import MOVED, TrainSettings
+from gcl.pipelines.demos import DemoSet, copy_encoder, load_live_features
+from gcl.pipelines.gcl_loop import GuidedCostLearning
+from gcl.pipelines.rollouts import LiveFeatures
+from gcl.policy import LinearGaussianController
+
+RUN_JSON = "run.json"
+HISTORY_JSON = "history.json"
+CONTROLLERS = "controllers.safetensors"
+FEATURES_DIR = "features"
+COSTS_DIR = "costs"
+
+
+def save_cost(directory: Path, name: str, cost: Any) -> None:
+    """A learned cost: weights in ``name.safetensors``, architecture (``Cost.spec``) in ``name.json``."""
+    from gcl.ioc import cost_state_arrays
+
+    files.write_arrays(Path(directory) / f"{name}.safetensors",
+                       {k: v.numpy() for k, v in cost_state_arrays(cost).items()})
+    files.write_json(Path(directory) / f"{name}.json", cost.spec())
+
+
+def load_cost(directory: Path, name: str) -> Any:
+    """Inverse of :func:`save_cost`."""
+    import torch
+
+    from gcl.ioc import restore_cost
+
+    arrays = files.read_arrays(Path(directory) / f"{name}.safetensors")
+    return restore_cost({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()},
+                        files.read_json(Path(directory) / f"{name}.json"))
+
+
+def write_history(work_dir: Path, history: list[dict[str, Any]]) -> None:
+    files.write_json(Path(work_dir) / HISTORY_JSON, history)
+
+
+def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features: Path | None) -> dict[str, Any]:
+    """Write the finished run of ``alg`` into ``work_dir``; returns the stage summary."""
+    work_dir, settings, task = Path(work_dir), alg.settings, alg.task
+    arrays: dict[str, np.ndarray] = {}
+    for pol in alg.policies:
+        arrays |= ckpt.prefixed(f"final/{pol.condition.index}", pol.controller.to_arrays())
+        arrays |= ckpt.prefixed(f"initial/{pol.condition.index}", pol.initial.to_arrays())
+    files.write_arrays(work_dir / CONTROLLERS, arrays)
+    (work_dir / COSTS_DIR).mkdir(exist_ok=True)
+    for i, pol in enumerate(alg.policies):
+        save_cost(work_dir / COSTS_DIR, str(pol.condition.index), alg.learner_of(i)[0].cost)
+    if features is not None:
+        dest = work_dir / FEATURES_DIR
+        if dest.exists():
+            shutil.rmtree(dest)
+        copy_encoder(Path(features), dest)
+    run = {
+        "task": task.name, "settings": config.to_dict(settings),
+        "conditions": [c.index for c in alg.conditions], "split": settings.split,
+        "state_names": list(task.state_names), "action_names": list(task.action_names),
+        "dZ": demos.dZ, "dU": demos.dU, "vision": features is not None, "demos": str(demos.root),
+        "num_demos": int(demos.Z.shape[0]), "samples_used": alg.samples_used, "iterations": alg.iteration,
+        # the baselines' controller was optimised with as many extra samples, which IOC never saw
+        "optimisation_samples": 0 if settings.ioc.method == "gcl" else alg.samples_used,
+    }
+    files.write_json(work_dir / RUN_JSON, run)
+    write_history(work_dir, alg.history)
+    last = alg.history[-1] if alg.history else {}
+    return {"task": task.name, "method": settings.ioc.method, "iterations": alg.iteration,
+            "samples_used": alg.samples_used, "conditions": run["conditions"],
+            "true_cost": last.get("true_cost"), "success_rate": last.get("success_rate"),
+            "final_distance": last.get("final_distance")}
+
+
+@dataclass
+class TrainedRun:
+    """A run directory, loaded: what evaluation needs."""
+
+    path: Path
+    meta: dict[str, Any]
+    settings: TrainSettings
+    task: Task
+    features: LiveFeatures | None
+    costs: dict[int, Any]
+    final: dict[int, LinearGaussianController]
+    initial: dict[int, LinearGaussianController]
+    history: list[dict[str, Any]]
+
+    @property
+    def split(self) -> str:
+        return self.settings.split
+
+
+def load_run(run_dir: Path) -> TrainedRun:
+    """Read a run directory written by :func:`write_run`; a missing or bad field is one line."""
+    run_dir = Path(run_dir)
+    path = run_dir / RUN_JSON
+    if not path.is_file():
+        raise UserError(f"{path}: not found (not a train output folder)")
+    meta = files.read_json(path)
+    try:
+        settings = config.build(TrainSettings, meta["settings"], "train", MOVED)
+        task = get_task(meta["task"])
+        trained = [int(c) for c in meta["conditions"]]
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{path}: {exc}: missing or invalid") from None
+    features = load_live_features(run_dir / FEATURES_DIR, task) if meta.get("vision") else None
+    arrays = files.read_arrays(run_dir / CONTROLLERS)
+    final = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"final/{c}", arrays)) for c in trained}
+    initial = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"initial/{c}", arrays)) for c in trained}
+    history = files.read_json(run_dir / HISTORY_JSON)
+    costs = {c: load_cost(run_dir / COSTS_DIR, str(c)) for c in trained}
+    return TrainedRun(run_dir, meta, settings, task, features, costs, final, initial, history)

@@ -1,0 +1,100 @@
+"""The ``train`` stage body: runs :class:`GuidedCostLearning` into a run directory.
+
+The algorithm object knows no files; this loop calls it, and after every iteration its callbacks
+checkpoint the exact state (so ``--resume`` after a kill continues bit for bit), write the history
+and advance the progress bar. The finished run is written by :mod:`gcl.pipelines.run_dir`.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from gcl import config
+from gcl.envs import get_task
+from gcl.errors import UserError
+from gcl.pipelines import checkpoint as ckpt
+from gcl.pipelines import run_dir
+from gcl.pipelines.config import TrainSettings
+from gcl.pipelines.demos import load_demos, load_live_features
+from gcl.pipelines.gcl_loop import GuidedCostLearning, train_conditions
+
+Callback = Callable[[GuidedCostLearning, dict[str, Any]], None]
+
+
+def resume_key(settings: TrainSettings) -> dict[str, Any]:
+    """The settings a checkpoint must match to be resumed (all but the iteration count)."""
+    return {k: v for k, v in config.to_dict(settings).items() if k != "iterations"}
+
+
+def checkpointer(work_dir: Path) -> Callback:
+    """A callback that saves the algorithm's exact state as the newest checkpoint in ``work_dir``."""
+
+    def save(alg: GuidedCostLearning, record: dict[str, Any]) -> None:
+        arrays, meta = alg.state()
+        ckpt.save_checkpoint(work_dir, alg.iteration, arrays, meta | {"settings": resume_key(alg.settings)})
+        run_dir.write_history(work_dir, alg.history)
+
+    return save
+
+
+def _resumed(work_dir: Path, alg_args: tuple) -> GuidedCostLearning | None:
+    found = ckpt.load_latest_checkpoint(work_dir)
+    if found is None:
+        return None
+    _, arrays, meta = found
+    task, settings, conditions, features = alg_args
+    if meta.get("settings") != resume_key(settings):
+        raise UserError(f"{work_dir}: checkpoint: settings: the checkpoint was made with other settings "
+                        "(start a fresh run instead of resuming)")
+    return GuidedCostLearning.restore(task, settings, conditions, features, arrays, meta)
+
+
+def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool = False,
+          callbacks: Sequence[Callback] = ()) -> dict:
+    """Run Algorithm 1 into ``work_dir`` (checkpoint per iteration; ``resume`` continues the last one).
+
+    Torch runs on one thread inside (the caller's count is restored): the cost network and the
+    feature tracker are small, so a second thread only adds contention, and the run does not
+    depend on the core count.
+    """
+    from gcl.perception.training import single_thread
+
+    with single_thread():
+        return _train(settings, demos, features, Path(work_dir), resume, callbacks)
+
+
+def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool,
+           callbacks: Sequence[Callback]) -> dict:
+    task = get_task(settings.task)
+    live = load_live_features(Path(features), task) if features is not None else None
+    demo_set = load_demos(Path(demos), task, live, Path(features) if features is not None else None)
+    conds = train_conditions(task, settings, demo_set)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    alg = _resumed(work_dir, (task, settings, conds, live)) if resume else None
+    if alg is None:
+        ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
+        alg = GuidedCostLearning.start(task, settings, demo_set, conds, live)
+    bar = tqdm(total=settings.iterations, initial=alg.iteration, desc=f"train {task.name} {settings.ioc.method}",
+               file=sys.stderr, unit="it", dynamic_ncols=True, disable=None)
+
+    def progress(alg: GuidedCostLearning, record: dict[str, Any]) -> None:
+        bar.update(1)
+        bar.set_postfix(samples=record["samples"], ioc=f"{record['ioc_loss']:.3g}",
+                        kl=f"{record['kl']:.3g}", cost=f"{record['true_cost']:.4g}")
+
+    steps = [checkpointer(work_dir), *callbacks, progress]
+    try:
+        while alg.iteration < settings.iterations:
+            record = alg.iterate()
+            for callback in steps:
+                callback(alg, record)
+    finally:
+        bar.close()
+    summary = run_dir.write_run(work_dir, alg, demo_set, features)
+    ckpt.remove_checkpoints(work_dir)
+    return summary

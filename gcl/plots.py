@@ -1,0 +1,97 @@
+"""Figures and frame markings: learning-curve PNGs (matplotlib Agg) and feature points drawn on frames.
+
+Feature points f_t of the spatial autoencoder (paper §6.2; Finn et al. 2016) are (x, y) pairs in
+[-1, 1], x to the right, y down.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from gcl.files import replacing
+
+#: Colour of point k (RGB), k modulo its length.
+PALETTE = np.array(
+    [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
+     [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40]],
+    dtype=np.uint8,
+)
+DROPPED = np.array([160, 160, 160], dtype=np.uint8)
+
+
+def upscale(frames: np.ndarray, factor: int) -> np.ndarray:
+    """Nearest-neighbour upscaling of (T, H, W, 3) frames by an integer factor."""
+    if factor <= 1:
+        return frames
+    return frames.repeat(factor, axis=1).repeat(factor, axis=2)
+
+
+def _disc(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    yy, xx = np.mgrid[-radius : radius + 1, -radius : radius + 1]
+    inside = xx**2 + yy**2 <= radius**2
+    return yy[inside], xx[inside]
+
+
+def draw_points(frames: np.ndarray, points: np.ndarray, radius: int = 2,
+                kept: np.ndarray | None = None) -> np.ndarray:
+    """A copy of (T, H, W, 3) frames with feature points (T, 2K) or (T, K, 2) marked.
+
+    Coordinates are in [-1, 1], ±1 the centres of the edge pixels. Point k is a disc of ``radius``
+    in ``PALETTE[k]``; where ``kept`` (K,) is False, a small grey dot instead.
+    """
+    out = np.array(frames, copy=True)
+    T, H, W, _ = out.shape
+    P = np.asarray(points, dtype=np.float64).reshape(T, -1, 2)
+    K = P.shape[1]
+    kept = np.ones(K, dtype=bool) if kept is None else np.asarray(kept, dtype=bool)
+    cols = np.rint((P[..., 0] + 1.0) * 0.5 * (W - 1)).astype(int)
+    rows = np.rint((P[..., 1] + 1.0) * 0.5 * (H - 1)).astype(int)
+    big, small = _disc(max(1, radius)), _disc(max(1, radius // 3))
+    for k in range(K):
+        dy, dx = big if kept[k] else small
+        colour = PALETTE[k % len(PALETTE)] if kept[k] else DROPPED
+        for t in range(T):
+            ys, xs = rows[t, k] + dy, cols[t, k] + dx
+            ok = (ys >= 0) & (ys < H) & (xs >= 0) & (xs < W)
+            out[t, ys[ok], xs[ok]] = colour
+    return out
+
+
+def plot_learning_curves(curves: Mapping[str, Sequence[tuple[float, float]]], path: Path | str, ylabel: str,
+                         title: str, reference: float | None = None, reference_label: str = "", *,
+                         xlabel: str = "samples", log_y: bool = False) -> Path:
+    """One line per label of (x, y) points, like paper Fig. 2; a PNG written atomically.
+
+    ``reference`` adds a dashed horizontal line; ``log_y`` a log scale when every value is positive.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.0, 3.6), dpi=100)
+    FigureCanvasAgg(fig)  # a figure of its own: no pyplot state shared between threads
+    ax = fig.add_subplot(1, 1, 1)
+    values: list[float] = []
+    for label, points in curves.items():
+        if not points:
+            continue
+        xs, ys = zip(*points, strict=True)
+        values += ys
+        ax.plot(xs, ys, marker="o" if len(xs) < 40 else None, markersize=3, label=label)
+    if reference is not None:
+        ax.axhline(reference, color="k", linestyle="--", linewidth=1, label=reference_label or None)
+    if log_y and values and min(values) > 0:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    with replacing(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path
