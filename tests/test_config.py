@@ -12,6 +12,7 @@ import pytest
 
 from gcl import config
 from gcl.config import SettingError, check, parse_image_size, setting, table
+from gcl.envs import TASKS
 from gcl.errors import UserError
 from gcl.pipelines.config import (MOVED, STAGE_SETTINGS, TASK_DEFAULTS_DIR, TrainSettings, stage_settings,
                                   task_defaults)
@@ -116,8 +117,9 @@ def test_every_stage_default_builds_and_task_files_only_name_known_settings() ->
     for path in files:
         with open(path, "rb") as fh:
             assert set(tomllib.load(fh)) == {"train"}
-        resolved = stage_settings("train", {"task": path.stem})
-        assert resolved != TrainSettings(task=path.stem)  # each file changes something
+        builtin = path.stem in TASKS
+        resolved = stage_settings("train", {"task": path.stem} if builtin else {}, None if builtin else path.stem)
+        assert resolved != TrainSettings(task=path.stem if builtin else None)  # each file changes something
 
 
 def test_task_defaults_sit_under_the_users_values() -> None:
@@ -129,7 +131,7 @@ def test_task_defaults_sit_under_the_users_values() -> None:
     assert mine.ioc.lcr_weight == 0.5 and mine.ioc.mono_weight == 100.0
     assert stage_settings("train", {"task": "nav2d"}).ioc.w_u == task_defaults("nav2d")["ioc"]["w_u"] == 0.05
     assert stage_settings("train", {"task": "lift"}).init.variance == 0.003
-    assert stage_settings("train", {}) == stage_settings("train", {"task": "nav2d"})
+    assert stage_settings("train", {}) == TrainSettings()  # no task yet: the demos name it (pipelines.stages)
 
 
 def test_no_default_is_written_twice_between_train_and_its_components() -> None:

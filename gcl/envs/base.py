@@ -51,7 +51,11 @@ class Condition:
 
 
 class Env(Protocol):
-    """A live simulator for one condition: ``reset() -> x0``, ``step(u) -> x``, ``render``, ``close``."""
+    """A live simulator for one condition: ``reset() -> x0``, ``step(u) -> x``, ``render``, ``close``.
+
+    An env may also score itself with ``reward() -> float`` (of the last step) and ``success() -> bool``
+    (in the current state); :func:`rollout` then records both.
+    """
 
     def reset(self) -> np.ndarray: ...
 
@@ -200,11 +204,15 @@ class Expert(abc.ABC):
 
 @dataclass
 class Rollout:
-    """One trajectory τ = {x_1,u_1,…,x_T,u_T} (u_t acts on x_t) and optional camera frames."""
+    """One trajectory τ = {x_1,u_1,…,x_T,u_T} (u_t acts on x_t) and optional camera frames; for an env
+    that scores itself (``Env.reward`` and ``Env.success``, dataset tasks), its T−1 step rewards and
+    whether its own success check held at the end."""
 
     X: np.ndarray
     U: np.ndarray
     frames: np.ndarray | None = None
+    rewards: np.ndarray | None = None
+    succeeded: bool | None = None
 
 
 def rollout(
@@ -230,6 +238,8 @@ def rollout(
     U = np.zeros((T, task.dU))
     frames = np.zeros((T, H, W, 3), dtype=np.uint8) if camera is not None else None
     env = task.make_env(condition)
+    scored = callable(getattr(env, "reward", None)) and callable(getattr(env, "success", None))
+    rewards = np.zeros(T - 1) if scored else None
     try:
         x = env.reset()
         for t in range(T):
@@ -243,9 +253,12 @@ def rollout(
             X[t], U[t] = x, u
             if t < T - 1:
                 x = env.step(u)
+                if rewards is not None:
+                    rewards[t] = env.reward()
+        succeeded = bool(env.success()) if scored else None
     finally:
         env.close()
-    return Rollout(X=X, U=U, frames=frames)
+    return Rollout(X=X, U=U, frames=frames, rewards=rewards, succeeded=succeeded)
 
 
 def gaussian_bump(d2: np.ndarray, height: float, radius: float) -> np.ndarray:

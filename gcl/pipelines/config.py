@@ -44,7 +44,15 @@ COSTS = ("nn", "affine")
 class TrainSettings:
     """Settings of ``gcl-pipeline train``: the GCL loop (Algorithm 1; M, I, K as in paper §4, §6.1)."""
 
-    task: str = setting("nav2d", choices=TASKS, help="the task (simulator, conditions, true cost)")
+    task: str | None = setting(None, choices=TASKS, help="a built-in task (none: the one the demos name: the "
+                               "task that generated them, or the robosuite env of a robomimic/robosuite file)")
+    state: tuple[str, ...] = setting((), metavar="OBS,...", help="observations that make up x_t of a task built "
+                                     "from the demos (KEY, or KEY@vel for its velocity; none: the env family's "
+                                     "default, docs/datasets.md)")
+    horizon: int | None = setting(None, low=2, high=100_000, help="T of a task built from the demos (none: the "
+                                  "shortest training demo; longer ones are truncated to their first T steps)")
+    state_map: tuple[str, ...] = setting((), metavar="DATASET=STATE,...", help="with --task: rename the dataset's "
+                                         "state names to the task's (for demos of a built-in task recorded elsewhere)")
     cost: str = setting("nn", choices=COSTS, help="cost parameterisation: nn (Eq. 2) or affine (y_t = x_t)")
     iterations: int = setting(10, low=1, high=10_000, help="GCL iterations I")
     samples_per_iter: int = setting(5, low=1, high=10_000, help="rollouts M per condition and iteration "
@@ -137,13 +145,14 @@ def task_defaults(task: str) -> dict[str, Any]:
     return dict(data.get("train") or {})
 
 
-def stage_settings(stage: str, raw: Mapping[str, Any]) -> Any:
-    """The settings of ``stage`` from a (nested) mapping, with the task's learner defaults under ``train``."""
+def stage_settings(stage: str, raw: Mapping[str, Any], defaults: str | None = None) -> Any:
+    """The settings of ``stage`` from a (nested) mapping; for ``train`` the learner defaults of the task
+    (or of ``defaults``, the name of a task file such as ``robosuite_Lift``) go under it."""
     cls = STAGE_SETTINGS[stage]
     if stage == "train":
-        task = raw.get("task", TrainSettings.__dataclass_fields__["task"].default)
-        if task in TASKS:
-            raw = config.merge(task_defaults(task), raw)
+        name = defaults or raw.get("task")
+        if isinstance(name, str):
+            raw = config.merge(task_defaults(name), raw)
     return config.build(cls, raw, stage, MOVED)
 
 

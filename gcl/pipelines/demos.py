@@ -65,7 +65,33 @@ def _episode_condition(meta: dict[str, Any], x0: np.ndarray, task: Task, root: P
     return nearest_condition(x0, starts)
 
 
-def load_demos(root: Path, task: Task, vision: LiveFeatures | None = None, features: Path | None = None) -> DemoSet:
+def parse_state_map(pairs: tuple[str, ...] | list[str]) -> dict[str, str]:
+    """``("a=b", ...)`` → ``{"a": "b"}``: dataset state name → task state name."""
+    out: dict[str, str] = {}
+    for pair in pairs:
+        name, sep, target = pair.partition("=")
+        if not sep or not name or not target:
+            raise UserError(f"train.state_map: {pair!r}: expected DATASET_NAME=STATE_NAME")
+        out[name.strip()] = target.strip()
+    return out
+
+
+def _state_columns(root: Path, names: list[str], task: Task, state_map: dict[str, str]) -> list[int] | None:
+    """Dataset columns in the task's state order, when the names (mapped by ``state_map``) allow it."""
+    mapped = [state_map.get(n, n) for n in names]
+    if mapped == list(task.state_names):
+        return None
+    missing = [s for s in task.state_names if s not in mapped]
+    if missing:
+        if not state_map:
+            return None  # unnamed columns in the task's order (our own generated datasets)
+        raise UserError(f"{root}: train.state_map: task {task.name} state {', '.join(missing)}: no dataset state maps "
+                        f"to it (dataset: {', '.join(names)})")
+    return [mapped.index(s) for s in task.state_names]
+
+
+def load_demos(root: Path, task: Task, vision: LiveFeatures | None = None, features: Path | None = None,
+               state_map: dict[str, str] | None = None) -> DemoSet:
     """Read a LeRobot v3.0 dataset as D_demo for ``task``; bad shapes raise one-line :class:`UserError`."""
     root = Path(root)
     ds = load_dataset(root)
@@ -73,12 +99,16 @@ def load_demos(root: Path, task: Task, vision: LiveFeatures | None = None, featu
         raise UserError(f"{root}: episodes: the dataset holds no episodes")
     Z, U, conds = [], [], []
     feats = read_demo_features(features, len(ds.episodes)) if vision is not None else None
+    columns = _state_columns(root, list(ds.state_names), task, state_map or {})
     for i, ep in enumerate(ds.episodes):
         states = np.asarray(ep.states, dtype=np.float64)
+        if columns is not None:
+            states = states[:, columns]
         actions = np.asarray(ep.actions, dtype=np.float64)
         if states.ndim != 2 or states.shape[1] != task.dX:
             raise UserError(f"{root}: episode {i}: observation.state: size {states.shape[-1]} does not match "
-                            f"task {task.name} state size {task.dX} ({', '.join(task.state_names)})")
+                            f"task {task.name} state size {task.dX} ({', '.join(task.state_names)}); leave out "
+                            "--task to learn on the demos' own simulator, or map names with --state-map")
         if actions.ndim != 2 or actions.shape[1] != task.dU:
             raise UserError(f"{root}: episode {i}: action: size {actions.shape[-1]} does not match "
                             f"task {task.name} action size {task.dU} ({', '.join(task.action_names)})")

@@ -24,7 +24,8 @@ from gcl import config, files
 from gcl.envs import Condition
 from gcl.pipelines.config import EvalSettings
 from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
-from gcl.pipelines.rollouts import initial_state, nearest_condition, sample_condition, sample_trajectory, score
+from gcl.pipelines.rollouts import (initial_state, mean_scores, nearest_condition, sample_condition,
+                                    sample_trajectory, score)
 from gcl.pipelines.run_dir import TrainedRun, load_run
 from gcl.plots import draw_points, plot_learning_curves, upscale
 from gcl.policy import LinearGaussianController
@@ -76,18 +77,17 @@ def _video(run: TrainedRun, cond: Condition, controller: LinearGaussianControlle
     if not run.task.cameras:
         return None
     if run.features is not None:
-        _, _, _, frames, points = sample_trajectory(run.task, cond, controller, rng, run.features)
+        traj = sample_trajectory(run.task, cond, controller, rng, run.features)
+        frames, points = traj.frames, traj.points
         factor = max(1, VIDEO_SIDE // max(run.features.image_size))
         frames = draw_points(upscale(frames, factor), points, radius=max(1, factor))
     else:
-        _, _, _, frames, _ = sample_trajectory(run.task, cond, controller, rng, None, camera=run.task.cameras[0],
-                                               image_size=(VIDEO_SIDE, VIDEO_SIDE))
+        frames = sample_trajectory(run.task, cond, controller, rng, None, camera=run.task.cameras[0],
+                                   image_size=(VIDEO_SIDE, VIDEO_SIDE)).frames
     return write_video(out / f"{cond.split}_{cond.index}.mp4", frames, run.task.fps)
 
 
-def _aggregate(per_condition: list[dict[str, Any]]) -> dict[str, float]:
-    return {k: float(np.mean([p[k] for p in per_condition]))
-            for k in ("success_rate", "true_cost", "final_distance")}
+_METRIC_LABELS = {"true_cost": "true cost", "final_distance": "final distance", "reward": "env reward"}
 
 
 def learning_curves(history: list[dict[str, Any]], metric: str) -> list[tuple[float, float]]:
@@ -203,15 +203,20 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
     records = [{"task": task.name, "method": run.settings.ioc.method, "cost": run.settings.cost,
                 "init": run.settings.init.source, "variant": v, "split": settings.conditions,
-                **_aggregate(per[v]), "samples": 0 if v == "initial" else ioc_samples,
+                **mean_scores(per[v]), "samples": 0 if v == "initial" else ioc_samples,
                 "per_condition": per[v]} for v in variants]
     label = f"{run.settings.ioc.method} ({run.settings.init.source} init)"
     curves = {}
-    for metric, ylabel in (("true_cost", "true cost"), ("final_distance", "final distance")):
+    initial = mean_scores(per["initial"])
+    for metric, ylabel in _METRIC_LABELS.items():
+        if metric not in initial or not all(metric in h for h in run.history):
+            continue
+        if metric == "true_cost" and "reward" in initial:
+            continue  # an env-scored task: its curve is the reward
         path = output / f"curve_{metric}.png"
         plot_learning_curves({label: learning_curves(run.history, metric)}, path, ylabel,
                              f"{task.name}: training conditions",
-                             reference=_aggregate(per["initial"])[metric] if settings.conditions == "train" else None,
+                             reference=initial[metric] if settings.conditions == "train" else None,
                              reference_label="initial controller")
         curves[metric] = path.name
     report = {"task": task.name, "run": str(Path(run_dir)), "split": settings.conditions,
@@ -220,8 +225,9 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
               "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}
     files.write_json(output / REPORT, report)
     lines = [f"{task.name} {r['method']} {r['variant']:7s} ({r['split']}): success {100 * r['success_rate']:.0f}%, "
-             f"true cost {r['true_cost']:.4g}, final distance {r['final_distance']:.3g}, samples {r['samples']}"
-             for r in records]
+             + (f"env reward {r['reward']:.4g}" if "reward" in r else
+                f"true cost {r['true_cost']:.4g}, final distance {r['final_distance']:.3g}")
+             + f", samples {r['samples']}" for r in records]
     # paths relative to ``output``: the stage cache renames the folder into place afterwards
     return {"report": REPORT, "lines": lines, "videos": sorted(videos.values()),
             "success_rate": {r["variant"]: r["success_rate"] for r in records},

@@ -35,7 +35,7 @@ from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.config import TrainSettings
 from gcl.pipelines.demos import DemoSet
 from gcl.pipelines.policy_step import ConditionPolicy, initial_controller, new_condition_policy, update_controller
-from gcl.pipelines.rollouts import LiveFeatures, sample_condition, score
+from gcl.pipelines.rollouts import METRICS, LiveFeatures, mean_scores, sample_condition, score
 
 
 def train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
@@ -153,8 +153,7 @@ class GuidedCostLearning:
                                          **step, "ioc_loss": float(parts.get(f"ioc.{label}", parts["ioc"])),
                                          "ess": float(parts.get(f"ess.{label}", parts.get("ess", float("nan"))))})
         self.samples_used += M
-        for key in ("true_cost", "success_rate", "final_distance", "kl"):
-            record[key] = float(np.mean([c[key] for c in record["conditions"]]))
+        record |= mean_scores(record["conditions"], METRICS + ("kl",))
         record["ioc_loss"] = float(np.mean([parts["loss"] for parts in ioc]))
         self.iteration += 1
         self.history.append(record)

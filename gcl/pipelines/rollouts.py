@@ -35,24 +35,37 @@ class LiveFeatures:
 
 @dataclass
 class Samples:
-    """M trajectories of one condition: Z (M,T,dZ) augmented states, U (M,T,dU), X (M,T,dX) task states."""
+    """M trajectories of one condition: Z (M,T,dZ) augmented states, U (M,T,dU), X (M,T,dX) task states;
+    for a task scored by its env, the step rewards (M, T−1) and the env's success per trajectory (M,)."""
 
     Z: np.ndarray
     U: np.ndarray
     X: np.ndarray
-    frames: list[np.ndarray] | None = None
-    points: np.ndarray | None = None
+    rewards: np.ndarray | None = None
+    successes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.U.shape[0])
 
 
+@dataclass
+class Trajectory:
+    """One rollout: z_t, u_t, x_t, and what the camera and the env reported along it."""
+
+    Z: np.ndarray
+    U: np.ndarray
+    X: np.ndarray
+    frames: np.ndarray | None = None
+    points: np.ndarray | None = None
+    rewards: np.ndarray | None = None
+    succeeded: bool | None = None
+
+
 def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussianController,
                       rng: np.random.Generator, vision: LiveFeatures | None = None,
                       stochastic: bool = True, camera: str | None = None,
-                      image_size: tuple[int, int] = (64, 64)) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                        np.ndarray | None, np.ndarray | None]:
-    """One rollout of u_t = K_t z_t + k_t + chol(Σ_t) ε_t: (Z, U, X, frames | None, points | None).
+                      image_size: tuple[int, int] = (64, 64)) -> Trajectory:
+    """One rollout of u_t = K_t z_t + k_t + chol(Σ_t) ε_t.
 
     With ``vision`` the frames come from its camera at its image size; otherwise ``camera`` (if given)
     only records frames (for videos) and the controller sees the task state alone.
@@ -79,8 +92,8 @@ def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussi
         return U[t]
 
     result = rollout(task, condition, policy, camera=camera, image_size=image_size, rng=rng)
-    pts = np.stack(points) if points else None
-    return Z, U, result.X, result.frames, pts
+    return Trajectory(Z, U, result.X, result.frames, np.stack(points) if points else None, result.rewards,
+                      result.succeeded)
 
 
 def sample_condition(task: Task, condition: Condition, controller: LinearGaussianController, n: int,
@@ -88,8 +101,10 @@ def sample_condition(task: Task, condition: Condition, controller: LinearGaussia
                      stochastic: bool = True) -> Samples:
     """Draw ``n`` trajectories from q(τ) = p(x_1) Π_t p(x_{t+1}|x_t,u_t) q(u_t|z_t) on ``condition``."""
     out = [sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)]
-    return Samples(Z=np.stack([o[0] for o in out]), U=np.stack([o[1] for o in out]),
-                   X=np.stack([o[2] for o in out]))
+    scored = all(o.rewards is not None for o in out)
+    return Samples(Z=np.stack([o.Z for o in out]), U=np.stack([o.U for o in out]), X=np.stack([o.X for o in out]),
+                   rewards=np.stack([o.rewards for o in out]) if scored else None,
+                   successes=np.array([bool(o.succeeded) for o in out]) if scored else None)
 
 
 def initial_state(task: Task, condition: Condition, vision: LiveFeatures | None = None) -> np.ndarray:
@@ -114,10 +129,23 @@ def nearest_condition(z0: np.ndarray, starts: dict[int, np.ndarray]) -> int:
 
 
 def score(task: Task, condition: Condition, samples: Samples) -> dict[str, float]:
-    """Ground-truth scores of samples (never shown to the learner): mean Σ_t c(x_t,u_t), success, distance."""
+    """Ground-truth scores of samples (never shown to the learner): mean Σ_t c(x_t,u_t), success and
+    final distance; for a task scored by its env, its success check and the mean reward sum (as
+    ``reward``, with ``true_cost`` = −reward so lower is better everywhere)."""
+    if samples.rewards is not None:
+        reward = float(np.mean(samples.rewards.sum(axis=1)))
+        return {"true_cost": -reward, "reward": reward, "success_rate": float(np.mean(samples.successes))}
     cost = task.true_cost(samples.X, samples.U, condition).sum(axis=1)
     return {
         "true_cost": float(np.mean(cost)),
         "success_rate": float(np.mean(task.success(samples.X, condition))),
         "final_distance": float(np.mean(task.final_distance(samples.X, condition))),
     }
+
+
+METRICS = ("true_cost", "success_rate", "final_distance", "reward")
+
+
+def mean_scores(records: list[dict[str, Any]], keys: tuple[str, ...] = METRICS) -> dict[str, float]:
+    """The mean of each score the records have (a dataset task has no final distance)."""
+    return {k: float(np.mean([r[k] for r in records])) for k in keys if records and all(k in r for r in records)}

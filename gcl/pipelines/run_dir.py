@@ -6,7 +6,9 @@
 - ``costs/<c>.safetensors`` + ``costs/<c>.json``: the learned cost each condition's controller was
   optimised under (the same shared cost on training conditions), weights and ``Cost.spec``;
 - ``features/``: a copy of the encoder when the run used vision;
-- ``history.json``: one record per iteration.
+- ``history.json``: one record per iteration;
+- ``task/``: for a task built from the demos, ``task.json`` (env, state map, horizon, conditions)
+  and ``models/`` (the demos' model XMLs), so evaluation rebuilds it without the dataset.
 """
 
 from __future__ import annotations
@@ -20,12 +22,13 @@ import numpy as np
 
 from gcl import config, files
 from gcl.envs import Task, get_task
+from gcl.envs.robosuite_dataset import DatasetTaskSpec, RobosuiteDatasetTask
 from gcl.errors import UserError
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.config import MOVED, TrainSettings
 from gcl.pipelines.demos import DemoSet, copy_encoder, load_live_features
 from gcl.pipelines.gcl_loop import GuidedCostLearning
-from gcl.pipelines.rollouts import LiveFeatures
+from gcl.pipelines.rollouts import METRICS, LiveFeatures
 from gcl.policy import LinearGaussianController
 
 RUN_JSON = "run.json"
@@ -33,6 +36,8 @@ HISTORY_JSON = "history.json"
 CONTROLLERS = "controllers.safetensors"
 FEATURES_DIR = "features"
 COSTS_DIR = "costs"
+TASK_DIR = "task"  # a task built from the demos: task.json (its spec) and models/ (the demos' model XMLs)
+TASK_JSON = "task.json"
 
 
 def save_cost(directory: Path, name: str, cost: Any) -> None:
@@ -75,8 +80,12 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
         if dest.exists():
             shutil.rmtree(dest)
         copy_encoder(Path(features), dest)
+    dataset_task = isinstance(task, RobosuiteDatasetTask)
+    if dataset_task:
+        files.write_json(work_dir / TASK_DIR / TASK_JSON, task.describe())
     run = {
-        "task": task.name, "settings": config.to_dict(settings),
+        "task": task.name, "dataset_task": f"{TASK_DIR}/{TASK_JSON}" if dataset_task else None,
+        "settings": config.to_dict(settings),
         "conditions": [c.index for c in alg.conditions], "split": settings.split,
         "state_names": list(task.state_names), "action_names": list(task.action_names),
         "dZ": demos.dZ, "dU": demos.dU, "vision": features is not None, "demos": str(demos.root),
@@ -89,8 +98,7 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
     last = alg.history[-1] if alg.history else {}
     return {"task": task.name, "method": settings.ioc.method, "iterations": alg.iteration,
             "samples_used": alg.samples_used, "conditions": run["conditions"],
-            "true_cost": last.get("true_cost"), "success_rate": last.get("success_rate"),
-            "final_distance": last.get("final_distance")}
+            **{k: last.get(k) for k in METRICS if k in last}}
 
 
 @dataclass
@@ -121,7 +129,11 @@ def load_run(run_dir: Path) -> TrainedRun:
     meta = files.read_json(path)
     try:
         settings = config.build(TrainSettings, meta["settings"], "train", MOVED)
-        task = get_task(meta["task"])
+        if meta.get("dataset_task"):
+            spec = DatasetTaskSpec.from_json(files.read_json(run_dir / meta["dataset_task"]))
+            task: Task = RobosuiteDatasetTask(spec, run_dir / TASK_DIR)
+        else:
+            task = get_task(meta["task"])
         trained = [int(c) for c in meta["conditions"]]
     except UserError as exc:
         raise UserError(f"{path}: {exc}") from None

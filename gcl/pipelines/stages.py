@@ -114,9 +114,19 @@ def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
         raise UserError("train: give the demonstrations with --demos DATASET")
     demos = _existing(demos, "demos dataset")
     features = _existing(features, "features folder") if features is not None else None
+    from gcl.pipelines.dataset_task import dataset_source, no_simulator_message
     from gcl.pipelines.trainer import train
 
-    options = stage_settings("train", raw)
+    defaults = None
+    if raw.get("task") is None:  # the demos name their simulator
+        source = dataset_source(demos)
+        if source.kind == "builtin":
+            raw["task"] = source.task
+        elif source.kind == "robosuite":
+            defaults = f"robosuite_{source.env_name}"
+        else:
+            raise UserError(no_simulator_message(demos, source))
+    options = stage_settings("train", raw, defaults)
     inputs = {"demos": demos} | ({"features": features} if features is not None else {})
     spec = StageSpec("train", config.to_dict(options), inputs)
     return Plan(spec, lambda work: train(options, demos, features, work, resume=resume), resumable=True)

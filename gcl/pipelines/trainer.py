@@ -7,6 +7,7 @@ and advance the progress bar. The finished run is written by :mod:`gcl.pipelines
 
 from __future__ import annotations
 
+import shutil
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -20,7 +21,9 @@ from gcl.errors import UserError
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines import run_dir
 from gcl.pipelines.config import TrainSettings
-from gcl.pipelines.demos import load_demos, load_live_features
+from gcl.pipelines.dataset_task import (MODELS_DIR, build_dataset_task, dataset_demos, dataset_source,
+                                        no_simulator_message)
+from gcl.pipelines.demos import load_demos, load_live_features, parse_state_map
 from gcl.pipelines.gcl_loop import GuidedCostLearning, train_conditions
 
 Callback = Callable[[GuidedCostLearning, dict[str, Any]], None]
@@ -68,13 +71,34 @@ def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir:
         return _train(settings, demos, features, Path(work_dir), resume, callbacks)
 
 
+def _setup(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path) -> tuple[Any, Any, Any]:
+    """The task, the live feature tracker and D_demo of a run."""
+    if settings.task is None:  # a task built from the demos' own simulator description
+        source = dataset_source(demos)
+        if source.kind != "robosuite":
+            raise UserError(no_simulator_message(demos, source))
+        dtask = build_dataset_task(demos, source, settings.state, settings.horizon,
+                                   work_dir / run_dir.TASK_DIR / MODELS_DIR)
+        task = dtask.task
+        live = load_live_features(features, task) if features is not None else None
+        return task, live, dataset_demos(demos, dtask, live, features)
+    task = get_task(settings.task)
+    live = load_live_features(features, task) if features is not None else None
+    return task, live, load_demos(demos, task, live, features, state_map=parse_state_map(settings.state_map))
+
+
 def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool,
            callbacks: Sequence[Callback]) -> dict:
-    task = get_task(settings.task)
-    live = load_live_features(Path(features), task) if features is not None else None
-    demo_set = load_demos(Path(demos), task, live, Path(features) if features is not None else None)
-    conds = train_conditions(task, settings, demo_set)
+    demos, features = Path(demos), Path(features) if features is not None else None
+    fresh = not work_dir.exists()
     work_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        task, live, demo_set = _setup(settings, demos, features, work_dir)
+        conds = train_conditions(task, settings, demo_set)
+    except BaseException:
+        if fresh:  # bad input before any work: nothing to resume, nothing left behind
+            shutil.rmtree(work_dir, ignore_errors=True)
+        raise
     alg = _resumed(work_dir, (task, settings, conds, live)) if resume else None
     if alg is None:
         ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
@@ -85,7 +109,7 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
     def progress(alg: GuidedCostLearning, record: dict[str, Any]) -> None:
         bar.update(1)
         bar.set_postfix(samples=record["samples"], ioc=f"{record['ioc_loss']:.3g}",
-                        kl=f"{record['kl']:.3g}", cost=f"{record['true_cost']:.4g}")
+                        kl=f"{record['kl']:.3g}", success=f"{record['success_rate']:.0%}")
 
     steps = [checkpointer(work_dir), *callbacks, progress]
     try:

@@ -41,6 +41,23 @@ def test_robosuite_replay_in_pool(tmp_path, robosuite_demo):
     assert meta["env_info"]["env_name"] == "Lift" and [x["episode"] for x in meta["episodes"]] == ["demo_1", "demo_2"]
 
 
+def test_robosuite_keeps_initial_state_model_and_sim_states(tmp_path, robosuite_demo):
+    """What a simulator task restores a demo from: states[0], the model XML, every state."""
+    path, _ = robosuite_demo
+    ingest(path, tmp_path / "out", IngestSettings(image_size=(32, 32), workers=1))
+    ds = load_dataset(tmp_path / "out")
+    info = json.loads((tmp_path / "out/meta/info.json").read_text())
+    assert info["features"]["observation.sim_state"]["dtype"] == "float64"
+    assert "next.reward" not in info["features"] and info["splits"] == {"train": "0:2"}  # the file has neither
+    with h5py.File(path) as f:
+        for ep, name in zip(ds.episodes, ("demo_1", "demo_2"), strict=True):
+            states, xml = f[f"data/{name}/states"][()], f[f"data/{name}"].attrs["model_file"]
+            assert ep.meta["initial_sim_state"] == states[0].tolist()
+            assert ep.meta["model_file"] == f"meta/gcl_models/{name}.xml"
+            assert (tmp_path / "out" / ep.meta["model_file"]).read_text() == xml
+            np.testing.assert_array_equal(ep.extras["observation.sim_state"], states)
+
+
 def test_replayed_render_equals_live_render(robosuite_demo):
     """Before encoding, a replayed frame is the live env's frame up to its stale-by-one-substep kinematics."""
     from gcl.datasets.sources.robosuite_native import RenderJob, render_episode

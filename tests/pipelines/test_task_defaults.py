@@ -23,8 +23,11 @@ def test_task_files_hold_the_learner_defaults() -> None:
     assert task_defaults("nav2d") == {"ioc": {"w_u": 0.05}}
     assert task_defaults("lift") == {"init": {"variance": 0.003}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
     assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
-    # every file names a task, and every task's file builds
-    assert {p.stem for p in TASK_DEFAULTS_DIR.glob("*.toml")} <= set(TASKS)
+    # every file names a built-in task or a robosuite env family of dataset tasks, and every task's file builds
+    from gcl.envs.robosuite_dataset import DEFAULT_STATES
+
+    families = {f"robosuite_{env}" for env in DEFAULT_STATES}
+    assert {p.stem for p in TASK_DEFAULTS_DIR.glob("*.toml")} <= set(TASKS) | families
     for task in TASKS:
         _train(task=task)
 

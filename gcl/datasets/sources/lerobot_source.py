@@ -2,7 +2,8 @@
 
 The dataset is checked with lerobot's own metadata loader (network off), then copied as
 v3.0 through :func:`~gcl.datasets.lerobot_io.write_dataset`: ``observation.state``, ``action``,
-every camera (video or PNG ``image`` features) and each frame's task text.
+every camera (video or PNG ``image`` features), each frame's task text and every other numeric
+per-frame vector feature (``next.reward``, ``next.done``, ``observation.sim_state``…) as is.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 
-from gcl.datasets.lerobot_io import IMAGE_PREFIX, DemoDataset, Episode, load_dataset
+from gcl.datasets.lerobot_io import IMAGE_PREFIX, DemoDataset, Episode, load_dataset, model_path
 from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.errors import UserError
@@ -162,7 +163,15 @@ def _episodes(root: Path, ds: DemoDataset, cameras: list[str], image_keys: list[
                           else ds.load_frames(cam, episodes=[i])[0])
                 images[cam] = resize_frames(frames, options.image_size)
             meta = {"episode": i, "source_file": str(original), "source_episode_index": i}
-            yield Episode(ep.states, ep.actions, images, options.task or ep.task, meta)
+            files = {}
+            for key in ("masks", "initial_sim_state"):  # what our own ingest recorded, kept on a copy
+                if key in ep.meta:
+                    meta[key] = ep.meta[key]
+            model = ep.meta.get("model_file")
+            if isinstance(model, str) and (root / model).is_file():
+                meta["model_file"] = model_path(i)
+                files[model_path(i)] = (root / model).read_text(encoding="utf-8")
+            yield Episode(ep.states, ep.actions, images, options.task or ep.task, meta, ep.extras, files)
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)

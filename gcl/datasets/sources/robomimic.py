@@ -3,6 +3,13 @@
 Image observations (uint8 (T, H, W, 3)) become video features named after the key without
 ``_image``; every low-dimensional observation is concatenated into ``observation.state`` in
 key order, with names ``<key>_<i>``. With no ``obs`` group the flattened MuJoCo ``states`` are used.
+
+What a simulator task needs to rebuild the demos is kept too: per frame ``rewards`` → ``next.reward``
+(float32), ``dones`` → ``next.done`` (bool) and ``states`` (flattened MuJoCo state [time, qpos,
+qvel]) → ``observation.sim_state`` (float64); per episode ``initial_sim_state`` (``states[0]``) and,
+when the demo has a ``model_file`` attribute, its model XML as ``meta/gcl_models/<demo>.xml``
+(``model_file`` in the episode meta, relative to the dataset root); ``masks`` → the episode's
+``masks`` and ``meta/info.json`` ``splits`` (see :mod:`gcl.datasets.lerobot_io`).
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from gcl.datasets.lerobot_io import Episode
+from gcl.datasets.lerobot_io import DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
@@ -107,6 +114,18 @@ def _episodes(f: h5py.File, path: Path, names: list[str], low: list[str], cams: 
             lengths = {"actions": len(actions)}
             if states is not None:
                 lengths["states"] = len(states)
+            extras: dict[str, np.ndarray] = {}
+            sums: dict[str, float] = {}
+            for key, feature in (("rewards", REWARD_KEY), ("dones", DONE_KEY)):
+                if key in grp:
+                    arr = check_matrix(read_array(grp, key, path, name), str(path), name, key)
+                    if arr.shape[1] != 1:
+                        raise UserError(f"{path}: episode {name}: {key}: expected one value per step, got shape {arr.shape}")
+                    extras[feature] = arr.astype(np.float32) if key == "rewards" else arr != 0
+                    sums[f"sum_{key}"] = float(np.sum(arr))
+                    lengths[key] = len(arr)
+            if states is not None:
+                extras[SIM_STATE_KEY] = states
             parts = []
             for k in low:
                 arr = read_array(grp, f"obs/{k}", path, name)
@@ -125,8 +144,13 @@ def _episodes(f: h5py.File, path: Path, names: list[str], low: list[str], cams: 
             else:
                 raise UserError(f"{path}: episode {name}: obs: neither obs/* nor states present")
             split = [k for k, members in masks.items() if name in members]
-            meta = {"episode": name, "source_file": str(path), "masks": split}
-            for key in ("rewards", "dones"):
-                if key in grp:
-                    meta[f"sum_{key}"] = float(np.sum(read_array(grp, key, path, name)))
-            yield Episode(x, actions, images, "", meta)
+            meta: dict[str, Any] = {"episode": name, "source_file": str(path), "masks": split}
+            meta.update(sums)
+            if states is not None:
+                meta["initial_sim_state"] = states[0].tolist()
+            files = {}
+            if "model_file" in grp.attrs:
+                xml = grp.attrs["model_file"]
+                files[model_path(name)] = xml.decode() if isinstance(xml, bytes) else str(xml)
+                meta["model_file"] = model_path(name)
+            yield Episode(x, actions, images, "", meta, extras, files)

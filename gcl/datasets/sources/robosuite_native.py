@@ -8,6 +8,11 @@ proprioceptive + object observables concatenated into ``observation.state``. Epi
 rendered in a spawned process pool, one env per worker, by ``gcl.render.CameraRenderer``
 (robosuite's own frames when ``fast_render`` is off; MSAA, shadows, reflections and skybox off
 and a frame-sized buffer when on, about 2x faster: rendering is the slow stage, docs/design.md §4).
+
+The demo itself is kept for a simulator task to restore it: the file's ``states`` become the
+``observation.sim_state`` feature (float64), ``states[0]`` the episode's ``initial_sim_state``, and
+the demo's ``model_file`` XML is saved as ``meta/gcl_models/<demo>.xml`` (episode meta
+``model_file``, relative to the dataset root).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from gcl.datasets.lerobot_io import Episode
+from gcl.datasets.lerobot_io import SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestSettings
 from gcl.datasets.sources.base import SourceData, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
@@ -149,12 +154,14 @@ def open_robosuite(path: Path, options: IngestSettings) -> SourceData:
         if not isinstance(env_info, dict) or "env_name" not in env_info:
             raise UserError(f"{path}: data: env_info: attribute missing or without env_name")
         actions: dict[str, np.ndarray] = {}
+        demos: dict[str, tuple[np.ndarray, str]] = {}  # the file's states and model XML per demo
         for name in names:
             grp = f["data"][name]
             if "model_file" not in grp.attrs:
                 raise UserError(f"{path}: episode {name}: model_file: attribute missing")
             xml = grp.attrs["model_file"]
-            have = model_cameras(xml.decode() if isinstance(xml, bytes) else str(xml), path, name)
+            xml = xml.decode() if isinstance(xml, bytes) else str(xml)
+            have = model_cameras(xml, path, name)
             for cam in options.cameras or [DEFAULT_CAMERA]:
                 if cam not in have:
                     raise UserError(f"{path}: episode {name}: camera {cam}: not in the model (has: {', '.join(have)})")
@@ -162,6 +169,7 @@ def open_robosuite(path: Path, options: IngestSettings) -> SourceData:
             acts = check_matrix(read_array(grp, "actions", path, name), str(path), name, "actions")
             check_lengths({"states": len(states), "actions": len(acts)}, str(path), name)
             actions[name] = acts
+            demos[name] = (states, xml)
         attrs = {k: (v.decode() if isinstance(v, bytes) else str(v)) for k, v in f["data"].attrs.items()
                  if k in ("env", "repository_version", "date", "time")}
     cameras = tuple(options.cameras or [DEFAULT_CAMERA])
@@ -180,7 +188,7 @@ def open_robosuite(path: Path, options: IngestSettings) -> SourceData:
     return SourceData(
         format="robosuite", fps=options.fps or float(control_freq), state_names=first["names"],
         action_names=vector_names("action", actions[names[0]].shape[1]), cameras=list(cameras),
-        task=options.task or str(env_info["env_name"]), episodes=_episodes(jobs, actions, first, results),
+        task=options.task or str(env_info["env_name"]), episodes=_episodes(jobs, actions, demos, first, results),
         meta=meta, robot_type=str(robots[0] if isinstance(robots, list) else robots) if robots else None,
     )
 
@@ -206,13 +214,17 @@ def _render_all(jobs: list[RenderJob], workers: int) -> Iterator[dict[str, Any]]
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _episode(job: RenderJob, result: dict[str, Any], actions: dict[str, np.ndarray]) -> Episode:
-    meta = {"episode": job.demo, "source_file": job.path}
-    return Episode(result["states"], actions[job.demo], result["frames"], "", meta)
+def _episode(job: RenderJob, result: dict[str, Any], actions: dict[str, np.ndarray],
+             demos: dict[str, tuple[np.ndarray, str]]) -> Episode:
+    states, xml = demos[job.demo]
+    meta = {"episode": job.demo, "source_file": job.path, "initial_sim_state": states[0].tolist(),
+            "model_file": model_path(job.demo)}
+    return Episode(result["states"], actions[job.demo], result["frames"], "", meta,
+                   extras={SIM_STATE_KEY: states}, files={model_path(job.demo): xml})
 
 
-def _episodes(jobs: list[RenderJob], actions: dict[str, np.ndarray], first: dict[str, Any],
-              results: Iterator[dict[str, Any]]) -> Iterator[Episode]:
-    yield _episode(jobs[0], first, actions)
+def _episodes(jobs: list[RenderJob], actions: dict[str, np.ndarray], demos: dict[str, tuple[np.ndarray, str]],
+              first: dict[str, Any], results: Iterator[dict[str, Any]]) -> Iterator[Episode]:
+    yield _episode(jobs[0], first, actions, demos)
     for job, result in zip(jobs[1:], results, strict=True):
-        yield _episode(job, result, actions)
+        yield _episode(job, result, actions, demos)

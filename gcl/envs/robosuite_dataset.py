@@ -1,0 +1,320 @@
+"""A task built from a demonstration file's own simulator description (robomimic ``env_args`` or
+robosuite ``env_info``): the user's demos, not ours, define the problem.
+
+The description (:class:`DatasetTaskSpec`, plain JSON) names the robosuite environment and its
+constructor arguments (robot, controller config, control frequency, cameras, image size), the
+observations that make up x_t (:class:`StateMap`), the horizon, and the conditions: each demo's
+initial MuJoCo state, restored exactly (robosuite's ``reset_from_xml_string`` with the demo's model
+XML, then ``set_state_from_flattened``), never re-sampled. There is no hand-written true cost:
+success is the environment's own ``_check_success`` and the reward its ``reward``, both read from
+the live env during a rollout (``Env.success`` / ``Env.reward``). The spec is written into a run, so
+evaluation rebuilds the task without the dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcl.envs.base import Condition, Expert, Task
+from gcl.envs.robosuite_common import import_robosuite, isolated_global_rng
+from gcl.errors import UserError
+
+VELOCITY = "@vel"  # a state entry "<obs>@vel" is the finite-difference velocity of that observation
+_ENTRY = re.compile(r"^(?P<key>[^\[@]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?(?P<vel>@vel)?$")
+
+# x_t by default, per robosuite environment: the end effector's position and velocity, the gripper
+# joints and the objects' positions, the quantities the task's success depends on. "a|b": a if the
+# dataset has it, else b (robomimic's own files keep the object state as one "object" vector,
+# whose first three values are the first object's position).
+DEFAULT_STATES: dict[str, tuple[str, ...]] = {
+    "Lift": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "cube_pos|object[0:3]"),
+    "Stack": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "cubeA_pos|object[0:3]",
+              "cubeB_pos|object[7:10]"),
+    "PickPlaceCan": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "Can_pos|object[0:3]"),
+    "NutAssemblySquare": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos",
+                          "SquareNut_pos|object[0:3]"),
+    "Door": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "door_pos", "handle_pos",
+             "hinge_qpos"),
+}
+
+
+def parse_entry(entry: str) -> tuple[str, slice | None, bool]:
+    """``KEY``, ``KEY[a:b]`` (values a..b−1 of the observation) or either with ``@vel``:
+    (observation key, slice or None, velocity?)."""
+    m = _ENTRY.match(entry.strip())
+    if m is None:
+        raise UserError(f"train.state: {entry!r}: expected KEY, KEY[a:b] or KEY@vel")
+    part = slice(int(m["start"]), int(m["stop"])) if m["start"] is not None else None
+    return m["key"], part, m["vel"] is not None
+# constructor arguments of the recording machine that a rebuilt env must not take over
+_OVERRIDDEN = ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "ignore_done", "horizon", "hard_reset",
+               "renderer", "render_camera", "render_gpu_device_id")
+
+
+@dataclass(frozen=True)
+class StateMap:
+    """x_t from named observations: each entry is an observation key (its values in order) or
+    ``key@vel``, its velocity (x_t − x_{t−1}) / dt, zero at t = 0. The same map turns a dataset's
+    named features and a live env's observation dicts into x_t."""
+
+    entries: tuple[str, ...]
+    widths: tuple[int, ...]
+    dt: float
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        out: list[str] = []
+        for entry, width in zip(self.entries, self.widths, strict=True):
+            key, part, vel = parse_entry(entry)
+            base = key + (f"_{part.start}_{part.stop}" if part is not None else "") + ("_vel" if vel else "")
+            out += [base] if width == 1 else [f"{base}_{i}" for i in range(width)]
+        return tuple(out)
+
+    @staticmethod
+    def source_key(entry: str) -> str:
+        return parse_entry(entry)[0]
+
+    def values(self, entry: str, observation: np.ndarray) -> np.ndarray:
+        """The entry's values of one observation array (..., width of the observation)."""
+        _, part, _ = parse_entry(entry)
+        return observation if part is None else observation[..., part]
+
+    def sequence(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        """(T, dX) from per-key arrays (T, width) of one episode."""
+        parts = []
+        for entry in self.entries:
+            values = np.asarray(observations[self.source_key(entry)], dtype=np.float64)
+            values = self.values(entry, values.reshape(len(values), -1))
+            if parse_entry(entry)[2]:
+                values = np.vstack([np.zeros((1, values.shape[1])), np.diff(values, axis=0) / self.dt])
+            parts.append(values)
+        return np.concatenate(parts, axis=1)
+
+    def live(self) -> "LiveStateMap":
+        return LiveStateMap(self)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"entries": list(self.entries), "widths": list(self.widths), "dt": self.dt}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "StateMap":
+        return cls(tuple(d["entries"]), tuple(int(w) for w in d["widths"]), float(d["dt"]))
+
+
+@dataclass
+class LiveStateMap:
+    """:class:`StateMap` applied step by step to a live env's observation dicts."""
+
+    map: StateMap
+    _previous: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __call__(self, obs: dict[str, Any], first: bool) -> np.ndarray:
+        parts, current = [], {}
+        for entry in self.map.entries:
+            values = self.map.values(entry, np.asarray(obs[self.map.source_key(entry)], dtype=np.float64).reshape(-1))
+            current[entry] = values.copy()
+            if parse_entry(entry)[2]:
+                prev = self._previous.get(entry)
+                values = np.zeros_like(values) if first or prev is None else (values - prev) / self.map.dt
+            parts.append(values)
+        self._previous = current
+        return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class DatasetTaskSpec:
+    """Everything needed to rebuild a dataset task (JSON via :meth:`to_json`).
+
+    ``conditions[split]`` lists ``{"demo": name, "initial_state": [...], "model_file": path or None}``;
+    model files are relative to the folder the task is built with.
+    """
+
+    env_name: str
+    env_kwargs: dict[str, Any]
+    state: StateMap
+    action_names: tuple[str, ...]
+    horizon: int
+    cameras: tuple[str, ...]
+    conditions: dict[str, list[dict[str, Any]]]
+    source: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"env_name": self.env_name, "env_kwargs": self.env_kwargs, "state": self.state.to_json(),
+                "action_names": list(self.action_names), "horizon": self.horizon, "cameras": list(self.cameras),
+                "conditions": self.conditions, "source": self.source}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "DatasetTaskSpec":
+        try:
+            return cls(str(d["env_name"]), dict(d["env_kwargs"]), StateMap.from_json(d["state"]),
+                       tuple(d["action_names"]), int(d["horizon"]), tuple(d["cameras"]),
+                       {k: list(v) for k, v in d["conditions"].items()}, str(d.get("source", "")))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise UserError(f"dataset task: {exc}: missing or invalid") from None
+
+
+class RobosuiteDatasetTask(Task):
+    """The :class:`Task` of a robosuite demo file: its env, its observations, its demos' starts."""
+
+    def __init__(self, spec: DatasetTaskSpec, root: Path) -> None:
+        self.spec, self.root = spec, Path(root)
+        self.name = f"dataset:{spec.env_name}"
+        self.state_names = spec.state.names
+        self.action_names = tuple(spec.action_names)
+        self.horizon = int(spec.horizon)
+        self.dt = float(spec.state.dt)
+        self.cameras = tuple(spec.cameras)
+        self.action_low = -np.ones(len(self.action_names))
+        self.action_high = np.ones(len(self.action_names))
+        self._env: Any = None
+        self._loaded_xml: str | None = None
+        self._owner: object | None = None
+
+    # -- the simulator -------------------------------------------------------------------------
+    def robosuite(self) -> Any:
+        """The one robosuite env of this task, rebuilt from the file's description on first use."""
+        if self._env is None:
+            rs = import_robosuite()
+            kwargs = {k: v for k, v in self.spec.env_kwargs.items() if k not in _OVERRIDDEN}
+            kwargs.update(has_renderer=False, has_offscreen_renderer=bool(self.cameras), use_camera_obs=False,
+                          ignore_done=True, horizon=100_000, hard_reset=False)
+            try:
+                with isolated_global_rng(0):
+                    self._env = rs.make(self.spec.env_name, **kwargs)
+            except Exception as exc:  # robosuite raises many kinds for a bad description
+                raise UserError(f"{self.spec.source or 'dataset'}: env_args: robosuite could not build "
+                                f"{self.spec.env_name!r}: {type(exc).__name__}: {exc}") from None
+            low, high = self._env.action_spec
+            if len(low) != len(self.action_names):
+                raise UserError(f"{self.spec.source}: action: the rebuilt env takes {len(low)} actions, the demos "
+                                f"have {len(self.action_names)}")
+            self.action_low, self.action_high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+        return self._env
+
+    def restore(self, condition: Condition) -> dict[str, Any]:
+        """Reset the env to the condition's demo start exactly; its observation dict."""
+        env = self.robosuite()
+        params = condition.params
+        xml = None
+        if params.get("model_file"):
+            path = self.root / params["model_file"]
+            if not path.is_file():
+                raise UserError(f"{path}: model file of condition {condition.name}: not found")
+            xml = path.read_text()
+        with isolated_global_rng(0):
+            if xml is not None and xml != self._loaded_xml:
+                env.reset()
+                env.reset_from_xml_string(env.edit_model_xml(xml))  # asset paths of this machine
+                env.sim.reset()
+                self._loaded_xml = xml
+            elif self._loaded_xml is None and xml is None:
+                env.reset()
+                self._loaded_xml = ""
+        state = np.asarray(params["initial_state"], dtype=np.float64)
+        if state.shape != env.sim.get_state().flatten().shape:
+            raise UserError(f"condition {condition.name}: initial_state: {state.size} values, the rebuilt env's "
+                            f"MuJoCo state has {env.sim.get_state().flatten().size}")
+        # robomimic's reset_to: the state restored, then forward; the delta controllers take their
+        # reference pose from the sim at each step, so they follow the restored state
+        env.sim.set_state_from_flattened(state)
+        env.sim.forward()
+        return env._get_observations(force_update=True)
+
+    # -- the Task interface --------------------------------------------------------------------
+    def conditions(self, split: str) -> list[Condition]:
+        self._check_split(split)
+        return [Condition(self.name, split, i, dict(c)) for i, c in enumerate(self.spec.conditions.get(split, []))]
+
+    def make_env(self, condition: Condition) -> "DatasetEnv":
+        self._check_condition(condition)
+        return DatasetEnv(self, condition)
+
+    def true_cost(self, X: np.ndarray, U: np.ndarray, condition: Condition) -> np.ndarray:
+        raise UserError(f"task {self.name}: true cost: a dataset task has none; it is scored by the env's own "
+                        "success check and reward")
+
+    def final_distance(self, X: np.ndarray, condition: Condition) -> np.ndarray:
+        raise UserError(f"task {self.name}: final distance: a dataset task has none; it is scored by the env's "
+                        "own success check and reward")
+
+    def success(self, X: np.ndarray, condition: Condition) -> np.ndarray:
+        raise UserError(f"task {self.name}: success: a dataset task's success is the env's own check, read "
+                        "during the rollout")
+
+    def expert(self, condition: Condition, rng: np.random.Generator, noise: float | None = None) -> Expert:
+        raise UserError(f"task {self.name}: expert: a dataset task has no expert; its demos are the data")
+
+    def close(self) -> None:
+        if self._env is not None:
+            self._env.close()
+            self._env, self._loaded_xml = None, None
+
+    def describe(self) -> dict[str, Any]:
+        """The spec as JSON, for the run directory."""
+        return self.spec.to_json()
+
+
+class DatasetEnv:
+    """One episode on the task's shared robosuite env, from a demo's initial state."""
+
+    def __init__(self, task: RobosuiteDatasetTask, condition: Condition) -> None:
+        self.task, self.condition = task, condition
+        self._map = task.spec.state.live()
+        self._reward = 0.0
+
+    def reset(self) -> np.ndarray:
+        obs = self.task.restore(self.condition)
+        self.task._owner = self
+        return self._map(obs, first=True)
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        if self.task._owner is not self:
+            raise UserError(f"task {self.task.name}: episode: another episode was reset since this one; "
+                            "robosuite tasks share one simulator, run their episodes one at a time")
+        env = self.task.robosuite()
+        _, reward, _, _ = env.step(self.task.check_action(u))
+        self._reward = float(reward)
+        # observations of the state reached, as robomimic extracts them from states: MuJoCo's step
+        # leaves positions one substep behind qpos until the next forward pass
+        env.sim.forward()
+        return self._map(env._get_observations(force_update=True), first=False)
+
+    def reward(self) -> float:
+        """The env's reward for the last step."""
+        return self._reward
+
+    def success(self) -> bool:
+        """The env's own success check (robosuite ``_check_success``) in the current state."""
+        return bool(self.task.robosuite()._check_success())
+
+    def render(self, camera: str, height: int, width: int) -> np.ndarray:
+        """robosuite's own offscreen frame, flipped upright (MuJoCo renders OpenGL-style, row 0 at the
+        bottom; robomimic stores frames with row 0 at the top)."""
+        if camera not in self.task.cameras:
+            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        frame = self.task.robosuite().sim.render(camera_name=camera, height=int(height), width=int(width))
+        return np.ascontiguousarray(frame[::-1])
+
+    def close(self) -> None:
+        """Ends the episode; the env stays with the task."""
+
+
+def check_env_name(name: str, where: str) -> None:
+    """A UserError unless robosuite has an environment called ``name``."""
+    import_robosuite()
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    if name not in REGISTERED_ENVS:
+        known = ", ".join(sorted(n for n in REGISTERED_ENVS if not n.startswith("_")))
+        raise UserError(f"{where}: env_name: {name!r} is not a robosuite environment (robosuite has: {known})")
+
+
+def spec_json(spec: DatasetTaskSpec) -> str:
+    """A stable text of the spec (for keys and comparisons)."""
+    return json.dumps(spec.to_json(), sort_keys=True)
