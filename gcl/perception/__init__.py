@@ -2,7 +2,7 @@
 
 Public API: :class:`SpatialSoftmax`, :class:`SpatialAutoencoder`, :func:`train_autoencoder`,
 :func:`g_slow`, :func:`prune_points`, :class:`FeatureEncoder`, :func:`save_encoder`,
-:func:`load_feature_encoder` (alias :func:`load_encoder`), :class:`FeatureTracker` and
+:func:`load_feature_encoder`, :class:`FeatureTracker` and
 :func:`read_features`. The ``features`` stage body that writes a features directory is
 :func:`gcl.pipelines.features.extract_features`.
 
@@ -23,7 +23,7 @@ from gcl.lazy import lazy_names
 
 _WHERE = {
     "read_features": "gcl.perception.artifacts",
-    **dict.fromkeys(("FeatureEncoder", "load_encoder", "load_feature_encoder", "save_encoder"),
+    **dict.fromkeys(("FeatureEncoder", "load_feature_encoder", "save_encoder"),
                     "gcl.perception.encoder"),
     **dict.fromkeys(("g_slow", "reconstruction_error"), "gcl.perception.losses"),
     **dict.fromkeys(("SpatialAutoencoder", "SpatialEncoder", "SpatialSoftmax"), "gcl.perception.model"),

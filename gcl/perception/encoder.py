@@ -157,7 +157,3 @@ def kept_mask(config: dict[str, Any], points: int, directory: Path) -> np.ndarra
     kept = np.zeros(points, dtype=bool)
     kept[indices] = True
     return kept
-
-
-#: Name used in docs/contracts.md.
-load_encoder = load_feature_encoder

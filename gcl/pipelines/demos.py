@@ -143,7 +143,7 @@ def read_demo_features(features: Path | None, n_episodes: int) -> list[tuple[np.
 
 def load_live_features(features: Path, task: Task) -> LiveFeatures:
     """The trained encoder of a ``features`` folder with the camera and image size it was trained on."""
-    from gcl.perception import load_encoder
+    from gcl.perception import load_feature_encoder
 
     features = Path(features)
     config_path = features / "config.json"
@@ -158,7 +158,7 @@ def load_live_features(features: Path, task: Task) -> LiveFeatures:
     if not size or len(size) != 2:
         raise UserError(f"{features}: config.json: image_size: missing or not [H, W]")
     dt = float(config.get("dt") or task.dt)  # the demo velocities' time step, so live ones match
-    return LiveFeatures(encoder=load_encoder(features), camera=str(camera), image_size=(int(size[0]), int(size[1])),
+    return LiveFeatures(encoder=load_feature_encoder(features), camera=str(camera), image_size=(int(size[0]), int(size[1])),
                         dt=dt)
 
 

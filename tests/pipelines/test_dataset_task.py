@@ -171,6 +171,9 @@ def test_a_robosuite_native_file_with_foreign_model_paths_trains(tmp_path) -> No
     task_state = spec["conditions"]["train"][0]["initial_state"]
     with h5py.File(path) as f:
         assert np.array_equal(task_state, f["data"]["demo_1"]["states"][0])
+    ev = stages.evaluate({"run": run, "rollouts": 1}, tmp_path / "eval").path
+    records = json.loads((ev / "report.json").read_text())["records"]
+    assert [len(r["per_condition"]) for r in records] == [2, 2] and all("reward" in r for r in records)
 
 
 def test_a_lerobot_copy_keeps_the_simulator(lift, tmp_path) -> None:
