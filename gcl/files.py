@@ -6,10 +6,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import shutil
 import sys
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -112,14 +113,147 @@ def fsync_dir(path: Path | str) -> None:
         os.close(fd)
 
 
+# Staging: a folder is built as a hidden sibling of its target and renamed into place when
+# complete. Every leftover of a run that died (kill -9, power loss) is recognisable by its name,
+# ``.<target>.partial-<tag>`` (being built) or ``.<target>.old-<tag>`` (the artifact being
+# replaced), and is removed by the next run on the same target. The per-target ``fcntl`` lock
+# ``.<target>.lock`` tells whether a live process holds it: a leftover is swept only under it.
+STAGING_KINDS = ("partial", "old")
+_TAG = re.compile(r"^[A-Za-z0-9_]+$")
+
+
+def staging_path(target: Path | str, kind: str, tag: str) -> Path:
+    """``.<name>.<kind>-<tag>`` beside ``target`` (``kind`` "partial" or "old", ``tag`` alphanumeric)."""
+    target = Path(target)
+    if kind not in STAGING_KINDS or not _TAG.match(tag):
+        raise ValueError(f"staging_path: bad kind {kind!r} or tag {tag!r}")
+    return target.parent / f".{target.name}.{kind}-{tag}"
+
+
+def lock_path(target: Path | str) -> Path:
+    """The lock file of ``target``: ``.<name>.lock`` beside it."""
+    target = Path(target)
+    return target.parent / f".{target.name}.lock"
+
+
+def staging_owner(path: Path | str) -> tuple[str, str, str] | None:
+    """(target name, kind, tag) of a staging leftover's name, or None if ``path`` is not one."""
+    name = Path(path).name
+    if not name.startswith("."):
+        return None
+    for kind in STAGING_KINDS:
+        head, sep, tag = name[1:].rpartition(f".{kind}-")
+        if sep and head and _TAG.match(tag):
+            return head, kind, tag
+    return None
+
+
+def staging_leftovers(target: Path | str, kinds: tuple[str, ...] = STAGING_KINDS) -> list[Path]:
+    """The staging folders (and stray files) of ``target`` of the given kinds, whoever made them."""
+    target = Path(target)
+    try:
+        entries = list(target.parent.iterdir())
+    except FileNotFoundError:
+        return []
+    out = []
+    for p in entries:
+        owner = staging_owner(p)
+        if owner is not None and owner[0] == target.name and owner[1] in kinds:
+            out.append(p)
+    return sorted(out)
+
+
+@contextmanager
+def target_lock(target: Path | str, *, blocking: bool = True) -> Iterator[bool]:
+    """Hold the exclusive ``fcntl`` lock of ``target`` (its parent must exist).
+
+    Yields True once held; with ``blocking=False`` yields False at once if a live process holds
+    it. The kernel drops the lock when its holder dies, however it dies.
+    """
+    import fcntl
+
+    with open(lock_path(target), "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def remove_path(path: Path | str) -> None:
+    """Remove a folder, file or link; missing is fine."""
+    path = Path(path)
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _lock_folder(path: Path, *, blocking: bool) -> int | None:
+    """An fd holding the ``fcntl`` lock of folder ``path`` itself, or None if a live process holds it
+    (``blocking=False``) or it is gone. :func:`staged_directory` holds its staging folder's lock."""
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def sweep_leftovers(target: Path | str, *, kinds: tuple[str, ...] = STAGING_KINDS,
+                    keep: Iterable[Path] = ()) -> list[Path]:
+    """Remove the staging leftovers of ``target`` (of ``kinds``, except ``keep``). The caller holds
+    :func:`target_lock` of ``target``; a staging folder whose own lock a live
+    :func:`staged_directory` holds is skipped too. Returns what was removed."""
+    kept = {Path(p).absolute() for p in keep}
+    removed = []
+    for p in staging_leftovers(target, kinds):
+        if p.absolute() in kept:
+            continue
+        if p.is_dir() and not p.is_symlink():
+            fd = _lock_folder(p, blocking=False)
+            if fd is None:
+                continue
+            try:
+                shutil.rmtree(p, ignore_errors=True)
+            finally:
+                os.close(fd)
+        else:
+            p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
+
+
+def sweep_orphans(target: Path | str, *, kinds: tuple[str, ...] = STAGING_KINDS) -> list[Path] | None:
+    """Sweep ``target``'s leftovers if no live process holds its lock; None if one does. Without
+    leftovers nothing is touched (no lock file is made)."""
+    target = Path(target)
+    if not staging_leftovers(target, kinds):
+        return []
+    with target_lock(target, blocking=False) as held:
+        return sweep_leftovers(target, kinds=kinds) if held else None
+
+
 @contextmanager
 def staged_directory(root: Path | str, *, in_place: bool = False) -> Iterator[Path]:
     """Yield a not-yet-existing folder to create and fill; it becomes ``root`` complete or not at all.
 
-    The folder is built in a hidden temporary sibling and renamed to ``root`` on success. With
-    ``in_place`` the caller already builds in a folder of its own that it renames afterwards (the
-    stage cache's partial directory), so ``root`` itself is yielded. On any exception what was
-    written is removed and ``root`` does not exist.
+    The folder is built in a hidden ``.<root>.partial-<random>`` sibling, whose own ``fcntl`` lock
+    is held meanwhile, and renamed to ``root`` on success; what earlier, dead runs left beside
+    ``root`` is swept first (:func:`sweep_orphans`). With ``in_place`` the caller already builds in
+    a folder of its own that it renames afterwards (the stage cache's partial directory, under the
+    cache's lock), so ``root`` itself is yielded. On any exception what was written is removed and
+    ``root`` does not exist.
     """
     root = Path(root)
     if root.exists():
@@ -132,7 +266,9 @@ def staged_directory(root: Path | str, *, in_place: bool = False) -> Iterator[Pa
             shutil.rmtree(root, ignore_errors=True)
             raise
         return
+    sweep_orphans(root)
     area = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
+    fd = _lock_folder(area, blocking=True)
     try:
         target = area / root.name
         yield target
@@ -141,3 +277,5 @@ def staged_directory(root: Path | str, *, in_place: bool = False) -> Iterator[Pa
         target.rename(root)
     finally:
         shutil.rmtree(area, ignore_errors=True)
+        if fd is not None:
+            os.close(fd)

@@ -1,13 +1,16 @@
 """The ``gcl-pipeline`` command: parses, merges ``--config`` with flags, and calls gcl.pipelines.
 
 Exit status: 0 on success, 2 on a usage error (argparse), 1 on bad input or a failed stage with
-one line on stderr (the traceback only with ``--verbose``).
+one line on stderr (the traceback only with ``--verbose``), 130 on Ctrl-C and 143 on SIGTERM: both
+end through KeyboardInterrupt, so the stage's partial work is removed (train's is kept for
+``--resume``) and one line says so.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import tomllib
 import traceback
@@ -91,7 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="demonstrations (an ingest output)")
     p.add_argument("--features", type=Path, default=argparse.SUPPRESS, metavar="DIR",
                    help="features folder: the cost and the controllers see feature points too")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run from its last checkpoint (its settings must match; "
+                   "iterations may grow)")
     _common(p, "run folder to write")
 
     p = _stage_parser(sub, "eval", "score a trained run: report, learning curves, videos",
@@ -106,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "the cache under OUTPUT/cache; OUTPUT/<stage> links to each stage's artifact.")
     p.add_argument("--seed", type=int, default=argparse.SUPPRESS,
                    help="seed of every stage that does not set one (default: each stage's, 0)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the train stage an interrupted run left under OUTPUT/cache/train "
+                   "(its settings must match; iterations may grow)")
     _common(p, "run root (default: ./gcl_output)")
     return parser
 
@@ -152,7 +160,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
     settings = _settings(args)
     if args.command == "run":
-        results = stages.run(settings, args.output or Path("gcl_output"), force=args.force)
+        results = stages.run(settings, args.output or Path("gcl_output"), force=args.force, resume=args.resume)
         _print_run_summary(results)
         return 0
     if args.output is None:
@@ -184,11 +192,33 @@ def _print_run_summary(results: dict[str, Any]) -> None:
         print(f"video: {ev.path / video}")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread: it takes Ctrl-C's path (cleanup, one line), exit 143."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    # Once only: a second SIGTERM must not interrupt the cleanup that the first one started.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.online:
         os.environ["HF_HUB_OFFLINE"] = "0"
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave signals to the caller
+        previous = None
+    try:
+        return _run(args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return _dispatch(args)
     except UserError as exc:
@@ -196,9 +226,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; nothing half-written was left in place", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        kept = " (train keeps its partial run for --resume)" if args.command in ("train", "run") else ""
+        print(f"{PROG}: {what}; nothing half-written was left in place{kept}", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
     except Exception as exc:  # a failed stage: one line, traceback with --verbose
         if args.verbose:
             traceback.print_exc()

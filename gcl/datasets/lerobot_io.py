@@ -323,6 +323,29 @@ def write_dataset(
     return summary
 
 
+META_PATH_FIELDS = ("data_path", "video_path")  # meta/info.json path templates, relative to the root
+
+
+def inside_relative(rel: str) -> bool:
+    """Whether ``rel`` is a relative path that cannot leave the folder it is joined to."""
+    if not isinstance(rel, str) or not rel or "\0" in rel or "\\" in rel:
+        return False
+    parts = rel.split("/")
+    return not rel.startswith("/") and ".." not in parts
+
+
+def check_meta_paths(root: Path, info: dict[str, Any]) -> None:
+    """``meta/info.json``'s path templates must stay inside the dataset folder (one line naming the
+    file and the field otherwise): a template is joined to the root and opened."""
+    for field_name in META_PATH_FIELDS:
+        value = info.get(field_name)
+        if value is None and field_name == "video_path":
+            continue  # no video features
+        if not isinstance(value, str) or not inside_relative(value):
+            raise UserError(f"{Path(root) / 'meta/info.json'}: {field_name}: {value!r} is not a relative path "
+                            "inside the dataset folder")
+
+
 def _quiet_libav() -> None:
     """Keep libx264's per-file statistics off stderr (lerobot restores FFmpeg's verbose default)."""
     import av
@@ -362,12 +385,16 @@ class DemoDataset:
         wanted = range(len(self.episodes)) if episodes is None else episodes
         key = image_key(camera)
         by_file: dict[Path, list[int]] = {}
+        check_meta_paths(self.root, self.info)
         for i in wanted:
             row = self.episode_index[i]
             rel = self.info["video_path"].format(
                 video_key=key, chunk_index=int(row[f"videos/{key}/chunk_index"]),
                 file_index=int(row[f"videos/{key}/file_index"]),
             )
+            if not inside_relative(rel):
+                raise UserError(f"{self.root / 'meta/info.json'}: video_path: {rel!r} (for {key}) is not a "
+                                "relative path inside the dataset folder")
             by_file.setdefault(self.root / rel, []).append(i)
         out: dict[int, np.ndarray] = {}
         for path, eps in by_file.items():
@@ -380,7 +407,15 @@ class DemoDataset:
 
 
 def decode_episodes(path: Path, spans: list[tuple[int, float, int]], fps: float) -> dict[int, np.ndarray]:
-    """Decode ``path`` once; frame k of span (i, t0, T) is the frame whose time is t0 + k/fps."""
+    """Decode ``path`` once; frame k of span (i, t0, T) is the frame whose time is t0 + k/fps.
+
+    Slice threading only, never frame threading: with ``thread_type`` "AUTO"/"FRAME", leaving the
+    decode loop before the end of the file (as soon as the last wanted frame is out) makes
+    ``avcodec_free_context`` wait for frame workers that block on the GIL in PyAV's log callback,
+    which lerobot's writer and :func:`_quiet_libav` install: a deadlock (PyAV issues 1849, 1861).
+    The packet generator and the container are closed explicitly in every case, so no codec
+    context outlives this call.
+    """
     import av
 
     spans = sorted(spans, key=lambda s: s[1])
@@ -388,13 +423,20 @@ def decode_episodes(path: Path, spans: list[tuple[int, float, int]], fps: float)
     t_first = spans[0][1]
     t_end = spans[-1][1] + spans[-1][2] / fps
     try:
-        with av.open(str(path)) as container:
-            stream = container.streams.video[0]
-            stream.thread_type = "AUTO"
-            if t_first > 0:
-                container.seek(int(t_first / stream.time_base), stream=stream, backward=True, any_frame=False)
+        container = av.open(str(path))
+    except (av.error.FFmpegError, OSError) as exc:
+        raise UserError(f"{path}: video: cannot open ({exc})") from None
+    try:
+        if not container.streams.video:
+            raise UserError(f"{path}: video: no video stream")
+        stream = container.streams.video[0]
+        stream.thread_type = "SLICE"
+        if t_first > 0:
+            container.seek(int(t_first / stream.time_base), stream=stream, backward=True, any_frame=False)
+        decoded = container.decode(stream)
+        try:
             j = 0
-            for frame in container.decode(stream):
+            for frame in decoded:
                 ts = float(frame.pts * stream.time_base)
                 if ts >= t_end - 0.5 / fps:
                     break
@@ -406,8 +448,12 @@ def decode_episodes(path: Path, spans: list[tuple[int, float, int]], fps: float)
                 k = int(round((ts - t0) * fps))
                 if 0 <= k < n:
                     result[i][k] = frame.to_ndarray(format="rgb24")
+        finally:
+            decoded.close()
     except (av.error.FFmpegError, OSError) as exc:
         raise UserError(f"{path}: video: cannot decode ({exc})") from None
+    finally:
+        container.close()
     frames: dict[int, np.ndarray] = {}
     for i, _, n in spans:
         missing = [k for k, f in enumerate(result[i]) if f is None]
@@ -436,10 +482,16 @@ def load_dataset(root: Path | str) -> DemoDataset:
     info_path = root / "meta/info.json"
     if not info_path.is_file():
         raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
-    info = json.loads(info_path.read_text())
+    try:
+        info = json.loads(info_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{info_path}: not valid JSON ({exc.msg})") from None
+    if not isinstance(info, dict):
+        raise UserError(f"{info_path}: not a JSON object")
     version = info.get("codebase_version")
     if version != "v3.0":
         raise UserError(f"{root}: meta/info.json: codebase_version {version!r}, expected 'v3.0'")
+    check_meta_paths(root, info)
     feats = info["features"]
     for key in (STATE_KEY, ACTION_KEY):
         if key not in feats:

@@ -5,16 +5,20 @@ name, the settings, the inputs' keys (an upstream artifact's manifest key) or co
 file or folder), and the package version. An artifact is a directory holding ``manifest.json``.
 
 Crash safety: the artifact is built in a hidden sibling ``.<name>.partial-<key16>`` and renamed into
-place only when complete, so a crash or Ctrl-C never leaves a half artifact at the target. A
-resumable stage (train) keeps its partial directory on failure so ``--resume`` can continue it; any
-other stage removes it. Concurrency: an ``fcntl`` lock per target serialises builders, so two runs at
-once build once and the second finds the first's artifact.
+place only when complete, so a crash or Ctrl-C never leaves a half artifact at the target; a
+replaced artifact is moved aside as ``.<name>.old-<key16>`` for the swap. Those are the staging
+names of :mod:`gcl.files`: whatever a killed run left is swept by the next run on the same target.
+A resumable stage (train) keeps its partial directory on failure so ``--resume`` can continue it
+(even under a new key, when only a setting that the stage's resume check ignores changed); any
+other stage removes it. Concurrency: an ``fcntl`` lock per target serialises builders, so two runs
+at once build once and the second finds the first's artifact; leftovers are swept only under it.
+
+``--force`` replaces only an artifact of the same stage or an empty folder, and an output that
+overlaps an input (equal, inside it, or holding it) is refused before any work.
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import functools
 import hashlib
 import json
@@ -22,7 +26,7 @@ import os
 import platform
 import shutil
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -30,7 +34,8 @@ from typing import Any
 
 import gcl
 from gcl.errors import UserError
-from gcl.files import jsonable, log, read_json, write_json
+from gcl.files import (jsonable, log, read_json, remove_path, staging_leftovers, staging_owner, staging_path,
+                       sweep_leftovers, target_lock, write_json)
 
 MANIFEST = "manifest.json"
 _CHUNK = 1 << 20
@@ -124,17 +129,6 @@ class StageResult:
         return dict(self.manifest.get("summary") or {})
 
 
-@contextlib.contextmanager
-def _locked(target: Path) -> Iterator[None]:
-    lock_path = target.parent / f".{target.name}.lock"
-    with open(lock_path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def _versions() -> dict[str, str]:
     from importlib import metadata
 
@@ -150,7 +144,88 @@ def _versions() -> dict[str, str]:
 
 def partial_dir(target: Path, key: str) -> Path:
     """Where a stage with this key builds before its artifact is renamed to ``target``."""
-    return target.parent / f".{target.name}.partial-{key[:16]}"
+    return staging_path(target, "partial", key[:16])
+
+
+def _inside(path: str, folder: str) -> bool:
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
+
+
+def check_disjoint(spec: StageSpec, target: Path) -> None:
+    """Refuse an output equal to an input, inside one, or holding one (symlinks resolved)."""
+    out = os.path.realpath(target)
+    for name, path in sorted(spec.inputs.items()):
+        inp = os.path.realpath(path)
+        if _inside(out, inp) or _inside(inp, out):
+            where = "is" if out == inp else "is inside" if _inside(out, inp) else "holds"
+            raise UserError(f"{target}: {spec.name}: the output {where} the input {name} {path}; "
+                            "choose an output folder apart from the inputs")
+
+
+def _check_replaceable(target: Path, existing: dict[str, Any] | None, stage: str, lead: str = "") -> None:
+    """--force may replace an artifact of the same stage or an empty folder, nothing else."""
+    if target.is_dir() and not target.is_symlink():
+        if existing is not None and existing.get("stage") == stage:
+            return
+        if not any(target.iterdir()):
+            return
+        what = (f"an artifact of the {existing.get('stage')!r} stage" if existing and existing.get("stage")
+                else "not an artifact (no manifest.json of a stage)")
+    else:
+        what = "not a folder"
+    if lead:
+        raise UserError(f"{target}: {lead} is {what}; --force replaces only an artifact of the {stage} stage "
+                        "or an empty folder: choose another output")
+    raise UserError(f"{target}: --force replaces only an artifact of the {stage} stage or an empty folder; "
+                    f"this is {what}, so nothing was changed")
+
+
+ResumeCheck = Callable[[Path], "bool | str"]
+
+
+def _adopt_partial(target: Path, work: Path, check: ResumeCheck, siblings: bool,
+                   log: Callable[[str], None]) -> None:
+    """Continue the newest earlier partial build that ``check`` accepts, by renaming it to ``work``.
+
+    Candidates are the partial folders of ``target`` and, with ``siblings``, of every target in the
+    same folder (``run``'s ``cache/<stage>/<key16>``), skipping those a live run holds. ``check``
+    says True (resumable with these settings), False (nothing to resume) or why not; when none is
+    accepted but one was refused, that is a UserError naming the reason.
+    """
+    if work.exists():
+        verdict = check(work)
+        if verdict is True or verdict is False:
+            return  # the same key: the stage body decides (resume, or start afresh)
+        raise UserError(f"{work}: cannot resume: {verdict}")
+    if siblings:
+        names = sorted({o[0] for p in target.parent.iterdir()
+                        if (o := staging_owner(p)) is not None and o[1] == "partial"})
+    else:
+        names = [target.name]
+    refused: list[tuple[float, Path, str]] = []
+    accepted: list[tuple[float, Path, str]] = []
+    for name in names:
+        for cand in staging_leftovers(target.parent / name, ("partial",)):
+            if not cand.is_dir():
+                continue
+            verdict = check(cand)
+            if verdict is True:
+                accepted.append((cand.stat().st_mtime, cand, name))
+            elif verdict is not False:
+                refused.append((cand.stat().st_mtime, cand, str(verdict)))
+    for _, cand, name in sorted(accepted, reverse=True):
+        if name == target.name:
+            os.rename(cand, work)
+        else:
+            with target_lock(target.parent / name, blocking=False) as held:
+                if not held or not cand.is_dir():
+                    continue  # a live run is building that target: not an orphan
+                os.rename(cand, work)
+        log(f"resuming from {cand.name} (renamed {work.name})")
+        return
+    if refused:
+        _, cand, why = max(refused)
+        raise UserError(f"{cand}: cannot resume: {why} (run without --resume to start afresh)")
 
 
 def run_stage(
@@ -161,34 +236,48 @@ def run_stage(
     force: bool = False,
     resume: bool = False,
     resumable: bool = False,
+    resume_check: ResumeCheck | None = None,
+    resume_siblings: bool = False,
     log: Callable[[str], None] = log,
 ) -> StageResult:
     """Build ``spec`` into ``target`` unless an artifact with the same key is already there.
 
     ``build(work_dir)`` must create ``work_dir`` (it does not exist unless resuming) and fill it;
     it returns a summary stored in the manifest. ``target`` existing with another key (or none) is
-    refused unless ``force``; with ``force`` the old artifact is swapped out only once the new one
-    is complete. ``resumable`` stages keep their partial directory on failure; ``resume`` continues
-    from it instead of starting afresh.
+    refused unless ``force``; ``force`` replaces only an artifact of this stage or an empty folder,
+    and only once the new one is complete. An output overlapping an input is refused first.
+    ``resumable`` stages keep their partial directory on failure; ``resume`` continues from it
+    instead of starting afresh: the one of this key, else the newest earlier one (of this target,
+    or with ``resume_siblings`` of any target in its folder) that ``resume_check`` accepts.
+    Leftovers of dead runs on ``target`` are swept under its lock (a resumable stage's partial
+    folders only when it starts afresh).
     """
     target = Path(target).absolute()
+    check_disjoint(spec, target)
     key = spec.key()
     target.parent.mkdir(parents=True, exist_ok=True)
-    with _locked(target):
+    with target_lock(target):
         existing = read_manifest(target) if target.is_dir() else None
         if target.exists() and not force:
             if existing is not None and existing.get("key") == key and existing.get("stage") == spec.name:
+                sweep_leftovers(target, kinds=("old",) if resumable else ("partial", "old"))
                 log(f"cached: {spec.name} {target}")
                 return StageResult(target, key, True, existing)
-            what = "an artifact of other settings or inputs" if existing else "not an artifact of this stage"
+            _check_replaceable(target, existing, spec.name, "already exists and")
+            what = "an artifact of other settings or inputs" if existing else "an empty folder"
             raise UserError(f"{target}: already exists and is {what} (use --force to replace it)")
+        if target.exists() or target.is_symlink():
+            _check_replaceable(target, existing, spec.name)
 
         work = partial_dir(target, key)
-        for stale in target.parent.glob(f".{target.name}.partial-*"):
-            if stale != work or not resume:
-                shutil.rmtree(stale, ignore_errors=True)
-        if resume and work.exists():
-            log(f"resuming: {spec.name} from {work}")
+        if resume and resumable:
+            sweep_leftovers(target, kinds=("old",))
+            if resume_check is not None:
+                _adopt_partial(target, work, resume_check, resume_siblings, log)
+            if work.exists():
+                log(f"resuming: {spec.name} from {work}")
+        else:
+            sweep_leftovers(target)
         started = time.time()
         try:
             summary = build(work)
@@ -211,12 +300,12 @@ def run_stage(
             "summary": dict(summary or {}),
         }
         write_json(work / MANIFEST, manifest)
-        if target.exists():
-            trash = target.parent / f".{target.name}.old-{key[:16]}"
-            shutil.rmtree(trash, ignore_errors=True)
+        if target.exists() or target.is_symlink():
+            trash = staging_path(target, "old", key[:16])
+            remove_path(trash)
             os.rename(target, trash)
             os.rename(work, target)
-            shutil.rmtree(trash, ignore_errors=True)
+            remove_path(trash)
         else:
             os.rename(work, target)
         log(f"built: {spec.name} {target} in {finished - started:.1f} s")

@@ -7,8 +7,9 @@ file and Python callers all go through the same door.
 
 from __future__ import annotations
 
+import json
 import os
-import re
+import secrets
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,12 +17,11 @@ from typing import Any
 
 from gcl import config
 from gcl.errors import UserError
-from gcl.files import log, write_json
-from gcl.pipelines.cache import StageResult, StageSpec, run_stage
+from gcl.files import log, remove_path, staging_owner, sweep_orphans, target_lock, write_json
+from gcl.pipelines.cache import ResumeCheck, StageResult, StageSpec, check_disjoint, run_stage
 from gcl.pipelines.config import stage_settings
 
 STAGES = ("ingest", "features", "train", "eval")
-_REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,7 @@ class Plan:
     spec: StageSpec
     build: Callable[[Path], Mapping[str, Any] | None]
     resumable: bool = False
+    resume_check: ResumeCheck | None = None  # may an earlier partial build be continued? (cache.run_stage)
 
 
 def _key_settings(options: Any, exclude: tuple[str, ...]) -> dict[str, Any]:
@@ -47,18 +48,18 @@ def _existing(path: Any, what: str) -> Path:
 
 def _ingest_input(value: Any) -> tuple[str | Path, Path]:
     """The input as ingest takes it, and the path whose content identifies it."""
+    from gcl.datasets.sources.lerobot_source import hub_cache, is_repo_id, repo_id_error
+
     p = Path(str(value)).expanduser()
     if p.exists():
         return p.absolute(), p.absolute()
-    if _REPO_ID.match(str(value)):
-        from lerobot.utils.constants import HF_LEROBOT_HOME
-
-        cached = Path(HF_LEROBOT_HOME) / str(value)
+    if is_repo_id(str(value)):
+        cached = hub_cache() / str(value)
         if cached.is_dir():
             return str(value), cached
         raise UserError(f"{value}: repo id not found in the local hub cache "
                         f"({os.environ.get('HF_LEROBOT_HOME', '$HF_HOME/lerobot')}); ingest works offline")
-    raise UserError(f"{p}: no such file or directory")
+    raise UserError(repo_id_error(str(value)))
 
 
 def plan_ingest(settings: Mapping[str, Any]) -> Plan:
@@ -129,7 +130,14 @@ def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
     options = stage_settings("train", raw, defaults)
     inputs = {"demos": demos} | ({"features": features} if features is not None else {})
     spec = StageSpec("train", config.to_dict(options), inputs)
-    return Plan(spec, lambda work: train(options, demos, features, work, resume=resume), resumable=True)
+
+    def check(partial: Path) -> bool | str:
+        from gcl.pipelines.trainer import resume_check
+
+        return resume_check(partial, options)
+
+    return Plan(spec, lambda work: train(options, demos, features, work, resume=resume), resumable=True,
+                resume_check=check)
 
 
 def plan_eval(settings: Mapping[str, Any]) -> Plan:
@@ -145,10 +153,12 @@ def plan_eval(settings: Mapping[str, Any]) -> Plan:
     return Plan(spec, lambda work: evaluate(options, run_dir, work))
 
 
-def execute(plan: Plan, output: Path, *, force: bool = False, resume: bool = False) -> StageResult:
+def execute(plan: Plan, output: Path, *, force: bool = False, resume: bool = False,
+            resume_siblings: bool = False) -> StageResult:
     """Run a planned stage into ``output`` through the cache."""
     return run_stage(plan.spec, Path(output), plan.build, force=force, resume=resume,
-                     resumable=plan.resumable, log=log)
+                     resumable=plan.resumable, resume_check=plan.resume_check, resume_siblings=resume_siblings,
+                     log=log)
 
 
 def ingest(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
@@ -167,14 +177,19 @@ def evaluate(settings: Mapping[str, Any], output: Path, *, force: bool = False) 
     return execute(plan_eval(settings), output, force=force)
 
 
-def run(tables: Mapping[str, Any], output: Path, *, force: bool = False) -> dict[str, StageResult]:
+def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
+        resume: bool = False) -> dict[str, StageResult]:
     """ingest → features → train → eval from one config (tables ``[ingest]``, ``[features]``,
     ``[train]``, ``[eval]``; a top-level ``seed`` applies to every stage that does not set one).
 
     Artifacts are content-addressed under ``OUTPUT/cache/<stage>/<key16>``; ``OUTPUT/<stage>`` links
-    to the current one and ``OUTPUT/run.json`` lists them. A stage whose key did not change is
-    taken from the cache, so a second run with nothing changed does no work. ``[features]`` is
-    optional (no vision); ``enabled = false`` in it skips the stage too.
+    to the current one and ``OUTPUT/run.json`` lists them (written under the lock of
+    ``OUTPUT/run.json``, so two runs at once on one output both finish). A stage whose key did not
+    change is taken from the cache, so a second run with nothing changed does no work.
+    ``[features]`` is optional (no vision); ``enabled = false`` in it skips the stage too.
+    ``resume`` continues the train stage an interrupted run left in ``OUTPUT/cache/train`` when its
+    settings match (``iterations`` may grow). What dead runs left under ``OUTPUT/cache`` is swept,
+    except train's resumable partial folders.
     """
     unknown = sorted(set(tables) - {*STAGES, "seed"})
     if unknown:
@@ -191,14 +206,18 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False) -> dict
             table.setdefault("seed", seed)
         return table
 
+    ingest_plan = plan_ingest(section("ingest"))
+    check_disjoint(ingest_plan.spec, root)  # the run root against the demos, before any work
+    _check_run_root(root)
+    _sweep_cache(root)
     results: dict[str, StageResult] = {}
 
-    def go(name: str, plan: Plan) -> StageResult:
+    def go(name: str, plan: Plan, **kw: Any) -> StageResult:
         target = root / "cache" / name / plan.spec.key()[:16]
-        results[name] = execute(plan, target, force=force)
+        results[name] = execute(plan, target, force=force, **kw)
         return results[name]
 
-    dataset = go("ingest", plan_ingest(section("ingest"))).path
+    dataset = go("ingest", ingest_plan).path
     feat_table = section("features") if "features" in tables else None
     feature_dir = None
     enabled = feat_table.pop("enabled", True) if feat_table is not None else False
@@ -209,16 +228,56 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False) -> dict
     train_table = section("train") | {"demos": dataset}
     if feature_dir is not None:
         train_table["features"] = feature_dir
-    run_dir = go("train", plan_train(train_table)).path
+    run_dir = go("train", plan_train(train_table, resume=resume), resume=resume, resume_siblings=True).path
     go("eval", plan_eval(section("eval") | {"run": run_dir}))
-
-    for name, result in results.items():
-        link = root / name
-        tmp = root / f".{name}.link"
-        if tmp.is_symlink() or tmp.exists():
-            tmp.unlink()
-        os.symlink(os.path.relpath(result.path, root), tmp)
-        os.replace(tmp, link)
-    record = {name: {"path": str(r.path), "key": r.key, "cached": r.cached} for name, r in results.items()}
-    write_json(root / "run.json", record, sort_keys=False)
+    _write_links(root, results)
     return results
+
+
+def _sweep_cache(root: Path) -> None:
+    """Remove what dead runs left under ``root/cache`` (targets no live run holds); train keeps its
+    partial folders for ``--resume``."""
+    for name in STAGES:
+        folder = root / "cache" / name
+        if not folder.is_dir():
+            continue
+        kinds = ("old",) if name == "train" else ("partial", "old")
+        for target in sorted({folder / owner[0] for p in folder.iterdir() if (owner := staging_owner(p))}):
+            sweep_orphans(target, kinds=kinds)
+
+
+def _check_run_root(root: Path) -> None:
+    """``root/<stage>`` may be replaced only where it is a link (of an earlier run) and ``run.json``
+    only where it is a run record: anything else there is the user's, and is refused."""
+    if root.exists() and not root.is_dir():
+        raise UserError(f"{root}: run: the output is not a folder")
+    for name in STAGES:
+        path = root / name
+        if path.exists() and not path.is_symlink():
+            raise UserError(f"{path}: run: exists and is not a link of an earlier run; nothing was changed")
+    record = root / "run.json"
+    if record.exists():
+        try:
+            data = json.loads(record.read_text())
+        except (OSError, ValueError):
+            data = None
+        if not isinstance(data, dict) or not set(data) <= set(STAGES):
+            raise UserError(f"{record}: run: exists and is not the record of an earlier run; nothing was changed")
+
+
+def _write_links(root: Path, results: Mapping[str, StageResult]) -> None:
+    """``root/<stage>`` links and ``root/run.json``, under the lock of ``root/run.json``."""
+    record = {name: {"path": str(r.path), "key": r.key, "cached": r.cached} for name, r in results.items()}
+    with target_lock(root / "run.json"):
+        _check_run_root(root)
+        for stale in root.glob(".*.link-*"):  # a link a dead run did not rename
+            remove_path(stale)
+        for name, result in results.items():
+            tmp = root / f".{name}.link-{os.getpid()}-{secrets.token_hex(4)}"
+            os.symlink(os.path.relpath(result.path, root), tmp)
+            try:
+                os.replace(tmp, root / name)
+            except BaseException:
+                tmp.unlink(missing_ok=True)
+                raise
+        write_json(root / "run.json", record, sort_keys=False)

@@ -7,6 +7,7 @@ and advance the progress bar. The finished run is written by :mod:`gcl.pipelines
 
 from __future__ import annotations
 
+import json
 import shutil
 import sys
 from collections.abc import Callable, Sequence
@@ -18,6 +19,7 @@ from tqdm import tqdm
 from gcl import config
 from gcl.envs import get_task
 from gcl.errors import UserError
+from gcl.files import jsonable
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines import run_dir
 from gcl.pipelines.config import TrainSettings
@@ -30,8 +32,43 @@ Callback = Callable[[GuidedCostLearning, dict[str, Any]], None]
 
 
 def resume_key(settings: TrainSettings) -> dict[str, Any]:
-    """The settings a checkpoint must match to be resumed (all but the iteration count)."""
-    return {k: v for k, v in config.to_dict(settings).items() if k != "iterations"}
+    """The settings a checkpoint must match to be resumed (all but the iteration count), as JSON
+    gives them back (tuples as lists), so a checkpoint's copy compares equal."""
+    return json.loads(json.dumps(jsonable({k: v for k, v in config.to_dict(settings).items() if k != "iterations"})))
+
+
+def _differing(saved: Any, now: Any, prefix: str = "") -> list[str]:
+    """Dotted names of the settings whose values differ between two resume keys."""
+    if isinstance(saved, dict) and isinstance(now, dict):
+        out = []
+        for k in sorted(set(saved) | set(now), key=str):
+            out += _differing(saved.get(k), now.get(k), f"{prefix}{k}.")
+        return out
+    return [] if saved == now else [prefix.rstrip(".")]
+
+
+def resume_check(work_dir: Path, settings: TrainSettings) -> bool | str:
+    """Whether the newest checkpoint in ``work_dir`` can be continued with ``settings``: True, False
+    (no checkpoint: nothing to resume) or one line saying which setting differs."""
+    found = ckpt.load_latest_checkpoint(work_dir)
+    if found is None:
+        return False
+    done, _, meta = found
+    return _mismatch(done, meta, settings) or True
+
+
+def _mismatch(done: int, meta: dict[str, Any], settings: TrainSettings) -> str | None:
+    saved = meta.get("settings")
+    if not isinstance(saved, dict):
+        return "checkpoint: settings: missing"
+    diff = _differing(saved, resume_key(settings))
+    if diff:
+        shown = ", ".join(f"train.{d}" for d in diff[:3]) + (f" and {len(diff) - 3} more" if len(diff) > 3 else "")
+        return (f"checkpoint: settings: {shown} differ{'s' if len(diff) == 1 else ''} from the interrupted run's "
+                "(only iterations may change on --resume)")
+    if done > settings.iterations:
+        return f"checkpoint: {done} iterations done already, more than iterations = {settings.iterations}"
+    return None
 
 
 def checkpointer(work_dir: Path) -> Callback:
@@ -49,11 +86,11 @@ def _resumed(work_dir: Path, alg_args: tuple) -> GuidedCostLearning | None:
     found = ckpt.load_latest_checkpoint(work_dir)
     if found is None:
         return None
-    _, arrays, meta = found
+    done, arrays, meta = found
     task, settings, conditions, features = alg_args
-    if meta.get("settings") != resume_key(settings):
-        raise UserError(f"{work_dir}: checkpoint: settings: the checkpoint was made with other settings "
-                        "(start a fresh run instead of resuming)")
+    why = _mismatch(done, meta, settings)
+    if why is not None:
+        raise UserError(f"{work_dir}: {why}; start a fresh run instead of resuming")
     return GuidedCostLearning.restore(task, settings, conditions, features, arrays, meta)
 
 

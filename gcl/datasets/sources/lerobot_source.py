@@ -21,12 +21,25 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 
-from gcl.datasets.lerobot_io import IMAGE_PREFIX, DemoDataset, Episode, load_dataset, model_path
+from gcl.datasets.lerobot_io import (IMAGE_PREFIX, SOURCE_META, DemoDataset, Episode, check_meta_paths,
+                                      inside_relative, load_dataset, model_path)
 from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.errors import UserError
 
-REPO_ID = re.compile(r"^[\w.-]+/[\w.-]+$")
+REPO_ID = re.compile(r"^[A-Za-z0-9._-]+/[A-Za-z0-9._-]+$")
+
+
+def is_repo_id(text: str) -> bool:
+    """``owner/name`` of letters, digits, ``.``, ``_``, ``-``; no ``..`` and no part ``.``: a repo id
+    never leads out of the hub cache."""
+    return bool(REPO_ID.match(text)) and ".." not in text and "." not in text.split("/")
+
+
+def repo_id_error(text: str) -> str:
+    """The one line for an input that is neither an existing path nor a valid repo id."""
+    return (f"{text}: input: no such file or directory, and not a repo id (owner/name of letters, digits, "
+            "'.', '_' and '-', without '..')")
 
 
 def hub_cache() -> Path:
@@ -41,12 +54,12 @@ def resolve_root(input: Path | str) -> tuple[Path, str]:
     p = Path(str(input)).expanduser()
     if p.is_dir():
         return p, f"local/{p.name}"
-    if REPO_ID.match(str(input)):
+    if is_repo_id(str(input)):
         cached = hub_cache() / str(input)
         if (cached / "meta/info.json").is_file():
             return cached, str(input)
         raise UserError(f"{input}: repo id: not in the local hub cache {hub_cache()} (ingest works offline)")
-    raise UserError(f"{p}: input: no such file or directory")
+    raise UserError(repo_id_error(str(input)))
 
 
 def read_info(root: Path) -> dict[str, Any]:
@@ -55,9 +68,13 @@ def read_info(root: Path) -> dict[str, Any]:
     if not info_path.is_file():
         raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
     try:
-        return json.loads(info_path.read_text())
+        info = json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
         raise UserError(f"{root}: meta/info.json: not valid JSON ({exc.msg})") from None
+    if not isinstance(info, dict):
+        raise UserError(f"{root}: meta/info.json: not a JSON object")
+    check_meta_paths(root, info)
+    return info
 
 
 def convert_v21(root: Path, new_root: Path) -> None:
@@ -91,7 +108,11 @@ def _validate(root: Path, repo_id: str) -> dict[str, Any]:
         raise UserError(f"{root}: meta: lerobot cannot load the metadata ({type(exc).__name__})") from None
     for key in meta.video_keys:
         for ep in range(meta.total_episodes):
-            video = root / meta.get_video_file_path(ep, key)
+            rel = str(meta.get_video_file_path(ep, key))
+            if not inside_relative(rel):
+                raise UserError(f"{root / 'meta/info.json'}: video_path: {rel!r} (episode {ep}, {key}) is not a "
+                                "relative path inside the dataset folder")
+            video = root / rel
             if not video.is_file():
                 raise UserError(f"{root}: episode {ep}: {key}: video file {video.relative_to(root)} missing")
     return info
@@ -168,6 +189,9 @@ def _episodes(root: Path, ds: DemoDataset, cameras: list[str], image_keys: list[
                 if key in ep.meta:
                     meta[key] = ep.meta[key]
             model = ep.meta.get("model_file")
+            if isinstance(model, str) and not inside_relative(model):
+                raise UserError(f"{original}/{SOURCE_META}: episode {i}: model_file: {model!r} is not a relative "
+                                "path inside the dataset folder")
             if isinstance(model, str) and (root / model).is_file():
                 meta["model_file"] = model_path(i)
                 files[model_path(i)] = (root / model).read_text(encoding="utf-8")
