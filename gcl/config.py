@@ -224,6 +224,9 @@ def build(cls: type, raw: Mapping[str, Any], where: str = "", moved: Mapping[str
         raise exc.under(where) from None
 
 
+MAX_IMAGE_SIDE = 4096
+
+
 def parse_image_size(value: Any) -> tuple[int, int] | None:
     """``"HxW"`` or a pair → (h, w) with positive sides; None stays None."""
     if value is None:
@@ -239,6 +242,8 @@ def parse_image_size(value: Any) -> tuple[int, int] | None:
         h, w = int(m.group(1)), int(m.group(2))
     if h <= 0 or w <= 0:
         raise SettingError("image_size", f"sides must be positive, got {h}x{w}")
+    if max(h, w) > MAX_IMAGE_SIDE:
+        raise SettingError("image_size", f"{h}x{w}: sides above {MAX_IMAGE_SIDE} are refused (frames are held in memory)")
     return h, w
 
 

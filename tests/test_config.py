@@ -91,7 +91,7 @@ def test_parse_image_size() -> None:
     assert parse_image_size("64x48") == (64, 48)
     assert parse_image_size([32, 16]) == (32, 16)
     assert parse_image_size(None) is None
-    for bad in ("64by64", [0, 4], [True, 4], "48"):
+    for bad in ("64by64", [0, 4], [True, 4], "48", "100000x100000"):
         with pytest.raises(SettingError, match="image_size"):
             parse_image_size(bad)
 

@@ -9,6 +9,7 @@ end through KeyboardInterrupt, so the stage's partial work is removed (train's i
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import signal
 import sys
@@ -231,12 +232,30 @@ def _run(args: argparse.Namespace) -> int:
         kept = " (train keeps its partial run for --resume)" if args.command in ("train", "run") else ""
         print(f"{PROG}: {what}; nothing half-written was left in place{kept}", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
+    except OSError as exc:
+        if args.verbose:
+            traceback.print_exc()
+        _quiet_after_error()
+        if exc.errno == errno.ENOSPC:
+            where = f" writing {exc.filename}" if exc.filename else ""
+            print(f"{PROG}: error: {args.command}: no space left on the device{where}; nothing half-written was "
+                  "left in place", file=sys.stderr)
+        else:
+            print(f"{PROG}: error: {args.command} failed: {exc} (--verbose shows the traceback)", file=sys.stderr)
+        return 1
     except Exception as exc:  # a failed stage: one line, traceback with --verbose
         if args.verbose:
             traceback.print_exc()
+        _quiet_after_error()
         print(f"{PROG}: error: {args.command} failed: {type(exc).__name__}: {exc} (--verbose shows the traceback)",
               file=sys.stderr)
         return 1
+
+
+def _quiet_after_error() -> None:
+    """After the one error line, objects torn down half-built (e.g. a dataset writer's ``__del__`` on
+    a full disk) must not print tracebacks of their own."""
+    sys.unraisablehook = lambda unraisable: None
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ Crash safety: the artifact is built in a hidden sibling ``.<name>.partial-<key16
 place only when complete, so a crash or Ctrl-C never leaves a half artifact at the target; a
 replaced artifact is moved aside as ``.<name>.old-<key16>`` for the swap. Those are the staging
 names of :mod:`gcl.files`: whatever a killed run left is swept by the next run on the same target.
-A resumable stage (train) keeps its partial directory on failure so ``--resume`` can continue it
+The manifest records every file's size, modification time and sha256: a cache hit checks sizes
+and times (hashing a file whose time moved) and rebuilds an artifact that no longer matches, and an
+input artifact edited in place is identified by its content, not its key. A resumable stage (train) keeps its partial directory on failure so ``--resume`` can continue it
 (even under a new key, when only a setting that the stage's resume check ignores changed); any
 other stage removes it. Concurrency: an ``fcntl`` lock per target serialises builders, so two runs
 at once build once and the second finds the first's artifact; leftovers are swept only under it.
@@ -54,14 +56,15 @@ def content_hash(path: Path) -> str:
     """Identity of an input: an artifact's manifest key, else the sha256 of its bytes.
 
     A folder hashes every file's relative path and bytes in sorted order; hidden partial
-    directories and lock files of the cache are skipped.
+    directories and lock files of the cache are skipped. An artifact whose files no longer match
+    its manifest is hashed by content, so whatever was built from it is rebuilt.
     """
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such file or directory")
     manifest = read_manifest(path) if path.is_dir() else None
-    if manifest and isinstance(manifest.get("key"), str):
-        return "artifact:" + manifest["key"]
+    if manifest and isinstance(manifest.get("key"), str) and artifact_changed(path, manifest) is None:
+        return "artifact:" + manifest["key"]  # an artifact edited in place is hashed by content below
     digest = hashlib.sha256()
     if path.is_file():
         _hash_file(path, digest)
@@ -79,6 +82,47 @@ def _hash_file(path: Path, digest: "hashlib._Hash") -> None:
     with open(path, "rb") as fh:
         while chunk := fh.read(_CHUNK):
             digest.update(chunk)
+
+
+def artifact_files(root: Path) -> dict[str, dict[str, Any]]:
+    """Every file of an artifact (but its manifest): relative path → size, mtime and sha256."""
+    out: dict[str, dict[str, Any]] = {}
+    for file in sorted(p for p in Path(root).rglob("*") if p.is_file()):
+        rel = file.relative_to(root).as_posix()
+        if rel == MANIFEST:
+            continue
+        digest = hashlib.sha256()
+        _hash_file(file, digest)
+        st = file.stat()
+        out[rel] = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": digest.hexdigest()}
+    return out
+
+
+def artifact_changed(root: Path, manifest: Mapping[str, Any]) -> str | None:
+    """Why the artifact's files differ from what its manifest recorded, or None when they match.
+
+    Sizes and modification times first; a file whose time moved is hashed, so a touch alone is no
+    change. A manifest without file records (an older version's) is taken as it is."""
+    recorded = manifest.get("files")
+    if not isinstance(recorded, Mapping):
+        return None
+    root = Path(root)
+    present = {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()} - {MANIFEST}
+    for rel in sorted(present - set(recorded)):
+        return f"{rel}: not in the manifest"
+    for rel, want in sorted(recorded.items()):
+        path = root / rel
+        if not path.is_file():
+            return f"{rel}: missing"
+        st = path.stat()
+        if st.st_size != want.get("size"):
+            return f"{rel}: size {st.st_size}, the manifest says {want.get('size')}"
+        if st.st_mtime_ns != want.get("mtime_ns"):
+            digest = hashlib.sha256()
+            _hash_file(path, digest)
+            if digest.hexdigest() != want.get("sha256"):
+                return f"{rel}: content differs from the manifest's hash"
+    return None
 
 
 @functools.lru_cache(maxsize=1)
@@ -258,8 +302,12 @@ def run_stage(
     target.parent.mkdir(parents=True, exist_ok=True)
     with target_lock(target):
         existing = read_manifest(target) if target.is_dir() else None
-        if target.exists() and not force:
-            if existing is not None and existing.get("key") == key and existing.get("stage") == spec.name:
+        ours = existing is not None and existing.get("key") == key and existing.get("stage") == spec.name
+        changed = artifact_changed(target, existing) if ours else None
+        if ours and changed is not None:  # edited, truncated or replaced since it was built
+            log(f"changed: {spec.name} {target}: {changed}; rebuilding it")
+        if target.exists() and not force and not (ours and changed is not None):
+            if ours:
                 sweep_leftovers(target, kinds=("old",) if resumable else ("partial", "old"))
                 log(f"cached: {spec.name} {target}")
                 return StageResult(target, key, True, existing)
@@ -298,6 +346,7 @@ def run_stage(
             "timings": {"seconds": round(finished - started, 3)},
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "summary": dict(summary or {}),
+            "files": artifact_files(work),  # what a cache hit checks the artifact against
         }
         write_json(work / MANIFEST, manifest)
         if target.exists() or target.is_symlink():
