@@ -334,6 +334,21 @@ def inside_relative(rel: str) -> bool:
     return not rel.startswith("/") and ".." not in parts
 
 
+def read_info(root: Path) -> dict[str, Any]:
+    """``meta/info.json`` of a LeRobot dataset folder, its paths checked to stay inside it."""
+    info_path = Path(root) / "meta/info.json"
+    if not info_path.is_file():
+        raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
+    try:
+        info = json.loads(info_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{info_path}: not valid JSON ({exc.msg})") from None
+    if not isinstance(info, dict):
+        raise UserError(f"{info_path}: not a JSON object")
+    check_meta_paths(Path(root), info)
+    return info
+
+
 def check_meta_paths(root: Path, info: dict[str, Any]) -> None:
     """``meta/info.json``'s path templates must stay inside the dataset folder (one line naming the
     file and the field otherwise): a template is joined to the root and opened."""
@@ -479,19 +494,10 @@ def load_dataset(root: Path | str) -> DemoDataset:
     """Load a LeRobot v3.0 dataset folder (states and actions as float64; every other numeric
     per-frame feature, such as ``next.reward``, in ``Episode.extras`` with its stored dtype)."""
     root = Path(root)
-    info_path = root / "meta/info.json"
-    if not info_path.is_file():
-        raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
-    try:
-        info = json.loads(info_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{info_path}: not valid JSON ({exc.msg})") from None
-    if not isinstance(info, dict):
-        raise UserError(f"{info_path}: not a JSON object")
+    info = read_info(root)
     version = info.get("codebase_version")
     if version != "v3.0":
         raise UserError(f"{root}: meta/info.json: codebase_version {version!r}, expected 'v3.0'")
-    check_meta_paths(root, info)
     feats = info["features"]
     for key in (STATE_KEY, ACTION_KEY):
         if key not in feats:

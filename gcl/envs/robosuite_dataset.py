@@ -313,8 +313,3 @@ def check_env_name(name: str, where: str) -> None:
     if name not in REGISTERED_ENVS:
         known = ", ".join(sorted(n for n in REGISTERED_ENVS if not n.startswith("_")))
         raise UserError(f"{where}: env_name: {name!r} is not a robosuite environment (robosuite has: {known})")
-
-
-def spec_json(spec: DatasetTaskSpec) -> str:
-    """A stable text of the spec (for keys and comparisons)."""
-    return json.dumps(spec.to_json(), sort_keys=True)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from gcl.datasets import load_dataset
+from gcl.datasets.lerobot_io import DemoDataset
 from gcl.envs import TASKS
 from gcl.envs.robosuite_dataset import (DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap,
                                         check_env_name, parse_entry)
@@ -123,6 +124,7 @@ class DatasetTask:
     and the episode indices of the training and test conditions."""
 
     task: RobosuiteDatasetTask
+    dataset: DemoDataset
     train_episodes: list[int]
     test_episodes: list[int]
     split_rule: str
@@ -187,13 +189,13 @@ def build_dataset_task(root: Path, source: DatasetSource, state: tuple[str, ...]
     spec = DatasetTaskSpec(env_name=str(source.env_name), env_kwargs=source.env_kwargs, state=state_map,
                            action_names=tuple(ds.action_names), horizon=T, cameras=tuple(ds.cameras),
                            conditions=conditions, source=str(root))
-    return DatasetTask(RobosuiteDatasetTask(spec, models_dir.parent), train, test, rule)
+    return DatasetTask(RobosuiteDatasetTask(spec, models_dir.parent), ds, train, test, rule)
 
 
 def dataset_demos(root: Path, dtask: DatasetTask, live: LiveFeatures | None, features: Path | None) -> DemoSet:
     """D_demo of a dataset task: the training demos' x_t by the task's state map, first T steps; one
     training condition per demo."""
-    ds = load_dataset(root)
+    ds = dtask.dataset
     task = dtask.task
     T = task.horizon
     state_map = task.spec.state

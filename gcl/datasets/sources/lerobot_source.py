@@ -8,7 +8,6 @@ per-frame vector feature (``next.reward``, ``next.done``, ``observation.sim_stat
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
@@ -21,7 +20,7 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 
-from gcl.datasets.lerobot_io import (IMAGE_PREFIX, SOURCE_META, DemoDataset, Episode, check_meta_paths,
+from gcl.datasets.lerobot_io import (IMAGE_PREFIX, SOURCE_META, DemoDataset, Episode, read_info,
                                       inside_relative, load_dataset, model_path)
 from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames
@@ -60,21 +59,6 @@ def resolve_root(input: Path | str) -> tuple[Path, str]:
             return cached, str(input)
         raise UserError(f"{input}: repo id: not in the local hub cache {hub_cache()} (ingest works offline)")
     raise UserError(repo_id_error(str(input)))
-
-
-def read_info(root: Path) -> dict[str, Any]:
-    """``meta/info.json`` of a LeRobot dataset folder."""
-    info_path = root / "meta/info.json"
-    if not info_path.is_file():
-        raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
-    try:
-        info = json.loads(info_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{root}: meta/info.json: not valid JSON ({exc.msg})") from None
-    if not isinstance(info, dict):
-        raise UserError(f"{root}: meta/info.json: not a JSON object")
-    check_meta_paths(root, info)
-    return info
 
 
 def convert_v21(root: Path, new_root: Path) -> None:
