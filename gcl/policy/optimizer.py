@@ -206,9 +206,14 @@ class TrajectoryOptimizer:
 
     def update(self, controller: LinearGaussianController, dynamics: LinearDynamics,
                x0_mean: np.ndarray, x0_cov: np.ndarray, expansion: CostExpansion,
-               step_expansion: CostExpansion | None = None) -> UpdateResult:
-        """One KL-constrained update of q̄ = ``controller`` under the expanded cost (Appendix A):
+               step_expansion: CostExpansion | None = None,
+               reference: LinearGaussianController | None = None) -> UpdateResult:
+        """One KL-constrained update of ``controller`` under the expanded cost (Appendix A):
         ε = kl_step · step_mult · T (step_mult adapted first), then the dual search on η.
+
+        ``reference``: q̄ of the KL constraint; None: ``controller`` itself. Mirror-descent GPS
+        (Montgomery & Levine 2016) passes the global policy's linearisation π̄_θ here, so the step is
+        KL(q ‖ π̄_θ) ≤ ε (cbfinn/gps ``algorithm_mdgps``, C-step).
 
         ``step_expansion``: when the cost changes between updates (IOC, Algorithm 1 line 5), the
         expansion about the same samples of the cost the *previous* update was planned under. The
@@ -227,12 +232,16 @@ class TrajectoryOptimizer:
             step_cost = LQRCost.from_expansion(step_expansion)
         step_mult, improvement = self._adapted_step_mult(controller, dynamics, x0_mean, x0_cov, step_cost)
         target = self.settings.kl_step * step_mult * controller.horizon
-        Pzz, pz = kl_cost_terms(controller)
+        q_bar = controller if reference is None else reference
+        if q_bar.K.shape != controller.K.shape:
+            raise UserError(f"trajectory update: reference: K shape {q_bar.K.shape} does not match the "
+                            f"controller's {controller.K.shape}")
+        Pzz, pz = kl_cost_terms(q_bar)
 
         def evaluate(eta: float) -> tuple[LinearGaussianController, float, bool, float]:
             new, eta_used, raised = self._solve(eta, cost, Pzz, pz, dynamics, controller.dX)
             mu, sigma = forward(new, dynamics, x0_mean, x0_cov)
-            return new, eta_used, raised, float(kl_divergence(new, controller, mu, sigma).sum())
+            return new, eta_used, raised, float(kl_divergence(new, q_bar, mu, sigma).sum())
 
         best, eta, kl, converged, raised, iterations = self._dual_search(evaluate, target)
         # commit the step state only once the update succeeded
