@@ -8,12 +8,12 @@ DEMO_OUT ?= demo_output
 .PHONY: demo test install clean-venv
 
 # Only ever call the venv's python (-m pip, -m pytest): a venv's pip script can carry a stale shebang.
-$(STAMP): pyproject.toml constraints.txt
+$(STAMP): pyproject.toml constraints.txt scripts/ensure_system_deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
-	bash scripts/ensure_system_deps.sh
-	$(PY) -c "import gcl, lerobot, robosuite, mujoco, torch, rosbags, h5py" 2>/dev/null
+	bash scripts/ensure_system_deps.sh $(PY)
+	$(PY) -c "import gcl, lerobot, robosuite, mujoco, torch, torchcodec.decoders, rosbags, h5py" 2>/dev/null
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -1,11 +1,13 @@
-"""Round trip through lerobot's writer and our loader; frames match lerobot's own pyav decoding."""
+"""Round trip through lerobot's writer and our loader; frames match lerobot's own pyav and default
+(torchcodec) decoding."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_frames_match
+from conftest import assert_frames_match, write_robomimic
 
+from gcl.datasets import IngestSettings, ingest
 from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
 from gcl.errors import UserError
 
@@ -57,6 +59,25 @@ def test_frames_match_lerobot_pyav(tmp_path, two_episodes):
         assert np.abs(theirs - frames[e][k]).max() <= 1
         np.testing.assert_allclose(item["action"].numpy(), two_episodes[e].actions[k], rtol=1e-6, atol=1e-6)
         assert item["task"] == two_episodes[e].task
+
+
+def test_lerobot_default_video_backend_decodes_an_ingested_dataset(tmp_path):
+    """lerobot's default decoder (torchcodec, on the FFmpeg libraries `make` installs) reads what
+    `ingest` wrote, frame for frame as our own PyAV loader does."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    write_robomimic(tmp_path / "demo.hdf5")
+    ingest(tmp_path / "demo.hdf5", tmp_path / "ds", IngestSettings())
+    ours = load_dataset(tmp_path / "ds")
+    frames = ours.load_frames("agentview")
+    lr = LeRobotDataset("local/demo", root=tmp_path / "ds")
+    assert lr.video_backend == "torchcodec"
+    flat = [(e, k) for e, f in enumerate(frames) for k in range(len(f))]
+    assert len(lr) == len(flat)
+    for i in range(len(lr)):
+        e, k = flat[i]
+        theirs = (lr[i]["observation.images.agentview"].permute(1, 2, 0).numpy() * 255).round()
+        assert np.abs(theirs - frames[e][k]).max() <= 1, (e, k)
 
 
 def test_nan_action_leaves_nothing(tmp_path, two_episodes):
