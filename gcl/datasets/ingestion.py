@@ -12,11 +12,13 @@ from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData
 from gcl.datasets.sources.lerobot_source import REPO_ID
 from gcl.errors import UserError
+from gcl.files import log
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 ROS1_MAGIC = b"#ROSBAG V2.0"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+NO_TASK = "unspecified task"  # LeRobot needs a task text per frame; a file name is not one
 
 
 def _magic(path: Path) -> bytes:
@@ -44,6 +46,8 @@ def detect_format(path: Path | str) -> str:
             for c in p.iterdir()
         ):
             return "rosbag"
+        if (p / "meta").is_dir():
+            return "lerobot"  # a LeRobot folder missing meta/info.json: its reader names the file
         raise UserError(f"{p}: input: folder is neither a LeRobot dataset nor bags")
     head = _magic(p)
     if head.startswith(HDF5_MAGIC):
@@ -99,8 +103,13 @@ def ingest(input: Path | str | SourceData | None, output: Path, options: IngestS
     meta.setdefault("format", source.format)
     if not opened and input is not None:
         meta.setdefault("source_file", str(input))
+    task_text = options.task or source.task
+    if not task_text:
+        task_text = NO_TASK
+        log(f"ingest: {input if not opened else source.format}: the source has no task text; "
+            f"episodes without one store {NO_TASK!r} (give --task TEXT)")
     summary = write_dataset(
-        output, source.episodes, fps=source.fps, task_text=options.task or source.task or str(name), repo_id=repo_id,
+        output, source.episodes, fps=source.fps, task_text=task_text, repo_id=repo_id,
         state_names=source.state_names, action_names=source.action_names, cameras=source.cameras,
         source_meta=meta, robot_type=source.robot_type, in_place=in_place,
     )

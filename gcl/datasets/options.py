@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from gcl.config import SettingError, check, parse_image_size, setting
 
 FORMATS = ("auto", "robosuite", "robomimic", "rosbag", "lerobot")
+ACTION_INTERP = ("zoh", "linear")
 DEFAULT_IMAGE_SIZE = (84, 84)
 
 
@@ -16,9 +17,11 @@ class IngestSettings:
 
     format: str = setting("auto", choices=FORMATS, help="input format (auto: recognised from the file itself)")
     repo_id: str | None = setting(None, metavar="ID", help="repo id written into the dataset (none: local/<name>)")
-    task: str | None = setting(None, metavar="TEXT", help="task text stored with every frame")
+    task: str | None = setting(None, metavar="TEXT",
+                               help="task text stored with every frame (none: the source's own task text)")
     fps: float | None = setting(None, above=0, high=10_000, metavar="F",
-                                help="frame rate (bags: the resampling clock; none: the action topic's rate)")
+                                help="frame rate (bags: the resampling clock; none: the action topic's rate, "
+                                "from its median message period)")
     cameras: list[str] | None = setting(None, flag="camera", repeat=True, metavar="NAME",
                                         help="camera to keep or render (repeatable)")
     image_size: tuple[int, int] | None = setting(None, parse=parse_image_size, metavar="HxW",
@@ -29,6 +32,12 @@ class IngestSettings:
                                        help="bag topic with Float64MultiArray, JointState or Twist actions")
     image_topics: list[str] | None = setting(None, flag="image_topic", repeat=True, metavar="T[=NAME]",
                                              help="bag image topic, optionally renamed to camera NAME (repeatable)")
+    action_interp: str = setting("zoh", choices=ACTION_INTERP,
+                                 help="bag actions on the clock: zoh holds the latest command sent (only values "
+                                 "that were sent), linear interpolates between commands")
+    max_gap: float = setting(0.5, above=0, high=3600, metavar="S",
+                             help="bags: seconds between two messages of a topic (or from its last message to "
+                             "the end) beyond which ingest warns and records a gap")
     generate: str | None = setting(None, metavar="TASK",
                                    help="generate demos with TASK's expert in simulation instead of reading INPUT")
     episodes: int | None = setting(None, low=1, high=100_000, metavar="N", help="number of generated episodes")

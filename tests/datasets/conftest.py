@@ -78,10 +78,15 @@ def write_robomimic(path, lengths=(6, 4), size=32, nan_in=None, short_obs=None, 
     return content
 
 
-def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compressed=True, action_type="array"):
-    """A bag written with rosbags' own writers: joint states ~50 Hz, actions ~10 Hz, images ~15 Hz.
+def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compressed=True, action_type="array",
+              action_rate=10, drop=None, task=None):
+    """A bag written with rosbags' own writers: joint states ~50 Hz, actions ~``action_rate`` Hz
+    (10), images ~15 Hz.
 
-    Every topic has its own jittered timestamps. Returns what was written, per topic:
+    Every topic has its own jittered timestamps. ``drop`` maps "state", "action" or an image topic
+    to (start_s, stop_s) windows, seconds after the recording's start, in which that topic sends
+    nothing (stop_s None: to the end). ``task`` goes into a ROS2 bag's metadata ``custom_data``.
+    Returns what was written, per topic:
     ``{"state": (t_ns, rows), "action": (t_ns, rows), "/cam/rgb": (t_ns, frames), ...}``.
     """
     import cv2
@@ -94,10 +99,14 @@ def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compre
     Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
     base = 1_700_000_000 * 10**9
 
-    def stamps(rate):
+    def stamps(rate, key):
         n = int(seconds * rate) + 1
         t = base + (np.arange(n) * 1e9 / rate + rng.uniform(-0.2, 0.2, n) * 1e9 / rate).astype(np.int64)
-        return np.sort(t) + int(rng.integers(0, 5_000_000))
+        t = np.sort(t) + int(rng.integers(0, 5_000_000))
+        for start, stop in (drop or {}).get(key, ()):
+            rel = (t - base) * 1e-9
+            t = t[(rel < start) | (rel >= (np.inf if stop is None else stop))]
+        return t
 
     def header(t, seq):
         stamp = Time(sec=int(t // 10**9), nanosec=int(t % 10**9))
@@ -119,19 +128,21 @@ def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compre
                                            "geometry_msgs/msg/Twist", "geometry_msgs/msg/Vector3"))
     Img, CImg = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CompressedImage"]
     Layout = T["std_msgs/msg/MultiArrayLayout"]
+    if task is not None:
+        writer.set_custom_data("task", task)
     with writer:
         cj = writer.add_connection("/joint_states", JS.__msgtype__, typestore=ts)
         atype = {"array": Arr, "twist": Twist}[action_type]
         ca = writer.add_connection("/cmd", atype.__msgtype__, typestore=ts)
         ci = writer.add_connection("/cam/rgb", Img.__msgtype__, typestore=ts)
         cc = writer.add_connection("/wrist/compressed", CImg.__msgtype__, typestore=ts) if compressed else None
-        t_j = stamps(50)
+        t_j = stamps(50, "state")
         rows = np.stack([np.sin(t_j * 1e-9 * 3 + k) for k in range(2)] + [np.cos(t_j * 1e-9 * 3 + k) for k in range(2)], 1)
         for i, t in enumerate(t_j):
             msg = JS(header(t, i), ["j1", "j2"], rows[i, :2].copy(), rows[i, 2:].copy(), np.zeros(0))
             writer.write(cj, int(t), ser(msg, JS.__msgtype__))
         written["state"] = (t_j, rows)
-        t_a = stamps(10)
+        t_a = stamps(action_rate, "action")
         width = 3 if action_type == "array" else 6
         acts = rng.normal(size=(len(t_a), width))
         for i, t in enumerate(t_a):
@@ -141,7 +152,7 @@ def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compre
                 msg = Twist(Vec(*acts[i, :3]), Vec(*acts[i, 3:]))
             writer.write(ca, int(t), ser(msg, atype.__msgtype__))
         written["action"] = (t_a, acts)
-        t_i = stamps(15)
+        t_i = stamps(15, "/cam/rgb")
         frames = np.stack([moving_square(1, 32, 32, phase=i)[0] for i in range(len(t_i))])
         for i, t in enumerate(t_i):
             f = frames[i]
@@ -158,7 +169,7 @@ def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compre
             writer.write(ci, int(t), ser(Img(header(t, i), 32, 32, encoding, 0, step, data), Img.__msgtype__))
         written["/cam/rgb"] = (t_i, frames if encoding != "mono8" else np.repeat(frames[..., 1:2], 3, -1))
         if compressed:
-            t_c = stamps(10)
+            t_c = stamps(10, "/wrist/compressed")
             cframes = np.stack([moving_square(1, 32, 32, phase=2 * i)[0] for i in range(len(t_c))])
             for i, t in enumerate(t_c):
                 ok, png = cv2.imencode(".png", cframes[i][..., ::-1])
@@ -168,8 +179,9 @@ def write_bag(path, kind="sqlite3", seconds=1.0, seed=0, encoding="rgb8", compre
     return written
 
 
-def resample_expected(written, fps):
-    """The clock and values the bag reader must produce (interpolation / latest-at-or-before)."""
+def resample_expected(written, fps, action_interp="zoh"):
+    """The clock and values the bag reader must produce: state interpolated, actions held (zoh) or
+    interpolated (linear), images the latest at or before each tick."""
     image_topics = [k for k in written if k.startswith("/")]
     t0 = max(written[k][0][0] for k in written)
     t1 = min(written["state"][0][-1], written["action"][0][-1])
@@ -178,6 +190,9 @@ def resample_expected(written, fps):
     out = {}
     for key in ("state", "action"):
         t, rows = written[key]
+        if key == "action" and action_interp == "zoh":
+            out[key] = rows[np.searchsorted(t, ticks, side="right") - 1]
+            continue
         out[key] = np.stack([np.interp((ticks - t0) * 1e-9, (t - t0) * 1e-9, rows[:, j]) for j in range(rows.shape[1])], 1)
     for key in image_topics:
         t, frames = written[key]

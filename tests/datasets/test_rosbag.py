@@ -108,3 +108,98 @@ def test_truncated_bag(tmp_path, kind):
         ingest(bag, tmp_path / "out", IngestSettings())
     assert str(err.value).startswith(f"{bag}: ") and "\n" not in str(err.value)
     assert not (tmp_path / "out").exists()
+
+
+def _source_meta(out):
+    return json.loads((out / "meta/gcl_source.json").read_text())
+
+
+def test_gaps_and_staleness_are_warned_and_recorded(tmp_path, capsys):
+    bag = tmp_path / "run"
+    written = write_bag(bag, seconds=3.0, compressed=False, action_rate=20,
+                        drop={"action": [(1.0, 2.0)], "/cam/rgb": [(1.0, None)]})
+    capsys.readouterr()
+    ingest(bag, tmp_path / "out", IngestSettings(task="wave"))
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning:")]
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"warning: {bag}: episode run: ")
+    assert "/cmd 1 gap over 0.5 s (longest 1.0" in lines[0]
+    assert "/cam/rgb stops 2.0" in lines[0] and "before the end of the recording" in lines[0]
+    assert "/joint_states" not in lines[0]
+    ep = _source_meta(tmp_path / "out")["episodes"][0]
+    assert ep["timing_warning"] == lines[0].split(": episode run: ", 1)[1]
+    cmd, cam, joints = (ep["topics"][t] for t in ("/cmd", "/cam/rgb", "/joint_states"))
+    assert len(cmd["gaps"]) == 1 and 1.0 < cmd["gaps"][0]["seconds"] < 1.15 and 0.9 < cmd["gaps"][0]["at_s"] < 1.05
+    assert cmd["messages"] == len(written["action"][0]) and cam["gaps"] == [] and joints["gaps"] == []
+    assert 1.9 < cam["stops_before_end_s"] < 2.1 and joints["stops_before_end_s"] < 0.05
+    ds = load_dataset(tmp_path / "out")
+    frames = ds.load_frames("cam_rgb")[0]
+    t_cam = written["/cam/rgb"][0]
+    ticks = ep["start_ns"] + np.round(np.arange(ds.episodes[0].length) * 1e9 / ds.fps).astype(np.int64)
+    frozen = int(np.sum(ticks > t_cam[-1]))
+    assert cam["frames_after_last"] == frozen and frozen > 0.6 * len(ticks)
+    assert_frames_match(frames[-frozen:], np.repeat(written["/cam/rgb"][1][-1:], frozen, 0), distinct=False)
+    in_gap = (ticks > ep["recording_start_ns"] + 1.0e9) & (ticks < ep["recording_start_ns"] + 2.0e9)
+    assert abs(cmd["frames_in_gaps"] - int(in_gap.sum())) <= 2
+
+    # a threshold above the gap: only the stale camera is left to warn about
+    ingest(bag, tmp_path / "out2", IngestSettings(task="wave", max_gap=1.5))
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("warning:")]
+    assert len(lines) == 1 and "/cmd" not in lines[0] and "/cam/rgb stops" in lines[0]
+    assert _source_meta(tmp_path / "out2")["episodes"][0]["topics"]["/cmd"]["gaps"] == []
+
+
+def test_a_clean_bag_warns_nothing(tmp_path, capsys):
+    bag = tmp_path / "run"
+    write_bag(bag, seconds=1.0, compressed=False)
+    capsys.readouterr()
+    ingest(bag, tmp_path / "out", IngestSettings(task="wave"))
+    assert capsys.readouterr().err.count("warning:") == 0
+    assert "timing_warning" not in _source_meta(tmp_path / "out")["episodes"][0]
+
+
+def test_fps_from_the_median_period_of_a_jittery_topic_with_a_gap(tmp_path):
+    bag = tmp_path / "run"
+    write_bag(bag, seconds=3.0, compressed=False, action_rate=20, drop={"action": [(1.0, 2.0)]})
+    ingest(bag, tmp_path / "out", IngestSettings(task="wave"))
+    meta = _source_meta(tmp_path / "out")
+    cmd = meta["episodes"][0]["topics"]["/cmd"]
+    assert load_dataset(tmp_path / "out").fps == 20 and meta["fps"] == 20
+    assert abs(cmd["rate_hz"] - 20) < 0.5
+    assert round(cmd["mean_rate_hz"]) == 14  # what the mean rate would have picked
+    assert meta["fps_from"] == "median message period of /cmd in run"
+
+
+@pytest.mark.parametrize("interp", ["zoh", "linear"])
+def test_actions_held_or_interpolated(tmp_path, interp):
+    bag = tmp_path / "run.bag"
+    written = write_bag(bag, kind="ros1", seconds=2.0, compressed=False, action_rate=7)
+    opts = IngestSettings(task="wave", fps=20, **({} if interp == "zoh" else {"action_interp": interp}))
+    assert opts.action_interp == interp
+    ingest(bag, tmp_path / "out", opts)
+    got = load_dataset(tmp_path / "out").episodes[0].actions
+    want = resample_expected(written, 20, action_interp=interp)
+    np.testing.assert_allclose(got, want["action"], rtol=1e-6, atol=1e-6)
+    sent = written["action"][1].astype(np.float32)
+    is_sent = [bool(np.any(np.all(row.astype(np.float32) == sent, axis=1))) for row in got]
+    if interp == "zoh":
+        assert all(is_sent)  # only values that were sent
+        assert len(np.unique(got, axis=0)) < len(got)  # held over several ticks at 20 fps
+    else:
+        assert sum(is_sent) < len(got) / 2
+    assert _source_meta(tmp_path / "out")["action_interp"] == interp
+
+
+def test_task_text_from_bag_metadata_or_the_setting(tmp_path, capsys):
+    bag = tmp_path / "run"
+    write_bag(bag, compressed=False, task="stack the red block")
+    ingest(bag, tmp_path / "out", IngestSettings())
+    assert load_dataset(tmp_path / "out").episodes[0].task == "stack the red block"
+    ingest(bag, tmp_path / "out2", IngestSettings(task="wave"))
+    assert load_dataset(tmp_path / "out2").episodes[0].task == "wave"
+    ros1 = tmp_path / "run_ros1.bag"  # ROS1 bags keep no task text: not the file stem
+    write_bag(ros1, kind="ros1", compressed=False)
+    capsys.readouterr()
+    ingest(ros1, tmp_path / "out3", IngestSettings())
+    assert load_dataset(tmp_path / "out3").episodes[0].task == "unspecified task"
+    assert f"ingest: {ros1}: the source has no task text" in capsys.readouterr().err
