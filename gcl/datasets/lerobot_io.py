@@ -50,6 +50,9 @@ STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 IMAGE_PREFIX = "observation.images."
 SOURCE_META = "meta/gcl_source.json"
+INFO_PATH = "meta/info.json"
+TASKS_PATH = "meta/tasks.parquet"
+EPISODES_DIR = "meta/episodes"
 MODELS_DIR = "meta/gcl_models"
 REWARD_KEY = "next.reward"
 DONE_KEY = "next.done"
@@ -336,9 +339,9 @@ def inside_relative(rel: str) -> bool:
 
 def read_info(root: Path) -> dict[str, Any]:
     """``meta/info.json`` of a LeRobot dataset folder, its paths checked to stay inside it."""
-    info_path = Path(root) / "meta/info.json"
+    info_path = Path(root) / INFO_PATH
     if not info_path.is_file():
-        raise UserError(f"{root}: meta/info.json: not a LeRobot dataset (file missing)")
+        raise UserError(f"{root}: {INFO_PATH}: file missing (every LeRobot dataset has it)")
     try:
         info = json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
@@ -347,6 +350,53 @@ def read_info(root: Path) -> dict[str, Any]:
         raise UserError(f"{info_path}: not a JSON object")
     check_meta_paths(Path(root), info)
     return info
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def read_parquet(path: Path, columns: list[str] | None = None, **kwargs: Any) -> pa.Table:
+    """A parquet file of the dataset, or one line naming it when it cannot be read."""
+    try:
+        return pq.read_table(path, columns=columns, **kwargs)
+    except (pa.ArrowException, OSError) as exc:
+        raise UserError(f"{path}: not a readable parquet file ({_reason(exc)})") from None
+
+
+def read_layout(root: Path, info: dict[str, Any]) -> list[dict[str, Any]]:
+    """Check that the files a LeRobot v3.0 dataset needs are there (``meta/tasks.parquet``, the
+    ``meta/episodes`` parquet files covering every episode of ``meta/info.json``, each episode's
+    data file) and return the episode rows sorted by index. A missing file is one line naming it,
+    where lerobot would fall back to downloading it from the hub."""
+    root = Path(root)
+    if not isinstance(info.get("features"), dict):
+        raise UserError(f"{root / INFO_PATH}: features: missing or not an object")
+    if not (root / TASKS_PATH).is_file():
+        raise UserError(f"{root}: {TASKS_PATH}: file missing (the dataset's task texts)")
+    ep_files = sorted((root / EPISODES_DIR).glob("*/*.parquet"))
+    if not ep_files:
+        raise UserError(f"{root}: {EPISODES_DIR}/chunk-*/file-*.parquet: files missing (the episode index)")
+    rows = [r for f in ep_files for r in read_parquet(f).to_pylist()]
+    for r in rows:
+        if "episode_index" not in r or "length" not in r:
+            raise UserError(f"{root}: {EPISODES_DIR}: column episode_index or length missing")
+    rows.sort(key=lambda r: r["episode_index"])
+    total = info.get("total_episodes")
+    listed = [int(r["episode_index"]) for r in rows]
+    if isinstance(total, int) and listed != list(range(total)):
+        absent = sorted(set(range(total)) - set(listed))
+        raise UserError(f"{root}: {EPISODES_DIR}: episode {absent[0] if absent else listed[-1]} missing from the "
+                        f"episode index ({len(listed)} listed, {INFO_PATH} says {total}; a file under "
+                        f"{EPISODES_DIR}/ is missing)")
+    template = info.get("data_path")
+    for r in rows:
+        if isinstance(template, str) and "data/chunk_index" in r and "data/file_index" in r:
+            rel = template.format(chunk_index=int(r["data/chunk_index"]), file_index=int(r["data/file_index"]))
+            if not (root / rel).is_file():
+                raise UserError(f"{root}: episode {r['episode_index']}: {rel}: data file missing")
+    return rows
 
 
 def check_meta_paths(root: Path, info: dict[str, Any]) -> None:
@@ -498,25 +548,28 @@ def load_dataset(root: Path | str) -> DemoDataset:
     version = info.get("codebase_version")
     if version != "v3.0":
         raise UserError(f"{root}: meta/info.json: codebase_version {version!r}, expected 'v3.0'")
+    ep_rows = read_layout(root, info)
     feats = info["features"]
     for key in (STATE_KEY, ACTION_KEY):
         if key not in feats:
             raise UserError(f"{root}: meta/info.json: {key}: feature missing")
     cameras = sorted(k[len(IMAGE_PREFIX):] for k, v in feats.items() if k.startswith(IMAGE_PREFIX) and v["dtype"] == "video")
-    ep_files = sorted((root / "meta/episodes").glob("*/*.parquet"))
     data_files = sorted((root / "data").glob("*/*.parquet"))
-    if not ep_files or not data_files:
-        raise UserError(f"{root}: meta/episodes: parquet files missing")
-    ep_rows = [r for f in ep_files for r in pq.read_table(f).to_pylist()]
-    ep_rows.sort(key=lambda r: r["episode_index"])
-    tasks = pq.read_table(root / "meta/tasks.parquet").to_pandas()
+    if not data_files:
+        raise UserError(f"{root}: data/chunk-*/file-*.parquet: files missing (the frames)")
+    tasks = read_parquet(root / TASKS_PATH).to_pandas()
+    if "task_index" not in tasks:
+        raise UserError(f"{root / TASKS_PATH}: column task_index missing")
     task_of = {int(idx): str(name) for name, idx in zip(tasks.index, tasks["task_index"], strict=True)}
-    stored = set(pq.read_schema(data_files[0]).names)
+    try:
+        stored = set(pq.read_schema(data_files[0]).names)
+    except (pa.ArrowException, OSError) as exc:
+        raise UserError(f"{data_files[0]}: not a readable parquet file ({_reason(exc)})") from None
     extra_keys = [k for k, v in feats.items() if k not in (STATE_KEY, ACTION_KEY) and k not in RESERVED_KEYS
                   and k in stored and v.get("dtype") not in ("video", "image", "string")
                   and len(v.get("shape", ())) == 1]
     cols = [STATE_KEY, ACTION_KEY, "episode_index", "frame_index", "task_index", *extra_keys]
-    table = pa.concat_tables([pq.read_table(f, columns=cols) for f in data_files])
+    table = pa.concat_tables([read_parquet(f, columns=cols) for f in data_files])
     ep_idx = table.column("episode_index").to_numpy()
     order = np.lexsort((table.column("frame_index").to_numpy(), ep_idx))
     n = table.num_rows  # shape-(1,) features are stored as scalars: keep them (T, 1)

@@ -167,3 +167,48 @@ def test_v21_folder_is_converted(tmp_path):
         assert_frames_match(frames[e], written[e]["top"], tol=8.0)
     meta = json.loads((tmp_path / "out/meta/gcl_source.json").read_text())
     assert meta["codebase_version"] == "v2.1" and meta["converted_from_v21"] is True
+
+
+@pytest.mark.parametrize("missing, message", [
+    ("meta/info.json", "meta/info.json: file missing (every LeRobot dataset has it)"),
+    ("meta/tasks.parquet", "meta/tasks.parquet: file missing (the dataset's task texts)"),
+    ("meta/episodes/chunk-000/file-000.parquet",
+     "meta/episodes/chunk-*/file-*.parquet: files missing (the episode index)"),
+    ("data/chunk-000/file-000.parquet", "episode 0: data/chunk-000/file-000.parquet: data file missing"),
+])
+def test_broken_folder_names_the_missing_file(tmp_path, missing, message):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    src = tmp_path / "src"
+    _lerobot_dataset(src)
+    LeRobotDataset("user/pushT", root=src)  # whole, lerobot itself loads it
+    (src / missing).unlink()
+    for call in (lambda: ingest(src, tmp_path / "out", IngestSettings()), lambda: load_dataset(src)):
+        with pytest.raises(UserError) as err:
+            call()
+        assert str(err.value) == f"{src}: {message}"
+    assert not (tmp_path / "out").exists()
+    assert not (src / missing).exists()  # nothing fetched or recreated in the user's folder
+
+
+def test_episode_missing_from_the_index(tmp_path):
+    import pyarrow.parquet as pq
+
+    src = tmp_path / "src"
+    _lerobot_dataset(src)
+    index = src / "meta/episodes/chunk-000/file-000.parquet"
+    table = pq.read_table(index)
+    pq.write_table(table.slice(0, 1), index)
+    with pytest.raises(UserError) as err:
+        ingest(src, tmp_path / "out", IngestSettings())
+    assert str(err.value).startswith(f"{src}: meta/episodes: episode 1 missing from the episode index (1 listed, "
+                                     "meta/info.json says 2")
+    assert not (tmp_path / "out").exists()
+
+
+def test_task_text_comes_from_the_dataset(tmp_path, capsys):
+    written = _lerobot_dataset(tmp_path / "src")
+    capsys.readouterr()
+    ingest(tmp_path / "src", tmp_path / "out", IngestSettings())
+    assert [ep.task for ep in load_dataset(tmp_path / "out").episodes] == [w["task"] for w in written]
+    assert "no task text" not in capsys.readouterr().err

@@ -84,3 +84,17 @@ def test_missing_foreign_and_truncated_files(tmp_path):
     with pytest.raises(UserError, match=r"empty\.hdf5: data: group missing"):
         ingest(tmp_path / "empty.hdf5", tmp_path / "out", IngestSettings())
     assert not (tmp_path / "out").exists()
+
+
+def test_task_text_from_the_file(tmp_path):
+    src = tmp_path / "run_sim.hdf5"
+    write_robomimic(src, lengths=(3,), masks=False)
+    ingest(src, tmp_path / "out", IngestSettings())
+    assert load_dataset(tmp_path / "out").episodes[0].task == "Lift"  # env_args env_name, not the file stem
+    with h5py.File(src, "r+") as f:  # LIBERO's robomimic-format files describe the task in problem_info
+        f["data"].attrs["problem_info"] = json.dumps({"problem_name": "libero_tabletop_manipulation",
+                                                      "language_instruction": "put the bowl on the plate"})
+    ingest(src, tmp_path / "out2", IngestSettings())
+    assert load_dataset(tmp_path / "out2").episodes[0].task == "put the bowl on the plate"
+    ingest(src, tmp_path / "out3", IngestSettings(task="lift the cube"))
+    assert load_dataset(tmp_path / "out3").episodes[0].task == "lift the cube"

@@ -2,8 +2,9 @@
 
 The dataset is checked with lerobot's own metadata loader (network off), then copied as
 v3.0 through :func:`~gcl.datasets.lerobot_io.write_dataset`: ``observation.state``, ``action``,
-every camera (video or PNG ``image`` features), each frame's task text and every other numeric
-per-frame vector feature (``next.reward``, ``next.done``, ``observation.sim_state``…) as is.
+every camera (video or PNG ``image`` features), each episode's task text (``--task`` replaces it)
+and every other numeric per-frame vector feature (``next.reward``, ``next.done``,
+``observation.sim_state``…) as is. A missing metadata or data file is one line naming it.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 
-from gcl.datasets.lerobot_io import (IMAGE_PREFIX, SOURCE_META, DemoDataset, Episode, read_info,
-                                      inside_relative, load_dataset, model_path)
+from gcl.datasets.lerobot_io import (IMAGE_PREFIX, SOURCE_META, DemoDataset, Episode, inside_relative,
+                                      load_dataset, model_path, read_info, read_layout)
 from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.errors import UserError
@@ -84,12 +85,14 @@ def _validate(root: Path, repo_id: str) -> dict[str, Any]:
     if version != "v3.0":
         raise UserError(f"{root}: meta/info.json: codebase_version {version!r} is not supported, only "
                         "'v3.0' and 'v2.1'")
+    read_layout(root, info)  # a missing file is named here; lerobot would try the hub for it
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     try:
         meta = LeRobotDatasetMetadata(repo_id, root=root)
     except Exception as exc:  # lerobot raises many kinds (hub, parquet, json) for a broken folder
-        raise UserError(f"{root}: meta: lerobot cannot load the metadata ({type(exc).__name__})") from None
+        raise UserError(f"{root}: meta: lerobot cannot load the metadata ({type(exc).__name__}: "
+                        f"{str(exc).strip().splitlines()[0] if str(exc).strip() else '-'})") from None
     for key in meta.video_keys:
         for ep in range(meta.total_episodes):
             rel = str(meta.get_video_file_path(ep, key))
@@ -152,7 +155,7 @@ def open_lerobot(input: Path | str, options: IngestSettings) -> SourceData:
             "source_episodes": len(ds.episodes), "source_meta": ds.source_meta or None}
     return SourceData(
         format="lerobot", fps=ds.fps, state_names=ds.state_names, action_names=ds.action_names,
-        cameras=cameras, task=options.task or "",
+        cameras=cameras, task=options.task or next((e.task for e in ds.episodes if e.task), ""),
         episodes=_episodes(root, ds, cameras, image_keys, options, original, scratch),
         meta=meta, robot_type=info.get("robot_type"),
     )

@@ -10,6 +10,9 @@ qvel]) → ``observation.sim_state`` (float64); per episode ``initial_sim_state`
 when the demo has a ``model_file`` attribute, its model XML as ``meta/gcl_models/<demo>.xml``
 (``model_file`` in the episode meta, relative to the dataset root); ``masks`` → the episode's
 ``masks`` and ``meta/info.json`` ``splits`` (see :mod:`gcl.datasets.lerobot_io`).
+
+Task text: ``--task``, else the file's ``data.attrs["problem_info"]`` ``language_instruction`` (as
+LIBERO's robomimic-format files carry it), else the env name from ``env_args``.
 """
 
 from __future__ import annotations
@@ -68,12 +71,23 @@ def _masks(f: h5py.File) -> dict[str, list[str]]:
     return out
 
 
+def task_text(env_args: Any, problem: Any) -> str:
+    """The file's own task text: ``problem_info`` ``language_instruction``, else ``env_args``
+    ``env_name``, else "" (none)."""
+    for value in ((problem or {}).get("language_instruction") if isinstance(problem, dict) else None,
+                  env_args.get("env_name") if isinstance(env_args, dict) else None):
+        if isinstance(value, str) and value.strip():
+            return value.strip()
+    return ""
+
+
 def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
     """Open a robomimic file; its masks and env_args go to the provenance."""
     f = open_hdf5(path)
     try:
         names = demo_names(f, path)
         env_args = json_attr(f["data"], "env_args", path, "data") or {}
+        problem = json_attr(f["data"], "problem_info", path, "data") or {}
         low, cams, state_names, skipped = _schema(f, path, names[0])
         first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
         masks = _masks(f)
@@ -92,12 +106,13 @@ def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
     robots = kwargs.get("robots")
     meta: dict[str, Any] = {
         "format": "robomimic", "source_file": str(path), "env_args": env_args, "masks": masks,
+        **({"problem_info": problem} if problem else {}),
         "low_dim_keys": low, "camera_keys": dict(cams), "skipped_obs_keys": skipped, "demos": names,
     }
     return SourceData(
         format="robomimic", fps=fps, state_names=state_names,
         action_names=vector_names("action", first_actions.shape[1] if first_actions.ndim == 2 else 1),
-        cameras=list(cams), task=options.task or str(env_args.get("env_name", path.stem)),
+        cameras=list(cams), task=options.task or task_text(env_args, problem),
         episodes=_episodes(f, path, names, low, cams, masks, options), meta=meta,
         robot_type=str(robots[0] if isinstance(robots, list) else robots) if robots else None,
     )
