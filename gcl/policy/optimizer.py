@@ -2,9 +2,10 @@
 
 minimise E_q[c] (− H(q) in the max-ent variant)  s.t.  KL(q ‖ q̄) ≤ ε
 Lagrangian, divided by η + ω (ω = 1 max-ent, else 0):  c/(η+ω) − η/(η+ω) log q̄ − H(q).
-The dual variable η is found by a bracketing search in log η so that KL ≈ ε; η is raised when Q_uu
-is not positive definite; ε = kl_step · step_mult · T, and step_mult is adapted from the predicted
-vs the actual improvement of the last update (the GPS step-size rule).
+The dual variable η is found by a bracketing search in log η so that KL ≈ ε; an η at which some Q_uu
+is not positive definite is a lower end of the bracket (KL → ∞ as η falls to the PD boundary);
+ε = kl_step · step_mult · T, and step_mult is adapted from the predicted vs the actual improvement
+of the last update (the GPS step-size rule).
 """
 
 from __future__ import annotations
@@ -64,8 +65,8 @@ class UpdateResult:
     kl_target: float
     kl_tolerance: float            # relative; the update satisfies kl ≤ kl_target·(1 + kl_tolerance)
     predicted_cost: float          # E[Σ_t c_t] of the new controller under the fitted dynamics
-    converged: bool                # |kl − ε| ≤ tol·ε, or the constraint is inactive at the lowest η
-    eta_raised_for_pd: bool        # η had to be raised because Q_uu was not positive definite
+    converged: bool                # |kl − ε| ≤ tol·ε, or the constraint is inactive at the lowest admissible η
+    eta_raised_for_pd: bool        # some η tried had a Q_uu that is not positive definite
     dual_iterations: int
     step_mult: float               # the step multiplier used for kl_target
     improvement: dict[str, float] = field(default_factory=dict)  # previous/predicted/actual costs
@@ -77,16 +78,21 @@ def step_multiplier_change(predicted_improvement: float, actual_improvement: flo
     return float(np.clip(new_mult, 0.1, 5.0))
 
 
+# two η closer than this (relative) are one point: the bracket has closed
+_ETA_RTOL = 1e-9
+
+
 def _next_eta(lo: float, hi: float, kl_lo: float | None, kl_hi: float | None, target: float) -> float:
     """Next η of the dual search in log η: below the target with the lower end unevaluated, try the
     lowest admissible η (the constraint may be inactive there); above it with the upper end open,
-    step up at most ×10; once bracketed, interpolate log KL linearly in log η (kept inside the
-    middle 80 % of the bracket)."""
+    step up at most ×10; with Q_uu not PD at the lower end (``kl_lo`` = ∞), bisect in log η towards
+    the PD boundary; once bracketed by two PD ends, interpolate log KL linearly in log η (kept inside
+    the middle 80 % of the bracket)."""
     if kl_hi is not None and kl_lo is None:
         return lo
     if kl_lo is not None and kl_hi is None:
         return min(math.sqrt(lo * hi), 10.0 * lo)
-    if kl_lo is None:  # pragma: no cover - both ends unevaluated only before the first evaluation
+    if kl_lo is None or math.isinf(kl_lo):
         return math.sqrt(lo * hi)
     a, b = math.log(lo), math.log(hi)
     fa, fb = math.log(kl_lo) - math.log(target), math.log(max(kl_hi, 1e-300)) - math.log(target)
@@ -113,21 +119,26 @@ class TrajectoryOptimizer:
 
     # ---- the η-parameterised pieces -------------------------------------------------------------
 
-    def _solve(self, eta: float, cost: LQRCost, Pzz: np.ndarray, pz: np.ndarray,
-               dynamics: LinearDynamics, dX: int) -> tuple[LinearGaussianController, float, bool]:
-        """Backward pass at η, raising η (η + δ, δ doubling from max(pd_eta_step, 1e-3 η)) until every
-        Q_uu is PD. Returns the controller, the η used and whether η had to be raised."""
+    def _solve(self, eta: float, cost: LQRCost, Pzz: np.ndarray, pz: np.ndarray, dynamics: LinearDynamics,
+               dX: int, limit: float | None = None
+               ) -> tuple[LinearGaussianController | None, float, float | None]:
+        """Backward pass at η. Where some Q_uu is not PD, η is raised (η₀ + δ, δ doubling from
+        max(pd_eta_step, 1e-3 η₀), as cbfinn/gps does) until every Q_uu is PD, staying below ``limit``
+        (an η known to be PD; reaching it gives no controller). Returns (the controller or None, the η
+        used, the largest η found not PD or None): the dual search bisects between the last two."""
         s = self.settings
         omega = 1.0 if s.max_ent else 0.0
-        eta0, delta, raised = eta, max(s.pd_eta_step, 1e-3 * eta), False
+        eta0, delta, failed = eta, max(s.pd_eta_step, 1e-3 * eta), None
         while True:
             a, b = 1.0 / (eta + omega), eta / (eta + omega)
             try:
-                return backward(a * cost.Czz + b * Pzz, a * cost.cz + b * pz, dynamics, dX), eta, raised
+                return backward(a * cost.Czz + b * Pzz, a * cost.cz + b * pz, dynamics, dX), eta, failed
             except NotPositiveDefinite:
-                raised = True
+                failed = eta
                 eta = eta0 + delta
                 delta *= 2.0
+                if limit is not None and eta >= limit:
+                    return None, failed, failed
                 if eta > s.max_eta:
                     raise UserError(f"trajectory update: Q_uu: no positive-definite solution even for "
                                     f"eta={eta:.3g}") from None
@@ -156,9 +167,20 @@ class TrajectoryOptimizer:
 
     # ---- the dual search on η -------------------------------------------------------------------
 
-    def _dual_search(self, evaluate: Callable[[float], tuple[LinearGaussianController, float, bool, float]],
+    def _dual_search(self, evaluate: Callable[[float, float | None],
+                                              tuple[LinearGaussianController | None, float, float | None, float]],
                      target: float) -> tuple[LinearGaussianController, float, float, bool, bool, int]:
-        """Find η with |KL(η) − ε| ≤ tol·ε (KL falls as η grows), or the smallest η if KL < ε there.
+        """Find η with |KL(η) − ε| ≤ tol·ε (KL falls as η grows), or the smallest admissible η if KL < ε
+        there. ``evaluate(η, limit)`` is :meth:`_solve` then KL, with KL = ∞ and no controller where
+        Q_uu is not PD below ``limit``.
+
+        Q_uu,t grows with η (the cost c + η·(−log q̄) grows with η, so does each value function), so
+        the PD η form an interval (η*, ∞), and KL → ∞ as η falls to η* (Σ = Q_uu⁻¹ diverges). A non-PD
+        η is therefore a lower end of the bracket with KL = ∞: the search bisects between the last
+        failing η and the first PD one, then goes on until KL ≈ ε (cbfinn/gps's
+        ``traj_opt_lqr_python`` also goes on bisecting after raising η, with min_eta as its lower end).
+        ``converged`` only when |KL − ε| ≤ tol·ε, or KL < ε at min_eta or at η* found to the bracket's
+        closing tolerance.
 
         Returns (controller, η, KL, converged, η raised for PD, iterations). The returned controller
         always satisfies KL ≤ ε(1 + tol): failing that, η is raised ×10 until it does (q → q̄ as η → ∞).
@@ -166,39 +188,43 @@ class TrajectoryOptimizer:
         s = self.settings
         tol = s.kl_tolerance
         lo, hi = s.min_eta, s.max_eta
-        kl_lo = kl_hi = None  # KL at the bracket ends once evaluated
+        kl_lo = kl_hi = None  # KL at the bracket ends once evaluated; kl_lo = ∞: Q_uu is not PD at lo
         eta = float(np.clip(self.eta, lo, hi))
         tried: list[tuple[float, float, LinearGaussianController]] = []
         any_raised, converged, iterations = False, False, 0
         for iterations in range(1, s.max_dual_iterations + 1):
-            new, eta, raised, kl = evaluate(eta)
-            tried.append((eta, kl, new))
-            any_raised |= raised
-            if raised and eta > lo:
-                lo, kl_lo = eta, None  # smaller η gave a non-PD Q_uu
-            if abs(kl - target) <= tol * target:
-                converged = True
-                break
-            if kl < target:  # too conservative: lower η
-                if eta <= lo * (1.0 + 1e-9):
-                    converged = True  # the constraint is inactive at the smallest admissible η
+            new, eta, failed, kl = evaluate(eta, hi if kl_hi is not None else None)
+            if failed is not None:
+                any_raised = True
+                if failed >= lo:
+                    lo, kl_lo = failed, math.inf
+            if new is not None:
+                tried.append((eta, kl, new))
+                if abs(kl - target) <= tol * target:
+                    converged = True
                     break
-                hi, kl_hi = eta, kl
-            else:  # too far from q̄: raise η
-                lo, kl_lo = eta, kl
-            if hi <= lo * (1.0 + 1e-9):
+                if kl < target:  # too conservative: lower η
+                    if eta <= lo * (1.0 + _ETA_RTOL) and (kl_lo is None or math.isinf(kl_lo)):
+                        converged = True  # the constraint is inactive at the smallest admissible η
+                        break
+                    hi, kl_hi = eta, kl
+                else:  # too far from q̄: raise η
+                    lo, kl_lo = eta, kl
+            if hi <= lo * (1.0 + _ETA_RTOL):
                 break
             eta = _next_eta(lo, hi, kl_lo, kl_hi, target)
         eta, kl, best = tried[-1]
-        if kl > target * (1.0 + tol):
+        if not converged:
             feasible = [r for r in tried if r[1] <= target * (1.0 + tol)]
-            if feasible:
+            if feasible:  # the closest to ε from below, or within tol above
                 eta, kl, best = max(feasible, key=lambda r: r[1])
             else:
                 eta = max(r[0] for r in tried)
                 while kl > target * (1.0 + tol) and eta < s.max_eta:
-                    best, eta, raised, kl = evaluate(min(10.0 * eta, s.max_eta))
-                    any_raised |= raised
+                    found, eta, failed, kl = evaluate(min(10.0 * eta, s.max_eta), None)
+                    assert found is not None  # without a limit, _solve returns a controller or raises
+                    best = found
+                    any_raised |= failed is not None
                     iterations += 1
         return best, eta, kl, converged, any_raised, iterations
 
@@ -238,10 +264,13 @@ class TrajectoryOptimizer:
                             f"controller's {controller.K.shape}")
         Pzz, pz = kl_cost_terms(q_bar)
 
-        def evaluate(eta: float) -> tuple[LinearGaussianController, float, bool, float]:
-            new, eta_used, raised = self._solve(eta, cost, Pzz, pz, dynamics, controller.dX)
+        def evaluate(eta: float, limit: float | None
+                     ) -> tuple[LinearGaussianController | None, float, float | None, float]:
+            new, eta_used, failed = self._solve(eta, cost, Pzz, pz, dynamics, controller.dX, limit)
+            if new is None:
+                return None, eta_used, failed, math.inf
             mu, sigma = forward(new, dynamics, x0_mean, x0_cov)
-            return new, eta_used, raised, float(kl_divergence(new, q_bar, mu, sigma).sum())
+            return new, eta_used, failed, float(kl_divergence(new, q_bar, mu, sigma).sum())
 
         best, eta, kl, converged, raised, iterations = self._dual_search(evaluate, target)
         # commit the step state only once the update succeeded
