@@ -1,6 +1,10 @@
 """Speed of the deep spatial autoencoder on CPU: training frames/s and inference frames/s at 64x64
-and 128x128, and the time of one live-frame FeatureTracker call (default architecture:
-conv 64@7x7/2 -> 32@5x5 -> 16@5x5, 16 feature points, batch norm).
+and 128x128, and, side by side per live frame, a plain forward pass of the encoder module
+(``encoder(x)`` on a prepared float tensor, under ``torch.no_grad``) against a live FeatureTracker
+call (uint8 frame in, presence-gated points and velocities out) without and with the Kalman filter
+(default architecture: conv 64@7x7/2 -> 32@5x5 -> 16@5x5, 16 feature points, batch norm).
+The three per-frame timings alternate call by call, so load on the machine hits them alike; each
+figure is the lowest of five block medians.
 
     .venv/bin/python benchmarks/features_speed.py [--threads 1] [--sizes 64 128] [--frames 128]
 
@@ -20,8 +24,9 @@ import time
 import numpy as np
 import torch
 
-from gcl.perception import AutoencoderSettings, AutoencoderTraining, FeatureTracker, train_autoencoder
+from gcl.perception import AutoencoderSettings, AutoencoderTraining, FeatureTracker, TrackingSettings, train_autoencoder
 from gcl.perception.encoder import encoder_from_model
+from gcl.perception.frames import prepare_frames, to_input
 
 
 def blob_frames(n: int, size: int, rng: np.random.Generator) -> np.ndarray:
@@ -50,18 +55,34 @@ def measure(size: int, frames: int, epochs: int, batch_size: int, calls: int, se
     t0 = time.perf_counter()
     encoder.encode(stacked)
     infer_s = time.perf_counter() - t0
-    tracker = FeatureTracker(encoder, dt=0.05)
-    tracker(stacked[0])
-    times = []
+    module = encoder.modules[0]
+    prepared = [to_input(prepare_frames(stacked[i : i + 1], settings.image_size)) for i in range(min(n, calls))]
+    trackers = {"unfiltered": FeatureTracker(encoder, 0.05, TrackingSettings(kalman=False)),
+                "filtered": FeatureTracker(encoder, 0.05, TrackingSettings(kalman=True))}
+
+    def plain(i: int) -> None:
+        with torch.no_grad():
+            module(prepared[i % len(prepared)])
+
+    calls_by_name = {"plain": plain, **{k: (lambda i, t=t: t(stacked[i % n])) for k, t in trackers.items()}}
+    for f in calls_by_name.values():  # warm-up
+        for i in range(5):
+            f(i)
+    times: dict[str, list[float]] = {k: [] for k in calls_by_name}
     for i in range(calls):
-        t0 = time.perf_counter()
-        tracker(stacked[i % n])
-        times.append(time.perf_counter() - t0)
+        for name, f in calls_by_name.items():
+            t0 = time.perf_counter()
+            f(i)
+            times[name].append(time.perf_counter() - t0)
+    # the lowest of 5 block medians: a block that the machine's other load slowed is passed over
+    blocks = max(1, min(5, calls // 20))
+    med = {k: 1e3 * min(float(np.median(b)) for b in np.array_split(np.asarray(v), blocks)) for k, v in times.items()}
     return {
         "train_fps": n * epochs / train_s,
         "infer_fps": n / infer_s,
-        "tracker_ms_median": 1e3 * float(np.median(times)),
-        "tracker_ms_p90": 1e3 * float(np.percentile(times, 90)),
+        "plain_ms": med["plain"],
+        "unfiltered_ms": med["unfiltered"],
+        "filtered_ms": med["filtered"],
     }
 
 
@@ -72,18 +93,21 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=128, help="training frames per size")
     parser.add_argument("--epochs", type=int, default=2)
     parser.add_argument("--batch-size", type=int, default=AutoencoderTraining().batch_size)
-    parser.add_argument("--calls", type=int, default=50, help="live FeatureTracker calls timed")
+    parser.add_argument("--calls", type=int, default=300, help="per-frame calls timed of each kind")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     load = os.getloadavg()
     print(f"torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs, batch {args.batch_size}, "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    print(f"{'size':>9} {'train frames/s':>15} {'infer frames/s':>15} {'tracker call ms (median, p90)':>30}")
+    print(f"{'size':>9} {'train frames/s':>15} {'infer frames/s':>15} {'plain fwd ms':>13} "
+          f"{'live, no filter ms':>19} {'live, Kalman ms':>16} {'no filter/plain':>16} {'Kalman/plain':>13} "
+          f"{'Kalman/no filter':>17}")
     for size in args.sizes:
         r = measure(size, args.frames, args.epochs, args.batch_size, args.calls, args.seed)
-        print(f"{size:>4}x{size:<4} {r['train_fps']:>15.1f} {r['infer_fps']:>15.1f} "
-              f"{r['tracker_ms_median']:>18.2f}, {r['tracker_ms_p90']:.2f}")
+        print(f"{size:>4}x{size:<4} {r['train_fps']:>15.1f} {r['infer_fps']:>15.1f} {r['plain_ms']:>13.3f} "
+              f"{r['unfiltered_ms']:>19.3f} {r['filtered_ms']:>16.3f} {r['unfiltered_ms'] / r['plain_ms']:>16.2f} "
+              f"{r['filtered_ms'] / r['plain_ms']:>13.2f} {r['filtered_ms'] / r['unfiltered_ms']:>17.2f}")
     load = os.getloadavg()
     print(f"load average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 

@@ -2,17 +2,19 @@
 
 Public API: :class:`SpatialSoftmax`, :class:`SpatialAutoencoder`, :func:`train_autoencoder`,
 :func:`g_slow`, :func:`prune_points`, :class:`FeatureEncoder`, :func:`save_encoder`,
-:func:`load_feature_encoder`, :class:`FeatureTracker` and
+:func:`load_feature_encoder`, :class:`ConstantVelocityKalman`, :class:`FeatureTracker` and
 :func:`read_features`. The ``features`` stage body that writes a features directory is
 :func:`gcl.pipelines.features.extract_features`.
 
-A features directory holds ``encoder.safetensors`` (all autoencoder weights), ``config.json``
-(``format``, ``autoencoder`` settings, ``image_size`` [H, W] the encoder takes, ``frame_size`` of the
-dataset frames, ``camera``, ``fps``, ``dt``, ``kept`` point indices, ``kept_feature_names``,
-``training``: history, settings and ``pruning`` with the reason for each dropped point),
+A features directory holds ``encoder.safetensors`` (all autoencoder weights, camera c's under
+``camera{c}.``), ``config.json`` (``format``, ``cameras`` in point order and ``camera`` the first,
+``autoencoder`` settings, ``image_size`` [H, W] the encoder takes, ``frame_size`` / ``frame_sizes``
+of the dataset frames, ``fps``, ``dt``, ``kept`` point indices (camera c's point i is c*K + i),
+``kept_feature_names``, ``tracking``: the Kalman filter settings, ``training``: per-camera history
+(training and held-out losses), settings and ``pruning`` with the reason for each dropped point),
 ``features.parquet`` (``index``, ``episode_index``, ``frame_index``, ``feature_points`` and
-``feature_velocities`` as 2K float64 (x0, y0, x1, y1, ...) in [-1, 1] and per second, ``kept`` a
-(2K,) bool mask over them), ``training_curve.png`` and ``overlay.mp4``.
+``feature_velocities`` as 2CK float64 (x0, y0, x1, y1, ...) in [-1, 1] and per second, Kalman
+filtered, ``kept`` a (2CK,) bool mask over them), ``training_curve.png`` and ``overlay.mp4``.
 
 Names load on first use (PEP 562), so importing :mod:`gcl.perception.settings` does not import torch.
 """
@@ -28,9 +30,9 @@ _WHERE = {
     **dict.fromkeys(("g_slow", "reconstruction_error"), "gcl.perception.losses"),
     **dict.fromkeys(("SpatialAutoencoder", "SpatialEncoder", "SpatialSoftmax"), "gcl.perception.model"),
     **dict.fromkeys(("PruningResult", "prune_points"), "gcl.perception.pruning"),
-    **dict.fromkeys(("AutoencoderSettings", "AutoencoderTraining", "FeatureSettings", "PruningSettings"),
-                    "gcl.perception.settings"),
-    **dict.fromkeys(("FeatureTracker", "finite_difference"), "gcl.perception.tracker"),
+    **dict.fromkeys(("AutoencoderSettings", "AutoencoderTraining", "FeatureSettings", "PruningSettings",
+                     "TrackingSettings"), "gcl.perception.settings"),
+    **dict.fromkeys(("ConstantVelocityKalman", "FeatureTracker", "finite_difference"), "gcl.perception.tracker"),
     **dict.fromkeys(("TrainingHistory", "train_autoencoder"), "gcl.perception.training"),
 }
 

@@ -94,10 +94,19 @@ def read_features(
     return out[int(episode)] if episode is not None else out
 
 
-def write_training_curve(path: Path, history: dict[str, list[float]], title: str) -> None:
-    """PNG of the per-epoch reconstruction error and g_slow (log scale where positive)."""
-    curves = {label: [(epoch + 1, float(v)) for epoch, v in enumerate(history.get(key, []))]
-              for key, label in (("reconstruction", "reconstruction ||I - h_dec(f)||^2"), ("slowness", "g_slow"))}
+CURVES = (("reconstruction", "reconstruction ||I - h_dec(f)||^2"), ("slowness", "g_slow"),
+          ("validation_reconstruction", "held-out reconstruction"), ("validation_slowness", "held-out g_slow"))
+
+
+def write_training_curve(path: Path, histories: dict[str, dict[str, list[float]]], title: str) -> None:
+    """PNG of the per-epoch reconstruction error and g_slow on the training and the held-out
+    frames (log scale where positive), per camera of ``histories`` (camera -> history)."""
+    curves = {}
+    for camera, history in histories.items():
+        suffix = f" ({camera})" if len(histories) > 1 else ""
+        for key, label in CURVES:
+            values = history.get(key, [])
+            curves[label + suffix] = [(epoch + 1, float(v)) for epoch, v in enumerate(values)]
     plot_learning_curves(curves, path, "loss", title, xlabel="epoch", log_y=True)
 
 

@@ -3,6 +3,7 @@ pruning, and its files (weights in safetensors, metadata in JSON)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -11,15 +12,17 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from gcl.config import build as build_settings
+from gcl.config import to_dict as config_dict
 from gcl.errors import UserError
 from gcl.files import read_arrays, read_json, write_arrays, write_json
-from gcl.perception.frames import prepare_frames, to_input
-from gcl.perception.model import SpatialAutoencoder, SpatialEncoder
-from gcl.perception.settings import AutoencoderSettings
+from gcl.perception.frames import prepare_frames
+from gcl.perception.model import SpatialAutoencoder, SpatialEncoder, SpatialSoftmax
+from gcl.perception.settings import AutoencoderSettings, TrackingSettings
 
 WEIGHTS_FILE = "encoder.safetensors"
 CONFIG_FILE = "config.json"
-FORMAT = "gcl.perception/spatial-autoencoder/1"
+FORMAT = "gcl.perception/spatial-autoencoder/2"
 
 
 def presence(points: torch.Tensor, attention: torch.Tensor) -> torch.Tensor:
@@ -33,25 +36,97 @@ def presence(points: torch.Tensor, attention: torch.Tensor) -> torch.Tensor:
     return flat.gather(2, (row * w + col).unsqueeze(-1)).squeeze(-1)
 
 
+def presence_at_points(points: torch.Tensor, attention: torch.Tensor) -> torch.Tensor:
+    """:func:`presence` from the 9 cells around each point only (no pooling of the whole map): the
+    same values, for the live tracker. points (B,K,2), attention (B,K,h,w) -> (B,K)."""
+    b, k, h, w = attention.shape
+    padded = F.pad(attention, (1, 1, 1, 1)).reshape(b, k, (h + 2) * (w + 2))
+    col = ((points[..., 0] + 1.0) * 0.5 * (w - 1)).round().clamp(0, w - 1).long()
+    row = ((points[..., 1] + 1.0) * 0.5 * (h - 1)).round().clamp(0, h - 1).long()
+    centre = (row + 1) * (w + 2) + (col + 1)
+    offsets = torch.tensor([dr * (w + 2) + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)], dtype=torch.long)
+    return padded.gather(2, centre.unsqueeze(-1) + offsets).sum(dim=-1)
+
+
 def point_names(indices: list[int] | np.ndarray) -> list[str]:
     """Names of the coordinates of the given points, in feature-vector order: fp{i}_x, fp{i}_y."""
     return [f"fp{i}_{a}" for i in indices for a in ("x", "y")]
 
 
+class InferenceEncoder:
+    """A trained :class:`SpatialEncoder` folded for inference: each batch norm into its convolution,
+    the 1/255 input scaling into the first and 1/α into the last (ReLU(a)/α = ReLU(a/α), α > 0),
+    the soft-argmax grid computed once. Takes uint8 frames (N,H,W,3) at the encoder's input size
+    straight from numpy (no copy to channels-first), returns the points and their presence: the
+    same function as ``encoder(frames / 255)`` and :func:`presence` up to float rounding."""
+
+    def __init__(self, module: SpatialEncoder) -> None:
+        layers = list(module.conv)
+        self.layers: list[tuple[torch.Tensor, torch.Tensor, int]] = []
+        i = 0
+        with torch.no_grad():
+            while i < len(layers):
+                conv = layers[i]
+                weight, bias = conv.weight.double(), conv.bias.double()
+                i += 1
+                if i < len(layers) and isinstance(layers[i], torch.nn.BatchNorm2d):
+                    bn = layers[i]
+                    scale = bn.weight.double() / torch.sqrt(bn.running_var.double() + bn.eps)
+                    weight = weight * scale.view(-1, 1, 1, 1)
+                    bias = (bias - bn.running_mean.double()) * scale + bn.bias.double()
+                    i += 1
+                i += 1  # the ReLU
+                self.layers.append([weight, bias, int(conv.stride[0])])  # type: ignore[arg-type]
+            self.layers[0][0] = self.layers[0][0] / 255.0  # type: ignore[index]
+            inv_alpha = 1.0 / module.softmax.temperature.double()
+            self.layers[-1][0] = self.layers[-1][0] * inv_alpha  # type: ignore[index]
+            self.layers[-1][1] = self.layers[-1][1] * inv_alpha  # type: ignore[index]
+        self.layers = [(w.float().contiguous(), b.float().contiguous(), s) for w, b, s in self.layers]
+        self._grids: dict[tuple[int, int], torch.Tensor] = {}
+
+    def _grid(self, h: int, w: int) -> torch.Tensor:
+        if (h, w) not in self._grids:
+            pos_x, pos_y = SpatialSoftmax.grid(h, w)
+            self._grids[(h, w)] = torch.stack([pos_x, pos_y], dim=1)  # (h*w, 2)
+        return self._grids[(h, w)]
+
+    @torch.no_grad()
+    def __call__(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """uint8 (N,H,W,3) -> points (N,K,2) float32 as (x, y) in [-1, 1], presence (N,K)."""
+        x = torch.from_numpy(frames).permute(0, 3, 1, 2).float()
+        for weight, bias, stride in self.layers:
+            x = F.relu(F.conv2d(x, weight, bias, stride=stride), inplace=True)
+        n, k, h, w = x.shape
+        attention = torch.softmax(x.reshape(n, k, h * w), dim=-1)
+        points = attention @ self._grid(h, w)
+        return points, presence_at_points(points, attention.reshape(n, k, h, w))
+
+
 @dataclass
 class FeatureEncoder:
-    """Encoder half of a trained spatial autoencoder plus the kept point set (pruning)."""
+    """Encoder halves of trained spatial autoencoders, one per camera, plus the kept point set
+    (pruning). The points of all cameras are concatenated in camera order: camera c's point i is
+    point c*K + i (K = ``settings.points``), its coordinates 2(c*K + i) and 2(c*K + i) + 1."""
 
     settings: AutoencoderSettings
-    module: SpatialEncoder
-    kept: np.ndarray  # (K,) bool
+    modules: list[SpatialEncoder]
+    kept: np.ndarray  # (C*K,) bool
     meta: dict[str, Any] = field(default_factory=dict)
+    cameras: tuple[str, ...] = ()
+    tracking: TrackingSettings = field(default_factory=TrackingSettings)
 
     def __post_init__(self) -> None:
-        self.module.eval()
+        self.modules = list(self.modules)
+        for m in self.modules:
+            m.eval()
+        if not self.cameras:
+            self.cameras = tuple(f"camera{c}" for c in range(len(self.modules)))
+        if len(self.cameras) != len(self.modules):
+            raise ValueError(f"{len(self.cameras)} camera names for {len(self.modules)} encoders")
         self.kept = np.asarray(self.kept, dtype=bool)
-        if self.kept.shape != (self.settings.points,):
-            raise ValueError(f"kept mask must have shape ({self.settings.points},), got {self.kept.shape}")
+        if self.kept.shape != (self.points,):
+            raise ValueError(f"kept mask must have shape ({self.points},), got {self.kept.shape}")
+        self._inference = [InferenceEncoder(m) for m in self.modules]
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -59,7 +134,8 @@ class FeatureEncoder:
 
     @property
     def points(self) -> int:
-        return self.settings.points
+        """Feature points of all cameras, C*K."""
+        return self.settings.points * len(self.modules)
 
     @property
     def kept_indices(self) -> list[int]:
@@ -67,44 +143,79 @@ class FeatureEncoder:
 
     @property
     def kept_coordinates(self) -> np.ndarray:
-        """(2K,) bool mask over the flattened (x0, y0, x1, y1, ...) feature vector."""
+        """(2CK,) bool mask over the flattened (x0, y0, x1, y1, ...) feature vector."""
         return np.repeat(self.kept, 2)
 
-    @torch.no_grad()
-    def encode_with_attention(self, frames: np.ndarray, batch: int = 256) -> tuple[np.ndarray, np.ndarray]:
-        """All K points (N,K,2) float64 and their presence (N,K) for uint8 frames (N,H,W,3)."""
-        pts, pres = [], []
-        for s in range(0, len(frames), batch):
-            x = to_input(prepare_frames(frames[s : s + batch], self.image_size))
-            p, att = self.module(x)
-            pts.append(p.double().numpy())
-            pres.append(presence(p, att).double().numpy())
-        if not pts:
-            return np.zeros((0, self.points, 2)), np.zeros((0, self.points))
-        return np.concatenate(pts), np.concatenate(pres)
+    def _per_camera(self, frames: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
+        per = [np.asarray(frames)] if isinstance(frames, np.ndarray) else [np.asarray(f) for f in frames]
+        if len(per) != len(self.modules):
+            raise ValueError(f"expected frames of {len(self.modules)} camera(s) ({', '.join(self.cameras)}), "
+                             f"got {len(per)}")
+        if len({len(f) for f in per}) > 1:
+            raise ValueError(f"cameras have different frame counts: {[len(f) for f in per]}")
+        return per
 
-    def encode(self, frames: np.ndarray, batch: int = 256) -> np.ndarray:
-        """All K feature points of uint8 frames (N,H,W,3), flattened to (N, 2K) float64 (x, y per point)."""
-        return self.encode_with_attention(frames, batch)[0].reshape(len(frames), -1)
+    def encode_with_presence(self, frames: np.ndarray | Sequence[np.ndarray],
+                             batch: int = 256) -> tuple[np.ndarray, np.ndarray]:
+        """All C*K points (N,CK,2) float64 and their presence (N,CK) for uint8 frames (N,H,W,3),
+        one such array per camera (a single array for a one-camera encoder)."""
+        per = self._per_camera(frames)
+        n = len(per[0])
+        pts, pres = np.zeros((n, self.points, 2)), np.zeros((n, self.points))
+        k = self.settings.points
+        for c, (net, cam) in enumerate(zip(self._inference, per)):
+            for s in range(0, n, batch):
+                chunk = cam[s : s + batch]
+                if tuple(chunk.shape[1:3]) != self.image_size:
+                    chunk = prepare_frames(chunk, self.image_size).permute(0, 2, 3, 1).numpy()
+                elif chunk.dtype != np.uint8 or chunk.ndim != 4 or chunk.shape[-1] != 3:
+                    raise ValueError(f"expected uint8 frames (N,H,W,3), got {chunk.dtype} {chunk.shape}")
+                p, q = net(chunk)
+                pts[s : s + len(chunk), c * k : (c + 1) * k] = p.numpy()
+                pres[s : s + len(chunk), c * k : (c + 1) * k] = q.numpy()
+        return pts, pres
+
+    def encode(self, frames: np.ndarray | Sequence[np.ndarray], batch: int = 256) -> np.ndarray:
+        """All C*K feature points, flattened to (N, 2CK) float64 (x, y per point)."""
+        points = self.encode_with_presence(frames, batch)[0]
+        return points.reshape(len(points), -1)
 
 
-def encoder_from_model(model: SpatialAutoencoder, kept: np.ndarray, meta: dict[str, Any]) -> FeatureEncoder:
-    """The FeatureEncoder view of a trained autoencoder."""
-    return FeatureEncoder(model.settings, model.encoder, kept, meta)
+def _as_models(models: SpatialAutoencoder | Sequence[SpatialAutoencoder]) -> list[SpatialAutoencoder]:
+    return [models] if isinstance(models, SpatialAutoencoder) else list(models)
 
 
-def save_encoder(directory: Path, model: SpatialAutoencoder, kept: np.ndarray, meta: dict[str, Any]) -> None:
-    """Write ``encoder.safetensors`` (all autoencoder weights) and ``config.json`` into an existing
-    ``directory``, each through a temporary file renamed into place."""
+def encoder_from_model(models: SpatialAutoencoder | Sequence[SpatialAutoencoder], kept: np.ndarray,
+                       meta: dict[str, Any], cameras: Sequence[str] = (),
+                       tracking: TrackingSettings | None = None) -> FeatureEncoder:
+    """The FeatureEncoder view of trained autoencoders (one per camera, in camera order)."""
+    models = _as_models(models)
+    return FeatureEncoder(models[0].settings, [m.encoder for m in models], kept, meta, tuple(cameras),
+                          tracking if tracking is not None else TrackingSettings())
+
+
+def save_encoder(directory: Path, models: SpatialAutoencoder | Sequence[SpatialAutoencoder], kept: np.ndarray,
+                 meta: dict[str, Any], cameras: Sequence[str] = (), tracking: TrackingSettings | None = None) -> None:
+    """Write ``encoder.safetensors`` (all autoencoder weights, camera c's under ``camera{c}.``) and
+    ``config.json`` into an existing ``directory``, each through a temporary file renamed into place."""
     directory = Path(directory)
-    arrays = {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
+    models = _as_models(models)
+    cameras = list(cameras) or [f"camera{c}" for c in range(len(models))]
+    if len(cameras) != len(models):
+        raise ValueError(f"{len(cameras)} camera names for {len(models)} autoencoders")
+    arrays = {f"camera{c}.{k}": v.detach().cpu().numpy()
+              for c, m in enumerate(models) for k, v in m.state_dict().items()}
+    settings = models[0].settings
     config = {
         "format": FORMAT,
-        "autoencoder": model.settings.to_json(),
-        "image_size": list(model.settings.image_size),
-        "points": model.settings.points,
+        "autoencoder": settings.to_json(),
+        "image_size": list(settings.image_size),
+        "cameras": cameras,
+        "camera": cameras[0],
+        "points": settings.points,
         "kept": [int(i) for i in np.flatnonzero(kept)],
         "kept_feature_names": point_names(np.flatnonzero(kept)),
+        "tracking": config_dict(tracking if tracking is not None else TrackingSettings()),
         **meta,
     }
     write_arrays(directory / WEIGHTS_FILE, arrays)
@@ -118,12 +229,16 @@ def read_config(directory: Path) -> dict[str, Any]:
         raise UserError(f"{path}: not found (not a features directory)")
     config = read_json(path)
     if not isinstance(config, dict) or config.get("format") != FORMAT:
-        raise UserError(f"{path}: format: expected {FORMAT!r}")
+        raise UserError(f"{path}: format: expected {FORMAT!r} (a features folder of another gcl-pipeline "
+                        "version: run features again)")
+    cameras = config.get("cameras")
+    if not isinstance(cameras, list) or not cameras or not all(isinstance(c, str) for c in cameras):
+        raise UserError(f"{path}: cameras: expected a list of camera names")
     return config
 
 
-def load_autoencoder(directory: Path) -> tuple[SpatialAutoencoder, dict[str, Any]]:
-    """The full autoencoder (encoder and decoder) and its config from a features directory."""
+def load_autoencoder(directory: Path) -> tuple[list[SpatialAutoencoder], dict[str, Any]]:
+    """The full autoencoders (encoder and decoder), one per camera, and their config from a features directory."""
     directory = Path(directory)
     config = read_config(directory)
     weights = directory / WEIGHTS_FILE
@@ -133,24 +248,40 @@ def load_autoencoder(directory: Path) -> tuple[SpatialAutoencoder, dict[str, Any
         settings = AutoencoderSettings.from_json(config["autoencoder"])
     except (KeyError, TypeError, ValueError) as e:
         raise UserError(f"{directory / CONFIG_FILE}: autoencoder: invalid ({e})") from None
-    model = SpatialAutoencoder(settings)
-    state = {k: torch.from_numpy(v) for k, v in read_arrays(weights).items()}
+    arrays = read_arrays(weights)
+    models = []
+    for c in range(len(config["cameras"])):
+        model = SpatialAutoencoder(settings)
+        prefix = f"camera{c}."
+        state = {k[len(prefix):]: torch.from_numpy(v) for k, v in arrays.items() if k.startswith(prefix)}
+        try:
+            model.load_state_dict(state)
+        except (RuntimeError, ValueError) as e:  # missing, unexpected or mis-shaped tensors
+            raise UserError(f"{weights}: {prefix[:-1]}: weights do not match config.json ({type(e).__name__})") from None
+        model.eval()
+        models.append(model)
+    if len(arrays) != sum(len(m.state_dict()) for m in models):
+        raise UserError(f"{weights}: holds tensors of more cameras than config.json lists")
+    return models, config
+
+
+def tracking_settings(config: dict[str, Any], directory: Path) -> TrackingSettings:
+    """The Kalman filter settings a features folder was written with."""
     try:
-        model.load_state_dict(state)
-    except (RuntimeError, ValueError) as e:  # missing, unexpected or mis-shaped tensors
-        raise UserError(f"{weights}: weights do not match config.json ({type(e).__name__})") from None
-    model.eval()
-    return model, config
+        return build_settings(TrackingSettings, config.get("tracking", {}), "tracking")
+    except UserError as e:
+        raise UserError(f"{Path(directory) / CONFIG_FILE}: {e}") from None
 
 
 def load_feature_encoder(directory: Path) -> FeatureEncoder:
-    """Load a trained encoder (and its kept point set) from a features directory."""
-    model, config = load_autoencoder(directory)
-    return encoder_from_model(model, kept_mask(config, model.settings.points, directory), config)
+    """Load a trained encoder (its cameras, kept point set and tracking settings) from a features directory."""
+    models, config = load_autoencoder(directory)
+    kept = kept_mask(config, models[0].settings.points * len(models), directory)
+    return encoder_from_model(models, kept, config, config["cameras"], tracking_settings(config, directory))
 
 
 def kept_mask(config: dict[str, Any], points: int, directory: Path) -> np.ndarray:
-    """(K,) bool mask of the kept points listed in a features config."""
+    """(CK,) bool mask of the kept points listed in a features config."""
     indices = config.get("kept")
     if not isinstance(indices, list) or not all(isinstance(i, int) and 0 <= i < points for i in indices):
         raise UserError(f"{Path(directory) / CONFIG_FILE}: kept: expected a list of indices in 0..{points - 1}")

@@ -1,6 +1,6 @@
 """Feature pruning (Finn et al. 2016, Sec. IV-B): keep the feature points that are present (enough
 softmax mass near the expected point) and consistent (their track is predicted from its past) on the
-training frames; record why each dropped point was dropped."""
+training frames, and not a near-copy of a better kept point; record why each dropped point was dropped."""
 
 from __future__ import annotations
 
@@ -60,10 +60,40 @@ def point_statistics(
     return PointStatistics(present, ratio, np.sqrt(var))
 
 
+def track_distance(points: np.ndarray, i: int, j: int) -> float:
+    """RMS distance sqrt(mean_t ||f_i,t - f_j,t||^2) between the tracks of points i and j (N,K,2)."""
+    return float(np.sqrt(((points[:, i] - points[:, j]) ** 2).sum(axis=-1).mean())) if len(points) else 0.0
+
+
+def drop_duplicates(points: np.ndarray, kept: np.ndarray, st: PointStatistics, settings: PruningSettings,
+                    reasons: dict[int, str]) -> np.ndarray:
+    """Drop (in ``kept``, in place) each kept point whose track stays within
+    ``max_duplicate_distance`` of a better kept one: two such points feed the cost the same input
+    twice. Better = lower constant-velocity prediction error, then more often present, then the
+    lower index. Returns the (K,) mask of the points dropped as duplicates."""
+    duplicate = np.zeros(len(kept), dtype=bool)
+    if settings.max_duplicate_distance <= 0:
+        return duplicate
+    candidates = np.flatnonzero(kept)
+    order = candidates[np.lexsort((candidates, -st.present_fraction[candidates], st.prediction_error[candidates]))]
+    chosen: list[int] = []
+    for i in order:
+        near = [(track_distance(points, int(i), j), j) for j in chosen]
+        close = [(d, j) for d, j in near if d <= settings.max_duplicate_distance]
+        if close:
+            d, j = min(close)
+            kept[i], duplicate[i] = False, True
+            reasons[int(i)] = (f"duplicate: track within {d:.2g} (RMS) of point {j} <= "
+                               f"{settings.max_duplicate_distance:g} over the training frames")
+        else:
+            chosen.append(int(i))
+    return duplicate
+
+
 def prune_points(
     points: np.ndarray, presence: np.ndarray, lengths: Sequence[int], settings: PruningSettings
 ) -> PruningResult:
-    """Decide the kept set: static, absent and inconsistent points are dropped, with the reason."""
+    """Decide the kept set: static, absent, inconsistent and duplicate points are dropped, with the reason."""
     st = point_statistics(points, presence, lengths, settings)
     k = points.shape[1]
     kept = np.zeros(k, dtype=bool)
@@ -83,10 +113,11 @@ def prune_points(
             )
         else:
             kept[i] = True
+    duplicate = drop_duplicates(points, kept, st, settings, reasons)
     missing = min(settings.min_kept, k) - int(kept.sum())
     if missing > 0:
-        # Rank the others: moving before static, then by prediction error, then by presence.
-        order = np.lexsort((-st.present_fraction, st.prediction_error, st.std < settings.min_std, kept))
+        # Rank the others: moving before static, duplicates last, then by prediction error, then by presence.
+        order = np.lexsort((-st.present_fraction, st.prediction_error, duplicate, st.std < settings.min_std, kept))
         for i in order[:missing]:
             kept[i] = True
             reasons[int(i)] = f"kept although {reasons[int(i)]} (min_kept={settings.min_kept})"

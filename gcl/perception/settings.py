@@ -115,6 +115,8 @@ class AutoencoderTraining:
     slowness_weight: float = setting(1.0, low=0, help="weight of g_slow, the penalty on feature-point "
                                      "accelerations (0 turns it off)")
     window: int = setting(4, low=3, high=1024, help="consecutive frames of one episode per sample (g_slow needs 3)")
+    validation_fraction: float = setting(0.1, low=0, high=0.5, help="fraction of the frames held out of training "
+                                         "(whole windows, chosen by the seed) for the validation loss; 0: none")
 
     def __post_init__(self) -> None:
         check(self)
@@ -130,7 +132,30 @@ class PruningSettings:
     min_present_fraction: float = setting(0.6, low=0, high=1, help="of the training frames on which a point is present")
     max_prediction_error: float = setting(1.0, above=0, help="constant-velocity prediction MSE / track variance")
     min_std: float = setting(1e-3, low=0, help="a point that moves less (in [-1, 1] units) carries no information")
+    max_duplicate_distance: float = setting(0.05, low=0, help="two kept points whose tracks stay this close "
+                                            "(RMS distance over the training frames, in [-1, 1] units) are one: "
+                                            "the more consistent is kept; 0 keeps duplicates")
     min_kept: int = setting(1, low=0, help="if fewer pass, keep the best-scoring ones and say so")
+
+    def __post_init__(self) -> None:
+        check(self)
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """The Kalman filter over the feature points (``[features.tracking]``; Finn et al. 2016, Sec. IV-B):
+    per coordinate a constant-velocity state (position, velocity) with white-noise acceleration,
+    the encoder's point as the measurement, skipped while the point's presence is below the gate.
+    The same filter gives the demo features and the live ones."""
+
+    kalman: bool = setting(True, help="filter the points (off: raw points, finite-difference velocities)")
+    process_noise: float = setting(4.0, above=0, help="std of the white-noise acceleration σ_a ([-1, 1] units/s²); "
+                                   "larger follows fast motion sooner, smaller smooths more")
+    measurement_noise: float = setting(0.01, above=0, help="std σ_z of a measured point ([-1, 1] units)")
+    initial_velocity_std: float = setting(0.5, low=0, help="std of the velocity before the first update "
+                                          "([-1, 1] units/s; the first frame sets the position)")
+    presence_gate: float = setting(0.5, low=0, high=1, help="presence below which a point counts as absent: its "
+                                   "measurement is skipped and the prediction held (0: never)")
 
     def __post_init__(self) -> None:
         check(self)
@@ -140,13 +165,19 @@ class PruningSettings:
 class FeatureSettings:
     """Settings of the ``features`` stage (``gcl-pipeline features``)."""
 
-    camera: str | None = setting(None, metavar="NAME", help="camera to use (none: the dataset's first)")
+    cameras: list[str] | None = setting(None, flag="camera", repeat=True, metavar="NAME",
+                                        help="camera to use (repeatable: points per camera, concatenated in the "
+                                        "order given; none: the dataset's first)")
     encoder: Path | None = setting(None, metavar="DIR", help="apply the encoder of this features folder, no training")
+    write_dataset: Path | None = setting(None, metavar="OUT", help="also write a copy of the dataset with "
+                                         "observation.feature_points and observation.feature_velocities (kept "
+                                         "points) added, with lerobot's dataset tools")
     seed: int = setting(0, help="random seed of the autoencoder's weights and batches")
     overlay_max_frames: int = setting(600, low=1, high=1_000_000, help="frames in overlay.mp4")
     autoencoder: AutoencoderSettings = table(AutoencoderSettings, help="the autoencoder")
     training: AutoencoderTraining = table(AutoencoderTraining, help="its training")
     pruning: PruningSettings = table(PruningSettings, help="which points to keep")
+    tracking: TrackingSettings = table(TrackingSettings, help="the Kalman filter over the kept points")
 
     def __post_init__(self) -> None:
         check(self)

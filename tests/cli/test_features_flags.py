@@ -107,3 +107,34 @@ def test_an_old_flat_features_config_names_the_new_home(key: str, home: str, tmp
     lines = capsys.readouterr().err.strip().splitlines()
     name = key.split(" ")[0]
     assert len(lines) == 1 and f"{cfg}: features.{name}: this setting moved to {home}" in lines[0], lines
+
+
+def test_camera_repeats_tracking_and_write_dataset_flags(tmp_path: Path) -> None:
+    argv = ["features", str(tmp_path), "--camera", "agentview", "--camera", "reachview", "--tracking.process-noise",
+            "2.5", "--no-tracking.kalman", "--pruning.max-duplicate-distance", "0", "--training.validation-fraction",
+            "0.2", "--write-dataset", str(tmp_path / "out"), "--output", "x"]
+    settings = _settings(build_parser().parse_args(argv))
+    assert settings["cameras"] == ["agentview", "reachview"]
+    assert settings["tracking"] == {"process_noise": 2.5, "kalman": False}
+    options = stage_settings("features", {k: v for k, v in settings.items() if k != "dataset"})
+    assert options.cameras == ["agentview", "reachview"] and options.write_dataset == tmp_path / "out"
+    assert options.pruning.max_duplicate_distance == 0 and options.training.validation_fraction == 0.2
+    key = plan_features(settings).spec.settings
+    assert key["cameras"] == ["agentview", "reachview"] and key["tracking"]["kalman"] is False
+    assert "write_dataset" not in key  # a copy made from the output, not part of it
+    out = subprocess.run([sys.executable, "-m", "gcl.cli.main", "features", "--help"], capture_output=True,
+                         text=True, timeout=120, check=True).stdout
+    text = " ".join(out.split())
+    assert "--camera NAME" in text and "repeatable" in text and "--write-dataset OUT" in text
+    assert "[features.tracking] settings" in text and "--tracking.presence-gate" in text
+
+
+def test_write_dataset_inside_the_dataset_is_one_line_before_any_work(tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture) -> None:
+    dataset = tmp_path / "ds"
+    dataset.mkdir()
+    out = tmp_path / "features"
+    assert main(["features", str(dataset), "--write-dataset", str(dataset / "copy"), "--output", str(out)]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--write-dataset: must lie apart from the dataset" in lines[0], lines
+    assert not out.exists() and list(dataset.iterdir()) == []

@@ -13,12 +13,13 @@ from gcl.perception import (
     SpatialAutoencoder,
     SpatialSoftmax,
     AutoencoderTraining,
+    TrackingSettings,
     g_slow,
     load_feature_encoder,
     save_encoder,
     train_autoencoder,
 )
-from gcl.perception.encoder import encoder_from_model, presence
+from gcl.perception.encoder import encoder_from_model, presence, presence_at_points
 from gcl.config import SettingError, parse_image_size
 from gcl.perception.settings import check_image_size, min_image_side
 
@@ -36,6 +37,10 @@ def test_spatial_softmax_finds_peak_in_image_coordinates() -> None:
     assert torch.allclose(attention.sum(dim=(2, 3)), torch.ones(1, 2))
     mass = presence(points, attention)
     assert mass.min() > 0.99
+    torch.testing.assert_close(presence_at_points(points, attention), mass)
+    random_att = torch.softmax(torch.randn(3, 4, 6, 7).reshape(3, 4, -1), -1).reshape(3, 4, 6, 7)
+    random_pts = torch.rand(3, 4, 2) * 2 - 1
+    torch.testing.assert_close(presence_at_points(random_pts, random_att), presence(random_pts, random_att))
     uniform_points, uniform_att = SpatialSoftmax(1.0)(torch.zeros(1, 1, 9, 9))
     assert presence(uniform_points, uniform_att).item() == pytest.approx(9 / 81)
 
@@ -101,7 +106,8 @@ def test_tracker_velocities_and_saved_encoder_round_trip(tmp_path) -> None:
     save_encoder(tmp_path, model, kept, {"fps": 10})
     encoder = load_feature_encoder(tmp_path)
     assert encoder.kept_indices == [0, 2, 3]
-    tracker = FeatureTracker(encoder, dt=0.1)
+    # Unfiltered and ungated, the tracker gives the encoder's points and backward differences.
+    tracker = FeatureTracker(encoder, dt=0.1, settings=TrackingSettings(kalman=False, presence_gate=0.0))
     live = [tracker(f) for f in frames[0]]
     pts = np.stack([p for p, _ in live])
     vel = np.stack([v for _, v in live])
@@ -144,3 +150,26 @@ def test_epoch_windows_cover_every_frame_once_within_episodes() -> None:
     batches = epoch_batches(lengths, window=4, batch_size=8, rng=np.random.default_rng(1))
     assert sorted(np.concatenate(batches).tolist()) == list(range(sum(lengths)))
     assert all(len(b) <= 8 for b in batches)
+
+
+def test_held_out_windows_give_a_validation_loss() -> None:
+    from gcl.perception.training import validation_split
+
+    lengths = [12, 12, 9]
+    segments, held = validation_split(lengths, window=4, fraction=0.25, seed=0)
+    rows = np.concatenate([np.arange(s, s + n) for s, n in segments])
+    assert len(held) > 0 and not set(rows) & set(held.tolist())
+    assert sorted(rows.tolist() + held.tolist()) == list(range(sum(lengths)))
+    assert np.array_equal(validation_split(lengths, 4, 0.25, 0)[1], held)  # drawn by the seed
+    assert not np.array_equal(validation_split(lengths, 4, 0.25, 1)[1], held)
+    assert len(validation_split(lengths, 4, 0.0, 0)[1]) == 0
+    frames, _ = blob_episodes(n=2, length=12, size=32)
+    settings = AutoencoderSettings(image_size=(32, 32), points=4, channels=(8, 8))
+    _, history = train_autoencoder(frames, settings, 0, AutoencoderTraining(epochs=3, validation_fraction=0.25),
+                                   progress=False)
+    assert history.validation_frames > 0
+    assert len(history.validation_reconstruction) == len(history.validation_loss) == 3
+    assert all(np.isfinite(history.validation_loss)) and min(history.validation_reconstruction) > 0
+    _, none = train_autoencoder(frames, settings, 0, AutoencoderTraining(epochs=1, validation_fraction=0.0),
+                                progress=False)
+    assert none.validation_frames == 0 and none.validation_loss == []

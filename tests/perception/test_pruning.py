@@ -78,3 +78,27 @@ def test_feature_pixels_map_cell_centres_to_receptive_field_centres() -> None:
     px = feature_pixels(corners, (40, 40), (40, 40))
     np.testing.assert_allclose(px, [[11.0, 11.0], [11.0 + 2 * 8, 11.0 + 2 * 8]])
     np.testing.assert_allclose(feature_pixels(corners, (40, 40), (80, 80)), 2 * px + 0.5)
+
+
+def test_near_duplicate_points_keep_one() -> None:
+    # Points 0 and 2 track the same object (their tracks differ by softmax jitter only); point 1
+    # moves on its own; point 3 follows the same path as 0 but 0.3 to the side (not a duplicate).
+    lengths = [30, 30]
+    rng = np.random.default_rng(2)
+    pts = []
+    for e, n in enumerate(lengths):
+        t = np.linspace(0, 1, n)
+        a = np.stack([0.5 * np.sin(2 * np.pi * t + e), 0.4 * np.cos(2 * np.pi * t + e)], axis=1)
+        b = np.stack([-0.3 * np.cos(np.pi * t), 0.5 * t - 0.2], axis=1)
+        pts.append(np.stack([a, b, a + rng.normal(0, 0.004, a.shape), a + [0.3, 0.0]], axis=1))
+    points, presence = np.concatenate(pts), np.full((60, 4), 0.9)
+    result = prune_points(points, presence, lengths, PruningSettings())
+    dropped = [i for i in (0, 2) if not result.kept[i]]
+    assert result.kept[1] and result.kept[3] and len(dropped) == 1
+    assert result.reasons[dropped[0]].startswith("duplicate: ")
+    assert "duplicate" in result.to_json()["dropped"][str(dropped[0])]
+    # the better-predicted point of the pair stays
+    err = result.statistics.prediction_error
+    assert err[[0, 2][1 - [0, 2].index(dropped[0])]] <= err[dropped[0]]
+    # max_duplicate_distance = 0 keeps both
+    assert prune_points(points, presence, lengths, PruningSettings(max_duplicate_distance=0.0)).kept.all()

@@ -88,7 +88,7 @@ def test_trained_point_tracks_the_blob_and_loss_halves(blob_data) -> None:
     assert config["image_size"] == [SIZE, SIZE] and config["camera"] == "top" and config["fps"] == FPS
     dropped = config["training"]["pruning"]["dropped"]
     assert set(map(int, dropped)) | set(config["kept"]) == set(range(16))
-    assert all(r.split(":")[0] in {"static", "absent", "inconsistent"} for r in dropped.values())
+    assert all(r.split(":")[0] in {"static", "absent", "inconsistent", "duplicate"} for r in dropped.values())
     assert summary["kept"] == config["kept"] and np.array_equal(np.flatnonzero(kept[::2]), config["kept"])
 
 
@@ -105,10 +105,11 @@ def test_velocities_and_live_tracker_match_the_parquet(blob_data) -> None:
         tracker.reset()
         live = np.stack([np.concatenate(tracker(f)) for f in frames[e]])
         pts, vel = features[e]
-        np.testing.assert_allclose(live[:, :d], pts, atol=1e-6)
-        np.testing.assert_allclose(live[:, d:], vel, atol=1e-4)
+        # One frame at a time or 40 in a batch: float32 convolutions round differently (~1e-6).
+        np.testing.assert_allclose(live[:, :d], pts, atol=1e-5)
+        np.testing.assert_allclose(live[:, d:], vel, atol=1e-3)
         assert np.array_equal(vel[0], np.zeros(d))
-        np.testing.assert_allclose(vel[1:], (pts[1:] - pts[:-1]) * FPS, rtol=1e-9, atol=1e-12)
+        assert np.abs(vel[1:]).max() > 0  # Kalman-filtered velocities of a moving blob
 
 
 def test_overlay_and_curve_are_readable(blob_data) -> None:
@@ -148,7 +149,8 @@ def test_same_seed_same_artifacts(blob_data, tmp_path) -> None:
 def test_bad_input_is_one_line_and_writes_nothing(blob_data, tmp_path) -> None:
     root, _, out = blob_data
     cases = [
-        (FeatureSettings(camera="wrist", training={"epochs": 1}), r"--camera wrist: no such camera \(have top\)"),
+        (FeatureSettings(cameras=["wrist"], training={"epochs": 1}), r"--camera wrist: no such camera \(have top\)"),
+        (FeatureSettings(cameras=["top", "top"], training={"epochs": 1}), r"--camera top: given twice"),
         (FeatureSettings(autoencoder={"image_size": (20, 20)}, training={"epochs": 1}), r"image size 20x20: too small"),
         (FeatureSettings(encoder=out, autoencoder={"image_size": (48, 48)}),
          r"features.autoencoder.image_size 48x48: the encoder takes 40x40"),
