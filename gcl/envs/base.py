@@ -219,33 +219,39 @@ def rollout(
     task: Task,
     condition: Condition,
     policy: Policy,
-    camera: str | None = None,
+    camera: str | tuple[str, ...] | None = None,
     image_size: tuple[int, int] = (64, 64),
     rng: np.random.Generator | None = None,
 ) -> Rollout:
     """Run ``policy(t, x_t, frame_t | None) -> u_t`` for T steps from the condition's x0.
+
+    ``camera`` a tuple of several names: each step renders every one and the policy gets their
+    frames as a tuple in that order; ``Rollout.frames`` holds the first camera's.
 
     U records the action the policy returned (so controller densities q(u_t|x_t) are evaluated on
     what was sampled); the simulator applies it clipped to the action bounds. ``rng`` is accepted
     for tasks with stochastic resets (ours are deterministic) and is otherwise unused.
     """
     del rng
-    if camera is not None and camera not in task.cameras:
-        raise UserError(f"task {task.name}: camera: {camera!r} not among {task.cameras or '(no cameras)'}")
+    views = (camera,) if isinstance(camera, str) else tuple(camera or ())
+    for view in views:
+        if view not in task.cameras:
+            raise UserError(f"task {task.name}: camera: {view!r} not among {task.cameras or '(no cameras)'}")
     H, W = (int(image_size[0]), int(image_size[1]))
     T = task.horizon
     X = np.zeros((T, task.dX))
     U = np.zeros((T, task.dU))
-    frames = np.zeros((T, H, W, 3), dtype=np.uint8) if camera is not None else None
+    frames = np.zeros((T, H, W, 3), dtype=np.uint8) if views else None
     env = task.make_env(condition)
     scored = callable(getattr(env, "reward", None)) and callable(getattr(env, "success", None))
     rewards = np.zeros(T - 1) if scored else None
     try:
         x = env.reset()
         for t in range(T):
-            frame = env.render(camera, H, W) if camera is not None else None
+            shots = tuple(env.render(view, H, W) for view in views)
+            frame = shots if len(shots) > 1 else shots[0] if shots else None
             if frames is not None:
-                frames[t] = frame
+                frames[t] = shots[0]
             u = np.asarray(policy(t, x, frame), dtype=np.float64).reshape(-1)
             if u.shape != (task.dU,) or not np.all(np.isfinite(u)):
                 raise UserError(f"task {task.name}: condition {condition.name}: step {t}: action: "

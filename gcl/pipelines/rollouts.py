@@ -19,15 +19,26 @@ from gcl.policy import LinearGaussianController
 
 @dataclass
 class LiveFeatures:
-    """Feature points of live camera frames: an encoder, the camera it was trained on and its image size."""
+    """Feature points of live camera frames: an encoder, the camera(s) it was trained on and its
+    image size. ``camera`` is the first camera (videos show it); ``cameras`` all of them, in the
+    encoder's order (its points are concatenated camera by camera)."""
 
     encoder: Any
     camera: str
     image_size: tuple[int, int]
     dt: float
 
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(getattr(self.encoder, "cameras", ())) or (self.camera,)
+
+    @property
+    def view(self) -> str | tuple[str, ...]:
+        """What :func:`gcl.envs.rollout` renders: the camera, or the tuple of cameras."""
+        return self.cameras if len(self.cameras) > 1 else self.cameras[0]
+
     def tracker(self) -> Any:
-        """A fresh :class:`gcl.perception.FeatureTracker` (velocities restart at each rollout)."""
+        """A fresh :class:`gcl.perception.FeatureTracker` (its Kalman filter restarts at each rollout)."""
         from gcl.perception import FeatureTracker
 
         return FeatureTracker(self.encoder, self.dt)
@@ -73,7 +84,7 @@ def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussi
     tracker = vision.tracker() if vision is not None else None
     if tracker is not None:
         tracker.reset()
-        camera, image_size = vision.camera, vision.image_size
+        camera, image_size = vision.view, vision.image_size
     T, dU = controller.horizon, controller.dU
     Z = np.zeros((T, controller.dX))
     U = np.zeros((T, dU))
@@ -114,7 +125,7 @@ def initial_state(task: Task, condition: Condition, vision: LiveFeatures | None 
         x0 = np.asarray(env.reset(), dtype=np.float64)
         if vision is None:
             return x0
-        frame = env.render(vision.camera, vision.image_size[0], vision.image_size[1])
+        frame = tuple(env.render(c, vision.image_size[0], vision.image_size[1]) for c in vision.cameras)
     finally:
         env.close()
     tracker = vision.tracker()

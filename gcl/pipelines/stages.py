@@ -98,7 +98,8 @@ def plan_features(settings: Mapping[str, Any]) -> Plan:
     inputs = {"dataset": dataset}
     if getattr(options, "encoder", None) is not None:
         inputs["encoder"] = _existing(options.encoder, "encoder folder")
-    spec = StageSpec("features", _key_settings(options, exclude=("encoder",)), inputs)
+    # --write-dataset is a copy made from the stage's output, not part of it.
+    spec = StageSpec("features", _key_settings(options, exclude=("encoder", "write_dataset")), inputs)
 
     def build(work: Path) -> dict[str, Any]:
         from gcl.pipelines.features import extract_features
@@ -166,7 +167,18 @@ def ingest(settings: Mapping[str, Any], output: Path, *, force: bool = False) ->
 
 
 def features(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
-    return execute(plan_features(settings), output, force=force)
+    plan = plan_features(settings)
+    target = stage_settings("features", {k: v for k, v in settings.items() if k != "dataset"}).write_dataset
+    if target is not None:
+        from gcl.datasets.feature_dataset import check_target
+
+        check_target(settings["dataset"], target, features=output)
+    result = execute(plan, output, force=force)
+    if target is not None:
+        from gcl.pipelines.features import write_feature_dataset
+
+        write_feature_dataset(settings["dataset"], result.path, target)
+    return result
 
 
 def train(settings: Mapping[str, Any], output: Path, *, force: bool = False, resume: bool = False) -> StageResult:
