@@ -11,7 +11,7 @@ DEMO_OUT ?= demo_output
 $(STAMP): pyproject.toml constraints.txt scripts/ensure_system_deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,ray]'
 	bash scripts/ensure_system_deps.sh $(PY)
 	$(PY) -c "import gcl, lerobot, robosuite, mujoco, torch, torchcodec.decoders, rosbags, h5py" 2>/dev/null
 	touch $(STAMP)

@@ -27,6 +27,7 @@ from gcl.ioc.regularisers import g_lcr, g_mono
 from gcl.ioc.sample_store import SampleStore, stores_from_arrays, stores_to_arrays
 from gcl.ioc.settings import IOCSettings
 from gcl.policy import LinearGaussianController
+from gcl.processes import adam
 
 _STATE_VERSION = 3
 
@@ -73,7 +74,7 @@ class CostLearner:
         self.cost, self.stores, self.settings, self.rng = cost, stores, settings, rng
         self.progress = progress
         self.steps_done = steps_done
-        self.optimizer = torch.optim.Adam(cost.parameters(), lr=settings.learning_rate)
+        self.optimizer = adam(cost.parameters(), lr=settings.learning_rate)
         self._demo_X = {c: torch.from_numpy(st.demo_X) for c, st in stores.items()}
         self._demo_U = {c: torch.from_numpy(st.demo_U) for c, st in stores.items()}
         self._samp_X: dict[int, torch.Tensor] = {}

@@ -31,6 +31,7 @@ from gcl.envs import TASKS
 from gcl.errors import UserError
 from gcl.ioc.settings import IOCSettings
 from gcl.perception.settings import FeatureSettings
+from gcl.pipelines.executor import parse_ray_address
 from gcl.policy.controller import InitSettings
 from gcl.policy.dynamics import DynamicsPriorSettings
 from gcl.policy.optimizer import TrajOptSettings
@@ -67,6 +68,12 @@ class TrainSettings:
                                            help="state dimensions the cost sees, by name, or all (paper §6.2); "
                                            "feature points are always added")
     seed: int = setting(0, help="random seed of q_0, the samples, the cost's initial weights and the GMM")
+    workers: int | None = setting(None, low=1, high=4096, help="rollout worker processes, or Ray actors with "
+                                  "--ray-address (none: one per core, at most one per condition and sample batch; "
+                                  "1: in this process); the results do not depend on it")
+    ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
+                                      help="run the rollout workers as Ray actors: local (a Ray started in this "
+                                      "process), auto or HOST:PORT (a running cluster); needs the ray extra")
     init: InitSettings = table(InitSettings, help="q_0")
     ioc: IOCSettings = table(IOCSettings, help="the cost learner")
     traj_opt: TrajOptSettings = table(TrajOptSettings, help="the trajectory update")
@@ -92,6 +99,13 @@ class EvalSettings:
                                "(GCL reopt, paper Table 1)")
     reopt_iterations: int = setting(5, low=1, high=10_000, help="policy steps of the reoptimisation")
     seed: int = setting(0, help="random seed of the scored rollouts")
+    workers: int | None = setting(None, low=1, high=4096, help="scoring worker processes, or Ray actors with "
+                                  "--ray-address (none: one per core, at most one per condition; 1: in this "
+                                  "process); the report does not depend on it")
+    ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
+                                      help="score the conditions on Ray actors: local, auto or HOST:PORT (the run "
+                                      "folder and the output must be at the same paths on every node)")
+
 
     def __post_init__(self) -> None:
         check(self)

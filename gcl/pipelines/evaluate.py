@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import sys
-from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +22,13 @@ from tqdm import tqdm
 from gcl import config, files
 from gcl.envs import Condition
 from gcl.pipelines.config import EvalSettings
+from gcl.pipelines.executor import open_executor
 from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
 from gcl.pipelines.rollouts import (initial_state, mean_scores, nearest_condition, sample_condition,
                                     sample_trajectory, score)
 from gcl.pipelines.run_dir import TrainedRun, load_run
 from gcl.plots import draw_points, plot_learning_curves, upscale
 from gcl.policy import LinearGaussianController
-from gcl.processes import spawn_pool
 from gcl.video import write_video
 
 REPORT = "report.json"
@@ -151,27 +150,18 @@ def _cached_run(run_dir: str) -> TrainedRun:
 
 def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[str, int, int]],
                       video_dir: Path | None, workers: int, bar: tqdm) -> list[tuple[dict[str, dict], str | None]]:
-    """:func:`_evaluate_condition` of every (split, index, source) job, in job order: in this process
-    for one worker, else in a spawned pool (a worker costs a few seconds to start)."""
+    """:func:`_evaluate_condition` of every (split, index, source) job, in job order, on the
+    executor of ``settings.workers`` (else ``workers``) and ``settings.ray_address``: this process
+    for one worker, else spawned processes or Ray actors (a worker costs a few seconds to start)."""
     args = [(settings, str(run_dir), split, index, source, None if video_dir is None else str(video_dir))
             for split, index, source in jobs]
     n = len(_variants(settings))
-    if workers <= 1 or len(jobs) <= 1:
-        results = []
-        for a in args:
-            results.append(_evaluate_condition(*a))
-            bar.update(n)
-        return results
-    pool = spawn_pool(min(workers, len(jobs)))
-    try:
-        futures = {pool.submit(_evaluate_condition, *a): i for i, a in enumerate(args)}
-        results: list[Any] = [None] * len(args)
-        for future in as_completed(futures):
-            results[futures[future]] = future.result()
-            bar.update(n)
-        return results
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    if settings.ray_address:
+        count = settings.workers  # None: the cluster's CPUs, at most one per condition
+    else:
+        count = min(settings.workers if settings.workers is not None else workers, len(jobs))
+    with open_executor(count, settings.ray_address, len(jobs)) as executor:
+        return executor.map(_evaluate_condition, args, on_result=lambda i, result: bar.update(n))
 
 
 def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None) -> dict:

@@ -35,7 +35,8 @@ from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.config import TrainSettings
 from gcl.pipelines.demos import DemoSet
 from gcl.pipelines.policy_step import ConditionPolicy, initial_controller, new_condition_policy, update_controller
-from gcl.pipelines.rollouts import METRICS, LiveFeatures, mean_scores, sample_condition, score
+from gcl.pipelines.rollouts import (METRICS, LiveFeatures, SampleRequest, mean_scores, rollout_seeds,
+                                    sample_batch, score)
 
 
 def train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
@@ -131,16 +132,25 @@ class GuidedCostLearning:
         task, settings, M = self.task, self.settings, self.settings.samples_per_iter
         record: dict[str, Any] = {"iteration": self.iteration + 1, "samples": self.samples_used + M,
                                   "conditions": []}
-        drawn = []
-        for i, pol in enumerate(self.policies):  # lines 3-4
+        # lines 3-4: every condition's M rollouts in one batch on the active executor's workers;
+        # rollout j of condition c draws from its own seed (seed, iteration, c, j, stream)
+        def request(pol: ConditionPolicy, controller: Any, stream: int) -> SampleRequest:
+            seeds = rollout_seeds(M, settings.seed, self.iteration, pol.condition.index, stream=stream)
+            return SampleRequest(pol.condition, controller, seeds)
+
+        baseline = settings.ioc.method != "gcl"
+        requests = [request(pol, pol.controller, 0) for pol in self.policies]
+        if baseline:  # §6.1 baselines: IOC only ever sees samples of the fixed initial controller q_0
+            requests += [request(pol, pol.initial, 1) for pol in self.policies]
+        batch = sample_batch(task, requests, self.features)
+        drawn = batch[:len(self.policies)]
+        for i, pol in enumerate(self.policies):
             learner, label = self.learner_of(i)
-            samples = sample_condition(task, pol.condition, pol.controller, M, self.rng, self.features)
-            if settings.ioc.method == "gcl":
-                learner.add_samples(samples.Z, samples.U, pol.controller, condition=label)
-            else:  # §6.1 baselines: IOC only ever sees samples of the fixed initial controller q_0
-                fixed = sample_condition(task, pol.condition, pol.initial, M, self.rng, self.features)
+            if baseline:
+                fixed = batch[len(self.policies) + i]
                 learner.add_samples(fixed.Z, fixed.U, pol.initial, condition=label)
-            drawn.append(samples)
+            else:
+                learner.add_samples(drawn[i].Z, drawn[i].U, pol.controller, condition=label)
         # the cost q_k was optimised under, about its new samples: q_k's step is judged under it (ε rule)
         judged = [self.learner_of(i)[0].cost.expand(s.Z, s.U) if self.iteration > 0 else None
                   for i, s in enumerate(drawn)]

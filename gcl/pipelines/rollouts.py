@@ -4,16 +4,21 @@ The controller and the cost see the *augmented* state z_t = [x_t, f_t, ḟ_t]: t
 when the run uses vision, the feature points f_t of the spatial autoencoder and their velocities
 (paper §6.2, Finn et al. 2016), computed from the live camera frame by the same
 :class:`gcl.perception.FeatureTracker` code that produced the demo features.
+
+:func:`sample_batch` draws every condition's rollouts of an iteration at once, each rollout a job
+of the active :mod:`gcl.pipelines.executor` (worker processes or Ray actors) with its own seed.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from gcl.envs import Condition, Task, rollout
+from gcl.pipelines.executor import current
 from gcl.policy import LinearGaussianController
 
 
@@ -110,12 +115,61 @@ def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussi
 def sample_condition(task: Task, condition: Condition, controller: LinearGaussianController, n: int,
                      rng: np.random.Generator, vision: LiveFeatures | None = None,
                      stochastic: bool = True) -> Samples:
-    """Draw ``n`` trajectories from q(τ) = p(x_1) Π_t p(x_{t+1}|x_t,u_t) q(u_t|z_t) on ``condition``."""
-    out = [sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)]
+    """Draw ``n`` trajectories from q(τ) = p(x_1) Π_t p(x_{t+1}|x_t,u_t) q(u_t|z_t) on ``condition``,
+    one after another in this process, all from the one stream ``rng``."""
+    return _stacked([sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)])
+
+
+def _stacked(out: list[Trajectory]) -> Samples:
     scored = all(o.rewards is not None for o in out)
     return Samples(Z=np.stack([o.Z for o in out]), U=np.stack([o.U for o in out]), X=np.stack([o.X for o in out]),
                    rewards=np.stack([o.rewards for o in out]) if scored else None,
                    successes=np.array([bool(o.succeeded) for o in out]) if scored else None)
+
+
+@dataclass(frozen=True)
+class SampleRequest:
+    """Rollouts of ``controller`` on ``condition``, one per seed: rollout j draws its action noise
+    from ``np.random.default_rng(seeds[j])`` alone, so it is the same wherever and whenever it runs."""
+
+    condition: Condition
+    controller: LinearGaussianController
+    seeds: tuple[tuple[int, ...], ...]
+    stochastic: bool = True
+
+
+def rollout_seeds(n: int, *prefix: int, stream: int = 0) -> tuple[tuple[int, ...], ...]:
+    """Seeds ``(*prefix, j, stream)`` of rollouts j = 0..n−1, e.g. prefix (seed, iteration, condition)."""
+    return tuple((*(int(p) for p in prefix), j, int(stream)) for j in range(int(n)))
+
+
+def sample_batch(task: Task, requests: Sequence[SampleRequest], vision: LiveFeatures | None = None,
+                 executor: Any = None) -> list[Samples]:
+    """Every request's trajectories (Algorithm 1, line 3, on all conditions at once), one
+    :class:`Samples` per request, each rollout a job of ``executor`` (default: the active one,
+    :func:`gcl.pipelines.executor.current`). The result does not depend on the executor."""
+    ex = executor if executor is not None else current()
+    jobs = [(r.condition, r.controller, seed, r.stochastic) for r in requests for seed in r.seeds]
+    done = ex.map(rollout_job, jobs, setup=ex.setup_for(task, vision))
+    out, start = [], 0
+    for r in requests:
+        out.append(_stacked(done[start:start + len(r.seeds)]))
+        start += len(r.seeds)
+    return out
+
+
+def rollout_job(context: Any, condition: Condition, controller: LinearGaussianController, seed: tuple[int, ...],
+                stochastic: bool = True) -> Trajectory:
+    """One rollout of a :class:`SampleRequest` on a worker's task and encoder (``context``); its
+    frames stay in the worker."""
+    traj = sample_trajectory(context.task, condition, controller, np.random.default_rng(list(seed)),
+                             context.features, stochastic)
+    return Trajectory(traj.Z, traj.U, traj.X, rewards=traj.rewards, succeeded=traj.succeeded)
+
+
+def warm_up(context: Any, condition: Condition) -> None:
+    """Build a worker's simulator and renderer (and run its encoder once) on ``condition``."""
+    initial_state(context.task, condition, context.features)
 
 
 def initial_state(task: Task, condition: Condition, vision: LiveFeatures | None = None) -> np.ndarray:

@@ -130,7 +130,8 @@ def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
             raise UserError(no_simulator_message(demos, source))
     options = stage_settings("train", raw, defaults)
     inputs = {"demos": demos} | ({"features": features} if features is not None else {})
-    spec = StageSpec("train", config.to_dict(options), inputs)
+    # the worker count and the Ray address change how fast, not what is written: out of the key
+    spec = StageSpec("train", _key_settings(options, exclude=("workers", "ray_address")), inputs)
 
     def check(partial: Path) -> bool | str:
         from gcl.pipelines.trainer import resume_check
@@ -150,7 +151,7 @@ def plan_eval(settings: Mapping[str, Any]) -> Plan:
     from gcl.pipelines.evaluate import evaluate
 
     options = stage_settings("eval", raw)
-    spec = StageSpec("eval", config.to_dict(options), {"run": run_dir})
+    spec = StageSpec("eval", _key_settings(options, exclude=("workers", "ray_address")), {"run": run_dir})
     return Plan(spec, lambda work: evaluate(options, run_dir, work))
 
 

@@ -11,6 +11,7 @@ import json
 import shutil
 import sys
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -26,15 +27,22 @@ from gcl.pipelines.config import TrainSettings
 from gcl.pipelines.dataset_task import (MODELS_DIR, build_dataset_task, dataset_demos, dataset_source,
                                         no_simulator_message)
 from gcl.pipelines.demos import load_demos, load_live_features, parse_state_map
+from gcl.pipelines.executor import open_executor, using
 from gcl.pipelines.gcl_loop import GuidedCostLearning, train_conditions
+from gcl.pipelines.rollouts import warm_up
 
 Callback = Callable[[GuidedCostLearning, dict[str, Any]], None]
 
 
+# Settings that change how fast a run goes, not what it computes (docs/configuration.md).
+SPEED_SETTINGS = ("workers", "ray_address")
+
+
 def resume_key(settings: TrainSettings) -> dict[str, Any]:
-    """The settings a checkpoint must match to be resumed (all but the iteration count), as JSON
-    gives them back (tuples as lists), so a checkpoint's copy compares equal."""
-    return json.loads(json.dumps(jsonable({k: v for k, v in config.to_dict(settings).items() if k != "iterations"})))
+    """The settings a checkpoint must match to be resumed (all but the iteration count and the
+    speed settings), as JSON gives them back (tuples as lists), so a checkpoint's copy compares equal."""
+    skip = ("iterations", *SPEED_SETTINGS)
+    return json.loads(json.dumps(jsonable({k: v for k, v in config.to_dict(settings).items() if k not in skip})))
 
 
 def _differing(saved: Any, now: Any, prefix: str = "") -> list[str]:
@@ -100,7 +108,9 @@ def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir:
 
     Torch runs on one thread inside (the caller's count is restored): the cost network and the
     feature tracker are small, so a second thread only adds contention, and the run does not
-    depend on the core count.
+    depend on the core count. The rollouts of every iteration run on ``settings.workers`` worker
+    processes (or Ray actors, ``settings.ray_address``), started once for the whole run; each
+    rollout has its own seed, so the run is the same whatever the worker count.
     """
     from gcl.perception.training import single_thread
 
@@ -136,6 +146,20 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         if fresh:  # bad input before any work: nothing to resume, nothing left behind
             shutil.rmtree(work_dir, ignore_errors=True)
         raise
+    with open_executor(settings.workers, settings.ray_address, sample_batches(settings, conds)) as ex, using(ex):
+        # the workers build their simulators and encoders while this process sets up the learner
+        ex.prepare(ex.setup_for(task, live), warm=partial(warm_up, condition=conds[0]))
+        return _iterate(settings, work_dir, resume, callbacks, task, live, demo_set, features, conds)
+
+
+def sample_batches(settings: TrainSettings, conditions: Sequence[Any]) -> int:
+    """Sample batches of one iteration: one per condition, two for the baselines (q_k and the fixed
+    q_0); by default there are no more workers than these."""
+    return len(conditions) * (1 if settings.ioc.method == "gcl" else 2)
+
+
+def _iterate(settings: TrainSettings, work_dir: Path, resume: bool, callbacks: Sequence[Callback], task: Any,
+             live: Any, demo_set: Any, features: Path | None, conds: list[Any]) -> dict:
     alg = _resumed(work_dir, (task, settings, conds, live)) if resume else None
     if alg is None:
         ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later

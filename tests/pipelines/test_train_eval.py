@@ -127,7 +127,7 @@ class _Killed(RuntimeError):
 
 
 def _interrupting_sampler(monkeypatch: pytest.MonkeyPatch, after_calls: int) -> None:
-    real = gcl_loop.sample_condition
+    real = gcl_loop.sample_batch
     calls = {"n": 0}
 
     def sample_then_die(*args, **kwargs):
@@ -137,10 +137,10 @@ def _interrupting_sampler(monkeypatch: pytest.MonkeyPatch, after_calls: int) -> 
             raise _Killed(f"killed after sampling call {after_calls}")
         return samples
 
-    monkeypatch.setattr(gcl_loop, "sample_condition", sample_then_die)
+    monkeypatch.setattr(gcl_loop, "sample_batch", sample_then_die)
 
 
-@pytest.mark.parametrize("method, conditions, calls_per_iteration", [("gcl", [0, 1], 2), ("relent", [0], 2)])
+@pytest.mark.parametrize("method, conditions, calls_per_iteration", [("gcl", [0, 1], 1), ("relent", [0], 1)])
 def test_resume_after_a_kill_mid_iteration_is_bit_identical(
         nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str, conditions: list[int],
         calls_per_iteration: int) -> None:

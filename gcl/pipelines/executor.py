@@ -1,0 +1,455 @@
+"""Where rollouts run: in this process, in spawned worker processes, or in Ray actors, behind one
+interface (:class:`Executor`), so the results never depend on which.
+
+A job is ``fn(*args)`` or, with a :class:`WorkerSetup`, ``fn(context, *args)``: the context is what
+the setup builds once per worker and keeps across jobs and iterations (the task's simulators and,
+with vision, the worker's own copy of the encoder). Workers are started once per stage and live
+until it ends, so their start-up (imports, building a simulator) is paid once, not per iteration.
+Jobs go to whichever worker is free; a job's outcome depends only on its arguments (every rollout
+has its own seed, a simulator is reset exactly for each rollout), so the order is immaterial.
+
+The stage body opens an executor and makes it the *active* one (:func:`using`); the samplers of
+:mod:`gcl.pipelines.rollouts` run on the active executor, this process when none is.
+
+- :class:`InProcess`: this process (``workers = 1``), on the caller's own task and encoder;
+- :class:`LocalPool`: ``workers`` worker processes (:class:`gcl.processes.WorkerProcess`);
+- :class:`RayPool`: ``workers`` Ray actors (``ray_address``: ``local`` starts Ray in this process,
+  ``auto`` or ``host:port`` joins a running cluster). Ray is imported only here, only when asked.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcl.envs import TASKS, Task, get_task
+from gcl.errors import UserError
+from gcl.processes import WorkerProcess, wait_any, worker_init
+
+RAY_LOCAL = "local"
+OnResult = Callable[[int, Any], None]
+
+
+# -- what a worker holds -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TaskRecipe:
+    """What rebuilds a task in another process (or on another machine): a built-in task's name, or
+    a dataset task's spec with the text of its model files (robosuite rewrites their asset paths
+    for the machine it runs on)."""
+
+    name: str | None = None
+    spec: dict[str, Any] | None = None
+    models: dict[str, str] = field(default_factory=dict)
+    task: Task | None = None  # any other task, sent as it is (it must pickle)
+
+    @classmethod
+    def of(cls, task: Task) -> "TaskRecipe":
+        from gcl.envs.robosuite_dataset import RobosuiteDatasetTask
+
+        if task.name in TASKS and get_task(task.name) is task:
+            return cls(name=task.name)
+        if isinstance(task, RobosuiteDatasetTask):
+            models = {}
+            for split in task.spec.conditions.values():
+                for cond in split:
+                    rel = cond.get("model_file")
+                    if rel and rel not in models:
+                        path = task.root / rel
+                        if not path.is_file():
+                            raise UserError(f"{path}: model file of task {task.name}: not found")
+                        models[rel] = path.read_text()
+            return cls(spec=task.spec.to_json(), models=models)
+        return cls(task=task)
+
+    def build(self) -> Task:
+        if self.name is not None:
+            return get_task(self.name)
+        if self.spec is not None:
+            from gcl.envs.robosuite_dataset import DatasetTaskSpec, RobosuiteDatasetTask
+
+            root = Path(tempfile.mkdtemp(prefix="gcl-task-"))
+            atexit.register(shutil.rmtree, root, True)
+            for rel, text in self.models.items():
+                path = root / rel
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(text)
+            return RobosuiteDatasetTask(DatasetTaskSpec.from_json(self.spec), root)
+        assert self.task is not None
+        return self.task
+
+
+@dataclass
+class Context:
+    """A worker's own task (its simulators) and live feature tracker (its encoder copy)."""
+
+    task: Task
+    features: Any = None
+
+
+class WorkerSetup:
+    """What every worker builds its :class:`Context` from: the task's recipe and the live features
+    (the encoder travels by value). This process keeps the originals and uses them itself; the
+    recipe is made only when the setup is sent."""
+
+    def __init__(self, task: Task, features: Any = None) -> None:
+        self.key = uuid.uuid4().hex
+        self.local: Context | None = Context(task, features)
+        self.features = features
+        self._recipe: TaskRecipe | None = None
+
+    @property
+    def recipe(self) -> TaskRecipe:
+        if self._recipe is None:
+            assert self.local is not None
+            self._recipe = TaskRecipe.of(self.local.task)
+        return self._recipe
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"key": self.key, "recipe": self.recipe, "features": self.features}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.key, self._recipe, self.features = state["key"], state["recipe"], state["features"]
+        self.local = None
+
+    def build(self) -> Context:
+        if self.features is not None:
+            import torch
+
+            torch.set_num_threads(1)  # one thread: the encoder's output then does not depend on the cores
+        return Context(self.recipe.build(), self.features)
+
+
+_CONTEXTS: dict[str, Context] = {}
+
+
+def _context(key: str, setup: WorkerSetup | None) -> Context:
+    """This worker's context of setup ``key`` (built from ``setup`` the first time it is sent)."""
+    if key not in _CONTEXTS:
+        if setup is None:
+            raise RuntimeError(f"worker has no setup {key}")
+        for old in list(_CONTEXTS.values()):  # one setup at a time: free the previous simulators
+            old.task.close()
+        _CONTEXTS.clear()
+        _CONTEXTS[key] = setup.build()
+    return _CONTEXTS[key]
+
+
+def _call(fn: Callable[..., Any], args: tuple, key: str | None, setup: WorkerSetup | None) -> Any:
+    """A job in a worker: ``fn(*args)``, or ``fn(context, *args)`` with a setup."""
+    if key is None:
+        return fn(*args)
+    return fn(_context(key, setup), *args)
+
+
+def _warm(context: Context, fn: Callable[[Context], Any] | None) -> None:
+    """Build the context (and run ``fn`` on it, e.g. one reset and frame) before the first job."""
+    if fn is not None:
+        fn(context)
+
+
+# -- executors -----------------------------------------------------------------------------------
+class Executor:
+    """Runs jobs on ``workers`` workers; :meth:`map` returns the results in job order."""
+
+    workers: int = 1
+    kind: str = "in-process"
+
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
+            on_result: OnResult | None = None) -> list[Any]:
+        raise NotImplementedError
+
+    def setup_for(self, task: Task, features: Any = None) -> WorkerSetup:
+        """The setup of (``task``, ``features``) on these workers: one per pair, so a worker builds
+        its context once for the whole stage."""
+        setups = self.__dict__.setdefault("_setups", {})
+        pair = (id(task), id(features))
+        if pair not in setups:  # the setup holds both objects, so their ids stay theirs
+            setups[pair] = WorkerSetup(task, features)
+        return setups[pair]
+
+    def prepare(self, setup: WorkerSetup, warm: Callable[[Context], Any] | None = None) -> None:
+        """Have every worker build ``setup``'s context now (and run ``warm`` on it), in the
+        background, so the first :meth:`map` does not wait for it."""
+
+    def close(self) -> None:
+        """End the workers (a closed executor runs nothing more)."""
+
+    def __enter__(self) -> "Executor":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class InProcess(Executor):
+    """This process, one job after another, on the caller's own task and encoder."""
+
+    def setup_for(self, task: Task, features: Any = None) -> WorkerSetup:
+        return WorkerSetup(task, features)  # nothing is sent: the originals are used as they are
+
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
+            on_result: OnResult | None = None) -> list[Any]:
+        out = []
+        for i, args in enumerate(jobs):
+            out.append(fn(*args) if setup is None else fn(setup.local, *args))
+            if on_result is not None:
+                on_result(i, out[-1])
+        return out
+
+
+class _Workers(Executor):
+    """Workers that each take one job at a time: a job goes to the first one free. A worker that
+    has not been sent a setup yet gets it with its first job of that setup."""
+
+    def __init__(self) -> None:
+        self._handles: list[Any] = []
+        self._installed: list[set[str]] = []
+        self._pending: dict[int, int] = {}  # worker → jobs sent and not yet received (warm-ups)
+
+    # what a kind of worker provides
+    def _submit(self, w: int, args: tuple) -> None:
+        raise NotImplementedError
+
+    def _ready(self, busy: Sequence[int]) -> list[int]:
+        """Workers among ``busy`` with a result ready (blocks until there is one)."""
+        raise NotImplementedError
+
+    def _receive(self, w: int) -> Any:
+        raise NotImplementedError
+
+    def _send(self, w: int, fn: Callable[..., Any], args: tuple, setup: WorkerSetup | None) -> None:
+        key = None if setup is None else setup.key
+        sent = None
+        if setup is not None and key not in self._installed[w]:
+            sent = setup
+            self._installed[w] = {key}
+        self._submit(w, (fn, args, key, sent))
+        self._pending[w] = self._pending.get(w, 0) + 1
+
+    def _collect(self, w: int) -> Any:
+        self._pending[w] -= 1
+        if not self._pending[w]:
+            del self._pending[w]
+        return self._receive(w)
+
+    def prepare(self, setup: WorkerSetup, warm: Callable[[Context], Any] | None = None) -> None:
+        for w in range(self.workers):
+            self._send(w, _warm, (warm,), setup)
+
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
+            on_result: OnResult | None = None) -> list[Any]:
+        results: list[Any] = [None] * len(jobs)
+        queue = deque(range(len(jobs)))
+        running: dict[int, deque[int | None]] = {w: deque([None] * n) for w, n in self._pending.items()}
+        failure: BaseException | None = None
+
+        def feed(w: int) -> None:
+            i = queue.popleft()
+            self._send(w, fn, jobs[i], setup)
+            running.setdefault(w, deque()).append(i)
+
+        for w in range(self.workers):
+            if queue and w not in running:
+                feed(w)
+        while running:
+            for w in self._ready(list(running)):
+                i = running[w].popleft()
+                if not running[w]:
+                    del running[w]
+                try:
+                    value = self._collect(w)
+                except BaseException as exc:  # noqa: BLE001 - raised once every worker is drained
+                    failure = failure or exc
+                    queue.clear()
+                    if isinstance(exc, _Lost):
+                        raise exc.error from None
+                    continue
+                if i is not None:
+                    results[i] = value
+                    if on_result is not None:
+                        on_result(i, value)
+                if queue and w not in running:
+                    feed(w)
+        if failure is not None:
+            raise failure
+        return results
+
+
+class _Lost(Exception):
+    """A worker that cannot be waited for any more (its process or actor ended)."""
+
+    def __init__(self, error: BaseException) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
+class LocalPool(_Workers):
+    """``workers`` worker processes on this machine (:class:`gcl.processes.WorkerProcess`)."""
+
+    kind = "processes"
+
+    def __init__(self, workers: int) -> None:
+        super().__init__()
+        self.workers = int(workers)
+        self._handles = [WorkerProcess() for _ in range(self.workers)]
+        self._installed = [set() for _ in self._handles]
+
+    def _submit(self, w: int, args: tuple) -> None:
+        self._handles[w].send(_call, *args)
+
+    def _ready(self, busy: Sequence[int]) -> list[int]:
+        ready = wait_any([self._handles[w] for w in busy])
+        return [w for w in busy if self._handles[w] in ready]
+
+    def _receive(self, w: int) -> Any:
+        from gcl.processes import WorkerDied
+
+        try:
+            return self._handles[w].receive()
+        except WorkerDied as exc:
+            raise _Lost(exc) from None
+
+    def close(self) -> None:
+        for w, handle in enumerate(self._handles):
+            handle.close(wait=w not in self._pending)  # one still on a job (Ctrl-C, an error) is ended
+        self._handles = []
+        self.workers = 0
+
+
+def import_ray() -> Any:
+    """``import ray``, or one line saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise UserError("ray_address: Ray is not installed; install the extra: "
+                        "pip install 'gcl-pipeline[ray]' (or run without --ray-address)") from None
+    return ray
+
+
+class _RayWorker:
+    """A Ray actor holding one worker's context, like a :class:`LocalPool` process."""
+
+    def __init__(self) -> None:
+        worker_init(None)  # Ray ends its actors with the driver
+
+    def run(self, fn: Callable[..., Any], args: tuple, key: str | None, setup: WorkerSetup | None) -> Any:
+        return _call(fn, args, key, setup)
+
+
+class RayPool(_Workers):
+    """``workers`` Ray actors of one CPU each, on a local Ray (``local``) or a cluster's nodes.
+
+    The nodes need this package installed (the same version) and, for evaluation, the run folder
+    and the output at the same paths (a shared filesystem); training sends the task and encoder
+    to the actors by value."""
+
+    kind = "ray"
+
+    def __init__(self, address: str, workers: int | None, jobs: int | None = None) -> None:
+        super().__init__()
+        ray = self._ray = import_ray()
+        self._started = False
+        if not ray.is_initialized():
+            try:
+                if address == RAY_LOCAL:
+                    ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                             logging_level="error", log_to_driver=False)
+                else:
+                    ray.init(address=address, logging_level="error", log_to_driver=False)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise UserError(f"ray_address: {address}: cannot start or join Ray: {first}") from None
+            self._started = True
+        if workers is None:
+            cpus = int(ray.cluster_resources().get("CPU", 1))
+            workers = max(1, min(cpus, jobs) if jobs else cpus)
+        self.workers = int(workers)
+        actor = ray.remote(num_cpus=1)(_RayWorker)
+        self._handles = [actor.remote() for _ in range(self.workers)]
+        self._installed = [set() for _ in self._handles]
+        self._refs: dict[int, deque[Any]] = {}
+
+    def _submit(self, w: int, args: tuple) -> None:
+        self._refs.setdefault(w, deque()).append(self._handles[w].run.remote(*args))
+
+    def _ready(self, busy: Sequence[int]) -> list[int]:
+        heads = {self._refs[w][0]: w for w in busy}
+        done, _ = self._ray.wait(list(heads), num_returns=1)
+        return [heads[r] for r in done]
+
+    def _receive(self, w: int) -> Any:
+        ref = self._refs[w].popleft()
+        try:
+            return self._ray.get(ref)
+        except self._ray.exceptions.RayTaskError as exc:
+            cause = getattr(exc, "cause", None)
+            raise (cause if isinstance(cause, BaseException) else exc) from None
+        except self._ray.exceptions.RayActorError as exc:
+            raise _Lost(RuntimeError(f"Ray worker {w} ended while it held a job: {exc}")) from None
+
+    def close(self) -> None:
+        for handle in self._handles:
+            with contextlib.suppress(Exception):
+                self._ray.kill(handle)
+        self._handles = []
+        self.workers = 0
+        if self._started:
+            self._ray.shutdown()
+            self._started = False
+
+
+def default_workers(jobs: int) -> int:
+    """The machine's cores, at most ``jobs`` (a stage's unit of work: a condition's sample batch)."""
+    return max(1, min(os.cpu_count() or 1, int(jobs)))
+
+
+def open_executor(workers: int | None, ray_address: str | None = None, jobs: int | None = None) -> Executor:
+    """The executor for ``workers`` (None: :func:`default_workers` of ``jobs``; on Ray, the
+    cluster's CPUs, at most ``jobs``) and ``ray_address`` (None: this machine)."""
+    if ray_address:
+        return RayPool(ray_address, workers, jobs)
+    n = int(workers) if workers is not None else default_workers(jobs or 1)
+    return InProcess() if n <= 1 else LocalPool(n)
+
+
+# -- the active executor -------------------------------------------------------------------------
+_IN_PROCESS = InProcess()
+_ACTIVE: list[Executor] = []
+
+
+def current() -> Executor:
+    """The executor a stage made active with :func:`using`; this process when none is."""
+    return _ACTIVE[-1] if _ACTIVE else _IN_PROCESS
+
+
+@contextlib.contextmanager
+def using(executor: Executor) -> Iterator[Executor]:
+    """Make ``executor`` the active one inside the block."""
+    _ACTIVE.append(executor)
+    try:
+        yield executor
+    finally:
+        _ACTIVE.remove(executor)
+
+
+_RAY_ADDRESS = re.compile(r"(ray://)?[A-Za-z0-9._-]+:\d{1,5}")
+
+
+def parse_ray_address(value: Any) -> str | None:
+    """``local``, ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` (the ``train.ray_address`` values)."""
+    if value is None:
+        return None
+    text = str(value).strip()
+    if text in (RAY_LOCAL, "auto") or _RAY_ADDRESS.fullmatch(text):
+        return text
+    raise ValueError(f"{value!r}: expected local, auto, HOST:PORT or ray://HOST:PORT")
