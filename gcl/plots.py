@@ -1,4 +1,5 @@
-"""Figures and frame markings: learning-curve PNGs (matplotlib Agg) and feature points drawn on frames.
+"""Figures and frame markings: learning-curve PNGs (matplotlib Agg), feature points drawn on frames and
+a small frame set into a corner of a large one (eval videos: the policy's input inside the view for people).
 
 Feature points f_t of the spatial autoencoder (paper §6.2; Finn et al. 2016) are (x, y) pairs in
 [-1, 1], x to the right, y down.
@@ -42,21 +43,80 @@ def draw_points(frames: np.ndarray, points: np.ndarray, radius: int = 2,
     Coordinates are in [-1, 1], ±1 the centres of the edge pixels. Point k is a disc of ``radius``
     in ``PALETTE[k]``; where ``kept`` (K,) is False, a small grey dot instead.
     """
+    T, H, W = np.shape(frames)[:3]
+    P = np.asarray(points, dtype=np.float64).reshape(T, -1, 2)
+    pixels = np.stack([(P[..., 0] + 1.0) * 0.5 * (W - 1), (P[..., 1] + 1.0) * 0.5 * (H - 1)], axis=-1)
+    return draw_pixels(frames, pixels, radius, kept)
+
+
+def draw_pixels(frames: np.ndarray, pixels: np.ndarray, radius: int = 2,
+                kept: np.ndarray | None = None, colours: np.ndarray | None = None,
+                outline: np.ndarray | None = None) -> np.ndarray:
+    """:func:`draw_points` with the points (T, K, 2) given as pixel coordinates (x, y) of the frames.
+
+    ``colours`` (K,) are the points' ``PALETTE`` indices (default 0..K−1: the encoder's point numbers
+    when every point is given); ``outline`` an RGB ring one pixel wide around each kept point's disc,
+    so it stands out on a picture of its own colour.
+    """
     out = np.array(frames, copy=True)
     T, H, W, _ = out.shape
-    P = np.asarray(points, dtype=np.float64).reshape(T, -1, 2)
+    P = np.asarray(pixels, dtype=np.float64).reshape(T, -1, 2)
     K = P.shape[1]
     kept = np.ones(K, dtype=bool) if kept is None else np.asarray(kept, dtype=bool)
-    cols = np.rint((P[..., 0] + 1.0) * 0.5 * (W - 1)).astype(int)
-    rows = np.rint((P[..., 1] + 1.0) * 0.5 * (H - 1)).astype(int)
+    colours = np.arange(K) if colours is None else np.asarray(colours, dtype=int).reshape(K)
+    cols = np.rint(P[..., 0]).astype(int)
+    rows = np.rint(P[..., 1]).astype(int)
     big, small = _disc(max(1, radius)), _disc(max(1, radius // 3))
+    ring = _disc(max(1, radius) + 1)
+
+    def paint(t: int, k: int, disc: tuple[np.ndarray, np.ndarray], colour: np.ndarray) -> None:
+        ys, xs = rows[t, k] + disc[0], cols[t, k] + disc[1]
+        ok = (ys >= 0) & (ys < H) & (xs >= 0) & (xs < W)
+        out[t, ys[ok], xs[ok]] = colour
+
     for k in range(K):
-        dy, dx = big if kept[k] else small
-        colour = PALETTE[k % len(PALETTE)] if kept[k] else DROPPED
+        colour = PALETTE[colours[k] % len(PALETTE)] if kept[k] else DROPPED
         for t in range(T):
-            ys, xs = rows[t, k] + dy, cols[t, k] + dx
-            ok = (ys >= 0) & (ys < H) & (xs >= 0) & (xs < W)
-            out[t, ys[ok], xs[ok]] = colour
+            if outline is not None and kept[k]:
+                paint(t, k, ring, np.asarray(outline, dtype=np.uint8))
+            paint(t, k, big if kept[k] else small, colour)
+    return out
+
+
+def resize_nearest(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(T, H, W, 3) frames resized to ``size`` (h, w) by nearest neighbour: output pixel (r, c) is input
+    pixel (⌊r H / h⌋, ⌊c W / w⌋), so an integer factor repeats every pixel as :func:`upscale` does."""
+    frames = np.asarray(frames)
+    H, W = frames.shape[1:3]
+    rows = np.arange(int(size[0])) * H // int(size[0])
+    cols = np.arange(int(size[1])) * W // int(size[1])
+    return frames[:, rows][:, :, cols]
+
+
+#: Where :func:`with_inset` puts the small frames: this many pixels from the top and left edges,
+#: inside a border of ``INSET_BORDER`` pixels in ``INSET_BORDER_RGB``.
+INSET_MARGIN = 8
+INSET_BORDER = 2
+INSET_BORDER_RGB = np.array([30, 30, 30], dtype=np.uint8)
+
+
+def inset_box(inset_size: tuple[int, int]) -> tuple[slice, slice]:
+    """(rows, cols) of the frame that :func:`with_inset` fills with an inset of ``inset_size`` (h, w)."""
+    top = INSET_MARGIN + INSET_BORDER
+    return slice(top, top + int(inset_size[0])), slice(top, top + int(inset_size[1]))
+
+
+def with_inset(frames: np.ndarray, inset: np.ndarray) -> np.ndarray:
+    """A copy of (T, H, W, 3) ``frames`` with (T, h, w, 3) ``inset`` set into the top left corner
+    (:func:`inset_box`), framed by a dark border so it stands apart from the picture around it."""
+    out = np.array(frames, dtype=np.uint8, copy=True)
+    inset = np.asarray(inset, dtype=np.uint8)
+    rows, cols = inset_box(inset.shape[1:3])
+    b = INSET_BORDER
+    if rows.stop + b > out.shape[1] or cols.stop + b > out.shape[2]:
+        raise ValueError(f"inset {inset.shape[1:3]} does not fit in frames {out.shape[1:3]}")
+    out[:, rows.start - b : rows.stop + b, cols.start - b : cols.stop + b] = INSET_BORDER_RGB
+    out[:, rows, cols] = inset
     return out
 
 

@@ -2,9 +2,12 @@
 
 Rendering is the slow stage on CPU (docs/design.md §4): the cost is multisampling, shadows and triangle
 count, not image size. ``fast=True`` turns off MSAA (``offsamples = 0``), shadows
-(``shadowsize = 0``), reflections and the skybox, sizes the offscreen buffer to the frame and
-hides collision geoms (group 0 when the model draws visual meshes in another group). Frames come
-back right side up (row 0 = top of the image), uint8 (H, W, 3).
+(``shadowsize = 0``), reflections and the skybox and sizes the offscreen buffer to the frame;
+``hide_groups`` hides geom groups (robosuite's collision geoms, group 0, when the visual meshes
+are drawn). ``fast=False`` renders with the model's own visual settings. The settings live in
+each renderer's OpenGL context: a renderer sets them on the model while it builds its context
+and puts the model's own values back, so renderers of one model never change each other's
+look. Frames come back right side up (row 0 = top of the image), uint8 (H, W, 3).
 """
 
 from __future__ import annotations
@@ -58,12 +61,18 @@ class CameraRenderer:
     def _renderer(self, height: int, width: int) -> mujoco.Renderer:
         key = (height, width)
         if key not in self._renderers:
-            if self.fast:
-                apply_fast_settings(self.model, height, width)
-            else:
-                self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
-                self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
-            self._renderers[key] = mujoco.Renderer(self.model, height, width)
+            quality, buffer = self.model.vis.quality, self.model.vis.global_
+            saved = (quality.offsamples, quality.shadowsize, buffer.offwidth, buffer.offheight)
+            try:
+                if self.fast:
+                    apply_fast_settings(self.model, height, width)
+                else:
+                    buffer.offwidth = max(buffer.offwidth, width)
+                    buffer.offheight = max(buffer.offheight, height)
+                # the context reads these once, when it is made
+                self._renderers[key] = mujoco.Renderer(self.model, height, width)
+            finally:
+                quality.offsamples, quality.shadowsize, buffer.offwidth, buffer.offheight = saved
         return self._renderers[key]
 
     def render(self, camera: str, height: int, width: int) -> np.ndarray:

@@ -54,7 +54,9 @@ class Env(Protocol):
     """A live simulator for one condition: ``reset() -> x0``, ``step(u) -> x``, ``render``, ``close``.
 
     An env may also score itself with ``reward() -> float`` (of the last step) and ``success() -> bool``
-    (in the current state); :func:`rollout` then records both.
+    (in the current state); :func:`rollout` then records both. An env whose ``render`` is drawn for
+    speed (the frames a policy sees) may add ``render_video(camera, height, width)``: a frame for
+    people, in the simulator's full look (:func:`rollout` records it with ``video_camera``).
     """
 
     def reset(self) -> np.ndarray: ...
@@ -206,13 +208,18 @@ class Expert(abc.ABC):
 class Rollout:
     """One trajectory τ = {x_1,u_1,…,x_T,u_T} (u_t acts on x_t) and optional camera frames; for an env
     that scores itself (``Env.reward`` and ``Env.success``, dataset tasks), its T−1 step rewards and
-    whether its own success check held at the end."""
+    whether its own success check held at the end; ``video`` the frames for people (``video_camera``)."""
 
     X: np.ndarray
     U: np.ndarray
     frames: np.ndarray | None = None
     rewards: np.ndarray | None = None
     succeeded: bool | None = None
+    video: np.ndarray | None = None
+
+
+#: (height, width) of the frames :func:`rollout` records for people (``video_camera``).
+VIDEO_SIZE = (384, 512)
 
 
 def rollout(
@@ -222,11 +229,15 @@ def rollout(
     camera: str | tuple[str, ...] | None = None,
     image_size: tuple[int, int] = (64, 64),
     rng: np.random.Generator | None = None,
+    video_camera: str | None = None,
+    video_size: tuple[int, int] = VIDEO_SIZE,
 ) -> Rollout:
     """Run ``policy(t, x_t, frame_t | None) -> u_t`` for T steps from the condition's x0.
 
     ``camera`` a tuple of several names: each step renders every one and the policy gets their
-    frames as a tuple in that order; ``Rollout.frames`` holds the first camera's.
+    frames as a tuple in that order; ``Rollout.frames`` holds the first camera's. ``video_camera``
+    also records a frame of ``video_size`` per step for people in ``Rollout.video`` (the env's
+    ``render_video`` where it has one, else its ``render``); the policy never sees it.
 
     U records the action the policy returned (so controller densities q(u_t|x_t) are evaluated on
     what was sampled); the simulator applies it clipped to the action bounds. ``rng`` is accepted
@@ -234,7 +245,7 @@ def rollout(
     """
     del rng
     views = (camera,) if isinstance(camera, str) else tuple(camera or ())
-    for view in views:
+    for view in views + ((video_camera,) if video_camera is not None else ()):
         if view not in task.cameras:
             raise UserError(f"task {task.name}: camera: {view!r} not among {task.cameras or '(no cameras)'}")
     H, W = (int(image_size[0]), int(image_size[1]))
@@ -242,7 +253,10 @@ def rollout(
     X = np.zeros((T, task.dX))
     U = np.zeros((T, task.dU))
     frames = np.zeros((T, H, W, 3), dtype=np.uint8) if views else None
+    vh, vw = (int(video_size[0]), int(video_size[1]))
+    video = np.zeros((T, vh, vw, 3), dtype=np.uint8) if video_camera is not None else None
     env = task.make_env(condition)
+    draw_video = getattr(env, "render_video", None) or env.render
     scored = callable(getattr(env, "reward", None)) and callable(getattr(env, "success", None))
     rewards = np.zeros(T - 1) if scored else None
     try:
@@ -252,6 +266,8 @@ def rollout(
             frame = shots if len(shots) > 1 else shots[0] if shots else None
             if frames is not None:
                 frames[t] = shots[0]
+            if video is not None:
+                video[t] = draw_video(video_camera, vh, vw)
             u = np.asarray(policy(t, x, frame), dtype=np.float64).reshape(-1)
             if u.shape != (task.dU,) or not np.all(np.isfinite(u)):
                 raise UserError(f"task {task.name}: condition {condition.name}: step {t}: action: "
@@ -264,7 +280,7 @@ def rollout(
         succeeded = bool(env.success()) if scored else None
     finally:
         env.close()
-    return Rollout(X=X, U=U, frames=frames, rewards=rewards, succeeded=succeeded)
+    return Rollout(X=X, U=U, frames=frames, rewards=rewards, succeeded=succeeded, video=video)
 
 
 def gaussian_bump(d2: np.ndarray, height: float, radius: float) -> np.ndarray:

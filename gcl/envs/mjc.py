@@ -63,6 +63,7 @@ class MujocoEnv:
         self.model = task.load_model(condition)
         self.data = mujoco.MjData(self.model)
         self._renderer: CameraRenderer | None = None
+        self._video_renderer: CameraRenderer | None = None
 
     def reset(self) -> np.ndarray:
         mujoco.mj_resetData(self.model, self.data)
@@ -82,10 +83,19 @@ class MujocoEnv:
             self._renderer = CameraRenderer(self.model, self.data, fast=True)
         return self._renderer.render(camera, height, width)
 
+    def render_video(self, camera: str, height: int, width: int) -> np.ndarray:
+        """A frame for people (eval videos): the model's own visual settings, reflections drawn."""
+        if camera not in self.task.cameras:
+            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        if self._video_renderer is None:
+            self._video_renderer = CameraRenderer(self.model, self.data, fast=False)
+        return self._video_renderer.render(camera, height, width)
+
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for renderer in (self._renderer, self._video_renderer):
+            if renderer is not None:
+                renderer.close()
+        self._renderer = self._video_renderer = None
 
 
 def min_jerk(q0: np.ndarray, q1: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

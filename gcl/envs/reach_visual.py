@@ -201,6 +201,13 @@ class ReachVisualEnv:
             self._renderer = self.sim.renderer(fast=self._fast, style=self.task.render_style)
         return self._renderer.render(camera, height, width)
 
+    def render_video(self, camera: str, height: int, width: int) -> np.ndarray:
+        """A frame for people (eval videos): robosuite's visual meshes, never what the policy sees."""
+        if camera not in self.task.cameras:
+            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        self.sim.check_owner(self, self.task.name)
+        return self.sim.video_frame(camera, height, width)
+
     def close(self) -> None:
         """Ends the episode; the renderer stays with the task's shared sim (``task.close()``)."""
         self._renderer = None

@@ -148,6 +148,11 @@ class PandaSim:
                 raise UserError(f"render: style: {style!r} is not one of 'simple', 'visual'")
         return self._renderers[key]
 
+    def video_frame(self, camera: str, height: int, width: int) -> np.ndarray:
+        """A frame for people: robosuite's visual meshes under the fast settings (robosuite's
+        lights cast no shadows, so only MSAA is left out), whatever style the policy's frames use."""
+        return self.renderer(fast=True, style="visual").render(camera, height, width)
+
     def close(self) -> None:
         """Free the OSMesa contexts of this sim's renderers."""
         for r in self._renderers.values():

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from gcl.envs import Condition, Task, rollout
+from gcl.envs.base import VIDEO_SIZE
 from gcl.pipelines.executor import current
 from gcl.policy import LinearGaussianController
 
@@ -66,7 +67,8 @@ class Samples:
 
 @dataclass
 class Trajectory:
-    """One rollout: z_t, u_t, x_t, and what the camera and the env reported along it."""
+    """One rollout: z_t, u_t, x_t, and what the camera and the env reported along it (``video``: the
+    frames recorded for people, apart from the ``frames`` the policy saw)."""
 
     Z: np.ndarray
     U: np.ndarray
@@ -75,16 +77,20 @@ class Trajectory:
     points: np.ndarray | None = None
     rewards: np.ndarray | None = None
     succeeded: bool | None = None
+    video: np.ndarray | None = None
 
 
 def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussianController,
                       rng: np.random.Generator, vision: LiveFeatures | None = None,
                       stochastic: bool = True, camera: str | None = None,
-                      image_size: tuple[int, int] = (64, 64)) -> Trajectory:
+                      image_size: tuple[int, int] = (64, 64), video_camera: str | None = None,
+                      video_size: tuple[int, int] = VIDEO_SIZE) -> Trajectory:
     """One rollout of u_t = K_t z_t + k_t + chol(Σ_t) ε_t.
 
-    With ``vision`` the frames come from its camera at its image size; otherwise ``camera`` (if given)
-    only records frames (for videos) and the controller sees the task state alone.
+    With ``vision`` the frames come from its camera(s) at its image size; otherwise ``camera`` (if
+    given) only records frames and the controller sees the task state alone. ``video_camera``
+    records frames of ``video_size`` for people as well (``Trajectory.video``), rendered apart from
+    the policy's, so vision never changes what the video shows.
     """
     tracker = vision.tracker() if vision is not None else None
     if tracker is not None:
@@ -107,9 +113,10 @@ def sample_trajectory(task: Task, condition: Condition, controller: LinearGaussi
         U[t] = controller.action(t, z, noise)
         return U[t]
 
-    result = rollout(task, condition, policy, camera=camera, image_size=image_size, rng=rng)
+    result = rollout(task, condition, policy, camera=camera, image_size=image_size, rng=rng,
+                     video_camera=video_camera, video_size=video_size)
     return Trajectory(Z, U, result.X, result.frames, np.stack(points) if points else None, result.rewards,
-                      result.succeeded)
+                      result.succeeded, result.video)
 
 
 def sample_condition(task: Task, condition: Condition, controller: LinearGaussianController, n: int,
