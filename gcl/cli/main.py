@@ -21,7 +21,7 @@ from typing import Any
 
 from gcl import __version__, config
 from gcl.errors import UserError
-from gcl.pipelines.config import STAGE_INPUTS, STAGE_SETTINGS, check_settings
+from gcl.pipelines.config import METHODS, STAGE_INPUTS, STAGE_SETTINGS, check_settings
 
 PROG = "gcl-pipeline"
 
@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "(trajectory update), [train.dynamics_prior]; a nested setting's flag is --TABLE.NAME,\n"
                       "e.g. --ioc.method relent --traj-opt.kl-step 0.3. The defaults shown are the fields';\n"
                       "gcl/configs/tasks/<task>.toml holds a task's own learner defaults, merged under yours.")
+    p.add_argument("--method", dest="ioc.method", default=argparse.SUPPRESS, choices=METHODS,
+                   help="the same as --ioc.method: gcl, relent, piirl, or bc (behaviour cloning)")
     p.add_argument("--demos", type=Path, default=argparse.SUPPRESS, metavar="DATASET",
                    help="demonstrations (an ingest output)")
     p.add_argument("--features", type=Path, default=argparse.SUPPRESS, metavar="DIR",

@@ -41,6 +41,9 @@ class IngestSettings:
     generate: str | None = setting(None, metavar="TASK",
                                    help="generate demos with TASK's expert in simulation instead of reading INPUT")
     episodes: int | None = setting(None, low=1, high=100_000, metavar="N", help="number of generated episodes")
+    conditions: int | None = setting(None, low=1, high=10_000, metavar="C",
+                                     help="with --generate: training conditions to demonstrate on, round robin "
+                                     "(none: the task's fixed ones; more: then fixed draws of its distribution)")
     seed: int = setting(0, help="random seed of generated demos")
     keep_failures: bool = setting(False, help="keep generated episodes that fail the task's success test")
     workers: int | None = setting(None, low=1, high=1024, help="rendering processes (none: one per core)")

@@ -24,7 +24,12 @@ from gcl.errors import UserError
 from gcl.files import jsonable
 
 Policy = Callable[[int, np.ndarray, "np.ndarray | None"], np.ndarray]
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")
+# the streams of a task's condition draws: extra training conditions, the validation split (tuning
+# only), and the draws ``eval --conditions random`` asks for with its own seed
+DRAWS = ("train", "val", "random")
+VAL_CONDITIONS = 4
+_TASK_SEED = 20160620  # fixes the drawn train/val conditions of every task, so they are part of it
 
 
 @dataclass(frozen=True)
@@ -96,8 +101,52 @@ class Task(abc.ABC):
         return 1.0 / self.dt
 
     @abc.abstractmethod
-    def conditions(self, split: str) -> list[Condition]:
-        """The 4 training or 4 test conditions (``split`` in ``"train"``, ``"test"``)."""
+    def fixed_conditions(self, split: str) -> list[Condition]:
+        """The task's fixed conditions of ``split`` (``"train"`` or ``"test"``; 4 each on the built-in tasks)."""
+
+    @abc.abstractmethod
+    def draw_condition(self, rng: np.random.Generator) -> dict[str, Any]:
+        """Parameters of one condition drawn from the task's distribution of conditions (the region its
+        fixed conditions come from: starts, targets, hole positions, object poses)."""
+
+    def conditions(self, split: str, count: int | None = None) -> list[Condition]:
+        """The conditions of ``split``: ``train`` and ``test`` are the fixed ones (``count`` beyond the
+        fixed training conditions appends draws of the task's own, fixed stream); ``val`` is
+        :data:`VAL_CONDITIONS` (or ``count``) fixed draws, for tuning only."""
+        self._check_split(split)
+        if split == "val":
+            return self._drawn("val", VAL_CONDITIONS if count is None else int(count), _TASK_SEED)
+        fixed = self.fixed_conditions(split)
+        if count is None or count <= len(fixed) or split == "test":
+            return fixed if count is None else fixed[: int(count)]
+        return fixed + self._drawn("train", int(count) - len(fixed), _TASK_SEED, start=len(fixed))
+
+    def random_conditions(self, count: int, seed: int) -> list[Condition]:
+        """``count`` conditions ``random/0..count-1`` drawn with ``seed`` from the task's distribution,
+        none of them equal to a fixed train, val or test condition (``eval --conditions random``)."""
+        return self._drawn("random", int(count), int(seed))
+
+    def _drawn(self, stream: str, count: int, seed: int, start: int = 0) -> list[Condition]:
+        """Draws ``start..start+count-1`` of a stream; the sequence depends only on the task, stream
+        and seed, so condition i is the same whatever ``count`` asks for."""
+        cache = self.__dict__.setdefault("_draws", {})
+        key = (stream, seed)
+        have = cache.setdefault(key, [])
+        taken = None
+        rng = self.__dict__.setdefault("_draw_rngs", {}).setdefault(
+            key, np.random.default_rng([seed, DRAWS.index(stream), _name_code(self.name)]))
+        while len(have) < start + count:
+            if taken is None:
+                taken = {_params_key(c.params) for split in ("train", "test") for c in self.fixed_conditions(split)}
+                if stream == "random":
+                    taken |= {_params_key(c.params) for c in self.conditions("val")}
+            params = jsonable(self.draw_condition(rng))
+            if _params_key(params) in taken:
+                continue
+            taken.add(_params_key(params))
+            have.append(params)
+        split = "train" if stream == "train" else stream
+        return [Condition(self.name, split, start + i, dict(have[start + i])) for i in range(count)]
 
     @abc.abstractmethod
     def make_env(self, condition: Condition) -> Env:
@@ -137,8 +186,8 @@ class Task(abc.ABC):
         return cache[key]
 
     def condition(self, split: str, index: int) -> Condition:
-        """The condition ``index`` of ``split``."""
-        conds = self.conditions(split)
+        """The condition ``index`` of ``split`` (a training index past the fixed ones is a draw)."""
+        conds = self.conditions(split, count=index + 1 if split == "train" else None)
         if not 0 <= index < len(conds):
             raise UserError(f"task {self.name}: condition {split}/{index}: index out of range 0..{len(conds) - 1}")
         return conds[index]
@@ -281,6 +330,21 @@ def rollout(
     finally:
         env.close()
     return Rollout(X=X, U=U, frames=frames, rewards=rewards, succeeded=succeeded, video=video)
+
+
+def _name_code(name: str) -> int:
+    """A stable integer of a task name (Python's ``hash`` of a str changes between processes)."""
+    return int.from_bytes(name.encode()[:8].ljust(8, b"\0"), "little")
+
+
+def _params_key(params: dict[str, Any]) -> str:
+    return json.dumps(jsonable(params), sort_keys=True)
+
+
+def uniform_box(rng: np.random.Generator, low: tuple[float, ...], high: tuple[float, ...],
+                decimals: int = 4) -> tuple[float, ...]:
+    """One point drawn uniformly from the box [low, high], rounded (conditions are plain JSON floats)."""
+    return tuple(round(float(v), decimals) for v in rng.uniform(np.asarray(low), np.asarray(high)))
 
 
 def gaussian_bump(d2: np.ndarray, height: float, radius: float) -> np.ndarray:

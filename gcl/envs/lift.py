@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, grid_conditions
+from gcl.envs.base import Condition, Expert, grid_conditions, uniform_box
 from gcl.envs.robosuite_common import RobosuiteTask
 from gcl.errors import UserError
 
@@ -25,6 +25,7 @@ LIFT_GOAL = 0.10
 W_REACH, W_LIFT, W_U = 10.0, 100.0, 0.01
 _TRAIN_CUBES = [(0.0, 0.0, 0.0), (0.05, -0.06, 0.4), (-0.04, 0.07, -0.3), (0.06, 0.05, 0.8)]
 _TEST_CUBES = [(-0.05, -0.05, 0.2), (0.03, 0.08, -0.6), (0.07, -0.02, 1.2), (-0.06, 0.02, 0.5)]
+CUBE_LOW, CUBE_HIGH = (-0.06, -0.06, -0.6), (0.07, 0.08, 1.2)
 
 
 class LiftTask(RobosuiteTask):
@@ -47,10 +48,13 @@ class LiftTask(RobosuiteTask):
     def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
         return "Lift", "OSC_POSE", {"use_object_obs": False}
 
-    def conditions(self, split: str) -> list[Condition]:
-        self._check_split(split)
+    def fixed_conditions(self, split: str) -> list[Condition]:
         cubes = _TRAIN_CUBES if split == "train" else _TEST_CUBES
         return grid_conditions(self.name, split, [{"cube": c} for c in cubes])
+
+    def draw_condition(self, rng: np.random.Generator) -> dict:
+        """A cube pose (x, y offset on the table, yaw) in the range the fixed poses come from."""
+        return {"cube": uniform_box(rng, CUBE_LOW, CUBE_HIGH)}
 
     def make_env(self, condition: Condition) -> "LiftEnv":
         self._check_condition(condition)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, Task, gaussian_bump, grid_conditions
+from gcl.envs.base import Condition, Expert, Task, gaussian_bump, grid_conditions, uniform_box
 from gcl.envs.ilqr import ILQRSolution, ilqr
 from gcl.errors import UserError
 
@@ -31,6 +31,7 @@ DAMPING = 0.5
 SUCCESS_RADIUS = 0.1
 _TRAIN_STARTS = [(-1.0, -0.5), (-1.0, 0.15), (-1.1, 0.55), (-0.9, -0.15)]
 _TEST_STARTS = [(-1.0, 0.35), (-1.05, -0.35), (-0.95, 0.8), (-1.1, -0.8)]
+START_LOW, START_HIGH = (-1.1, -0.8), (-0.9, 0.8)
 
 
 class Nav2DTask(Task):
@@ -56,10 +57,13 @@ class Nav2DTask(Task):
         self.obstacles = OBSTACLES.copy()
 
     # -- conditions and simulation ---------------------------------------------------------
-    def conditions(self, split: str) -> list[Condition]:
-        self._check_split(split)
+    def fixed_conditions(self, split: str) -> list[Condition]:
         starts = _TRAIN_STARTS if split == "train" else _TEST_STARTS
         return grid_conditions(self.name, split, [{"start": s} for s in starts])
+
+    def draw_condition(self, rng: np.random.Generator) -> dict:
+        """A start in the band the fixed starts come from, left of the obstacle column."""
+        return {"start": uniform_box(rng, START_LOW, START_HIGH)}
 
     def initial_state(self, condition: Condition) -> np.ndarray:
         """x0 = (start, 0, 0) for the condition."""

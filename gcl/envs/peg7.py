@@ -16,7 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, grid_conditions, peg_cost
+from gcl.envs.base import Condition, Expert, grid_conditions, peg_cost, uniform_box
 from gcl.envs.mjc import ComputedTorqueExpert, MujocoTask
 from gcl.errors import UserError
 
@@ -28,6 +28,7 @@ W_U = 1e-4
 START_TIP = (0.3, 0.0, 0.22)
 _TRAIN_HOLES = [(0.45, 0.0), (0.40, 0.10), (0.50, -0.08), (0.42, -0.12)]
 _TEST_HOLES = [(0.48, 0.06), (0.38, -0.05), (0.44, 0.12), (0.52, 0.02)]
+HOLE_LOW, HOLE_HIGH = (0.38, -0.12), (0.52, 0.12)
 
 
 class Peg7Task(MujocoTask):
@@ -55,10 +56,13 @@ class Peg7Task(MujocoTask):
         self._q0: np.ndarray | None = None
 
     # -- conditions --------------------------------------------------------------------------
-    def conditions(self, split: str) -> list[Condition]:
-        self._check_split(split)
+    def fixed_conditions(self, split: str) -> list[Condition]:
         holes = _TRAIN_HOLES if split == "train" else _TEST_HOLES
         return grid_conditions(self.name, split, [{"hole": h} for h in holes])
+
+    def draw_condition(self, rng: np.random.Generator) -> dict:
+        """A hole position in the patch the fixed holes come from."""
+        return {"hole": uniform_box(rng, HOLE_LOW, HOLE_HIGH)}
 
     def targets(self, condition: Condition) -> tuple[np.ndarray, np.ndarray]:
         """World targets of the peg tip (hole bottom) and the peg top (0.1 m above it)."""

@@ -19,7 +19,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, Task, grid_conditions
+from gcl.envs.base import Condition, Expert, Task, grid_conditions, uniform_box
 from gcl.envs.robosuite_common import RobosuiteTask, import_robosuite
 from gcl.errors import UserError
 
@@ -38,6 +38,7 @@ CAMERA_POS = (0.75, 0.0, 1.40)
 CAMERA_LOOKAT = (-0.02, 0.0, 0.88)
 _TRAIN_TARGETS = [(0.10, 0.15), (-0.05, -0.15), (0.15, -0.05), (0.0, 0.05)]
 _TEST_TARGETS = [(0.05, -0.10), (0.12, 0.10), (-0.05, 0.15), (0.08, 0.0)]
+TARGET_LOW, TARGET_HIGH = (-0.05, -0.15), (0.15, 0.15)
 
 
 def look_at_quat(pos: tuple[float, ...], target: tuple[float, ...]) -> np.ndarray:
@@ -119,10 +120,13 @@ class ReachVisualTask(RobosuiteTask):
     def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
         return _env_class(), "OSC_POSITION", {}
 
-    def conditions(self, split: str) -> list[Condition]:
-        self._check_split(split)
+    def fixed_conditions(self, split: str) -> list[Condition]:
         targets = _TRAIN_TARGETS if split == "train" else _TEST_TARGETS
         return grid_conditions(self.name, split, [{"target": t} for t in targets])
+
+    def draw_condition(self, rng: np.random.Generator) -> dict:
+        """A target position in the patch of the table the fixed targets come from."""
+        return {"target": uniform_box(rng, TARGET_LOW, TARGET_HIGH)}
 
     def goal(self, condition: Condition) -> np.ndarray:
         """The point the gripper must reach: ``HOVER`` above the disk centre (world frame)."""

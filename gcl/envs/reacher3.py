@@ -15,7 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from gcl.envs.base import Condition, Expert, angle_wrap, grid_conditions
+from gcl.envs.base import Condition, Expert, angle_wrap, grid_conditions, uniform_box
 from gcl.envs.mjc import ComputedTorqueExpert, MujocoTask, min_jerk
 from gcl.errors import UserError
 
@@ -26,6 +26,8 @@ W_U = 0.01
 SUCCESS_RADIUS = 0.05
 _TRAIN_Q0 = [(-0.6, 0.5, 0.3), (0.1, -1.0, -0.6), (-1.2, 1.2, 0.8), (2.6, 0.6, 0.4)]
 _TEST_Q0 = [(-0.9, 0.4, 1.0), (0.0, -0.5, -1.2), (2.2, 1.0, 0.2), (-1.5, 0.9, -0.4)]
+Q0_LOW, Q0_HIGH = (-1.5, -1.0, -1.2), (2.6, 1.2, 1.0)
+GOAL_JITTER = 0.04
 
 
 class Reacher3Task(MujocoTask):
@@ -49,16 +51,29 @@ class Reacher3Task(MujocoTask):
         self.goal = self.base_model.site("goal").pos[:2].copy()
         self._tip = self.base_model.site("tip").id
 
-    def conditions(self, split: str) -> list[Condition]:
-        self._check_split(split)
+    def fixed_conditions(self, split: str) -> list[Condition]:
         q0s = _TRAIN_Q0 if split == "train" else _TEST_Q0
         return grid_conditions(self.name, split, [{"q0": q} for q in q0s])
+
+    def draw_condition(self, rng: np.random.Generator) -> dict:
+        """An initial configuration in the box the fixed ones span, and a target moved up to
+        ``GOAL_JITTER`` from the fixed goal (the fixed conditions all use the fixed goal)."""
+        goal = np.asarray(self.goal) + rng.uniform(-GOAL_JITTER, GOAL_JITTER, 2)
+        return {"q0": uniform_box(rng, Q0_LOW, Q0_HIGH), "goal": tuple(round(float(g), 4) for g in goal)}
+
+    def goal_of(self, condition: Condition) -> np.ndarray:
+        """The condition's goal (x, y): its own ``goal``, else the model's fixed goal site."""
+        goal = condition.params.get("goal")
+        return self.goal if goal is None else np.asarray(goal, dtype=np.float64)
+
+    def configure_model(self, model: mujoco.MjModel, condition: Condition) -> None:
+        model.site_pos[model.site("goal").id, :2] = self.goal_of(condition)
 
     def initial_qpos(self, condition: Condition) -> np.ndarray:
         return np.asarray(condition.params["q0"], dtype=np.float64)
 
     def state(self, model: mujoco.MjModel, data: mujoco.MjData, condition: Condition) -> np.ndarray:
-        tip = data.site_xpos[self._tip, :2] - self.goal
+        tip = data.site_xpos[self._tip, :2] - self.goal_of(condition)
         return np.concatenate([data.qpos[:3], data.qvel[:3], tip])
 
     # -- ground truth ------------------------------------------------------------------------
@@ -102,7 +117,7 @@ class Reacher3Task(MujocoTask):
         data = mujoco.MjData(model)
         candidates = []
         for phi in np.linspace(-np.pi, np.pi, 73):
-            for q in ik_planar(self.goal, phi):
+            for q in ik_planar(self.goal_of(condition), phi):
                 q = q0 + angle_wrap(q - q0)  # the nearest equivalent angles
                 if np.all(np.abs(q[1:]) < 2.7):
                     candidates.append(q)

@@ -52,6 +52,7 @@ def parse_entry(entry: str) -> tuple[str, slice | None, bool]:
         raise UserError(f"train.state: {entry!r}: expected KEY, KEY[a:b] or KEY@vel")
     part = slice(int(m["start"]), int(m["stop"])) if m["start"] is not None else None
     return m["key"], part, m["vel"] is not None
+OBJECT_JITTER = 0.02
 # constructor arguments of the recording machine that a rebuilt env must not take over
 _OVERRIDDEN = ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "ignore_done", "horizon", "hard_reset",
                "renderer", "render_camera", "render_gpu_device_id")
@@ -227,9 +228,24 @@ class RobosuiteDatasetTask(Task):
         return env._get_observations(force_update=True)
 
     # -- the Task interface --------------------------------------------------------------------
-    def conditions(self, split: str) -> list[Condition]:
-        self._check_split(split)
+    def fixed_conditions(self, split: str) -> list[Condition]:
         return [Condition(self.name, split, i, dict(c)) for i, c in enumerate(self.spec.conditions.get(split, []))]
+
+    def draw_condition(self, rng: np.random.Generator) -> dict[str, Any]:
+        """A training demo's initial state with every free object moved by up to ``OBJECT_JITTER`` (m)
+        in x and y on the table (the robot's joints, the object's height and orientation kept)."""
+        train = self.fixed_conditions("train")
+        if not train:
+            raise UserError(f"task {self.name}: conditions: no training demos to draw conditions around")
+        base = train[int(rng.integers(len(train)))]
+        self.restore(base)
+        model = self.robosuite().sim.model._model
+        state = np.array(base.params["initial_state"], dtype=np.float64)
+        # MjSimState.flatten: [time, qpos (nq), qvel (nv)]; a free joint's qpos is (x, y, z, quaternion)
+        for j in np.flatnonzero(model.jnt_type == 0):  # mjJNT_FREE
+            adr = 1 + int(model.jnt_qposadr[j])
+            state[adr:adr + 2] += rng.uniform(-OBJECT_JITTER, OBJECT_JITTER, 2)
+        return {**base.params, "initial_state": [float(v) for v in state], "drawn_from": base.index}
 
     def make_env(self, condition: Condition) -> "DatasetEnv":
         self._check_condition(condition)

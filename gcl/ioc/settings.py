@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from gcl.config import check, setting
 
-METHODS = ("gcl", "relent", "piirl")
+METHODS = ("gcl", "relent", "piirl", "bc")
 COST_KINDS = ("nn", "affine", "quadratic")
 
 
@@ -17,10 +17,12 @@ class IOCSettings:
     ``method``: ``gcl`` (fusion importance weights over every sampler, paper §4.3), ``relent``
     (importance weights, a single fixed sampler; Boularias et al. 2011) or ``piirl`` (no importance
     weights, a single fixed sampler; Kalakrishnan et al. 2013). All three run the same objective code.
+    ``bc`` learns no cost: the run is behaviour cloning of the demos (:mod:`gcl.pipelines.behaviour_cloning`),
+    the baseline the IOC methods are compared with.
     """
 
     method: str = setting("gcl", choices=METHODS,
-                          help="IOC method: gcl (paper §4.3), relent or piirl (the §6.1 baselines)")
+                          help="gcl (paper §4.3), relent, piirl (§6.1) or bc (behaviour cloning, no cost)")
     learning_rate: float = setting(1e-2, above=0, help="Adam learning rate of the cost (Algorithm 2)")
     demo_batch_size: int = setting(5, low=0, help="|D̂_demo| per step (Algorithm 2, line 2); 0: all demos")
     sample_batch_size: int = setting(5, low=0, help="|D̂_samp| per step (Algorithm 2, line 3); 0: all samples")

@@ -29,15 +29,16 @@ from gcl.config import check, setting, table
 from gcl.datasets.options import IngestSettings
 from gcl.envs import TASKS
 from gcl.errors import UserError
-from gcl.ioc.settings import IOCSettings
+from gcl.ioc.settings import METHODS, IOCSettings
 from gcl.perception.settings import FeatureSettings
 from gcl.pipelines.executor import parse_ray_address
 from gcl.policy.controller import InitSettings
 from gcl.policy.dynamics import DynamicsPriorSettings
+from gcl.policy.gps_settings import GlobalPolicySettings
 from gcl.policy.optimizer import TrajOptSettings
 
 TASK_DEFAULTS_DIR = Path(__file__).resolve().parent.parent / "configs" / "tasks"
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")
 COSTS = ("nn", "affine")
 
 
@@ -60,7 +61,8 @@ class TrainSettings:
                                     "(Algorithm 1, line 3)")
     ioc_steps: int = setting(100, low=1, high=1_000_000, help="cost updates K per iteration (Algorithm 1, line 5)")
     split: str = setting("train", choices=SPLITS, help="train: one cost shared by the training conditions; "
-                         "test: one IOC run per test condition with every demo (the protocol of paper Fig. 2)")
+                         "test (val): one IOC run per test (val) condition with every demo (the protocol of "
+                         "paper Fig. 2; val for tuning)")
     conditions: list[int] | None = setting(None, low=0, metavar="C,C,...",
                                            help="condition indices to learn on (none given: the training "
                                            "conditions that have demos, or with split test every test condition)")
@@ -74,10 +76,13 @@ class TrainSettings:
     ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
                                       help="run the rollout workers as Ray actors: local (a Ray started in this "
                                       "process), auto or HOST:PORT (a running cluster); needs the ray extra")
+    global_policy: bool = setting(True, help="train a global neural-network policy over the controllers by "
+                                  "mirror-descent guided policy search ([train.gps]); it acts on any condition")
     init: InitSettings = table(InitSettings, help="q_0")
     ioc: IOCSettings = table(IOCSettings, help="the cost learner")
     traj_opt: TrajOptSettings = table(TrajOptSettings, help="the trajectory update")
     dynamics_prior: DynamicsPriorSettings = table(DynamicsPriorSettings, help="the dynamics prior")
+    gps: GlobalPolicySettings = table(GlobalPolicySettings, help="the global policy and its S-step")
 
     def __post_init__(self) -> None:
         check(self)
@@ -85,27 +90,30 @@ class TrainSettings:
             raise config.SettingError("cost_inputs", "give at least one state name, or all")
 
 
-EVAL_SPLITS = ("train", "test")
+EVAL_SPLITS = ("train", "val", "test", "random")
 
 
 @dataclass(frozen=True)
 class EvalSettings:
     """Settings of ``gcl-pipeline eval``."""
 
-    conditions: str = setting("train", choices=EVAL_SPLITS, help="which conditions to score")
+    conditions: str = setting("train", choices=EVAL_SPLITS, help="which conditions to score: the trained ones, "
+                              "the fixed val or test ones, or --count draws from the task's distribution "
+                              "(random, seeded by --seed, never a fixed condition)")
+    count: int = setting(20, low=1, high=100_000, help="with --conditions random or val: how many conditions "
+                         "(val: the first COUNT of the task's fixed val draws)")
     rollouts: int = setting(5, low=1, high=100_000, help="rollouts per condition and variant")
     video: bool = setting(False, help="render one mp4 per condition with OSMesa")
     reoptimize: bool = setting(False, help="also optimise fresh controllers from q_0 under the learned cost "
                                "(GCL reopt, paper Table 1)")
     reopt_iterations: int = setting(5, low=1, high=10_000, help="policy steps of the reoptimisation")
-    seed: int = setting(0, help="random seed of the scored rollouts")
+    seed: int = setting(0, help="random seed of the scored rollouts and of the random conditions")
     workers: int | None = setting(None, low=1, high=4096, help="scoring worker processes, or Ray actors with "
                                   "--ray-address (none: one per core, at most one per condition; 1: in this "
                                   "process); the report does not depend on it")
     ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
                                       help="score the conditions on Ray actors: local, auto or HOST:PORT (the run "
                                       "folder and the output must be at the same paths on every node)")
-
 
     def __post_init__(self) -> None:
         check(self)

@@ -6,7 +6,12 @@ Variants scored on the chosen conditions, with the ground-truth cost the learner
 - ``policy``: the learned controllers q(u_t|z_t) ("GCL q(u_t|x_t)" in Table 1; for a test
   condition, the controller of the nearest training condition by initial state);
 - ``reopt`` (``reoptimize``): controllers optimised from q_0 under the *learned* cost, fixed
-  ("GCL reopt." in Table 1).
+  ("GCL reopt." in Table 1);
+- ``global``: the run's global policy π_θ (guided policy search), its mean action, on every condition
+  as it is: no nearest-controller transfer.
+
+``--conditions random`` draws ``count`` conditions from the task's distribution with ``seed``
+(:meth:`gcl.envs.Task.random_conditions`), none of them a fixed train, val or test condition.
 """
 
 from __future__ import annotations
@@ -24,20 +29,24 @@ from gcl.envs import Condition
 from gcl.pipelines.config import EvalSettings
 from gcl.pipelines.executor import open_executor
 from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
+from gcl.pipelines.robot_policy import RobotPolicy, policy_trajectory, sample_policy
 from gcl.pipelines.rollouts import (initial_state, mean_scores, nearest_condition, sample_condition,
-                                    sample_trajectory, score)
+                                    sample_trajectory, score, Trajectory)
 from gcl.pipelines.run_dir import TrainedRun, load_run
-from gcl.plots import draw_points, plot_learning_curves, upscale
+from gcl.plots import draw_pixels, plot_learning_curves, resize_nearest, with_inset
 from gcl.policy import LinearGaussianController
 from gcl.video import write_video
 
 REPORT = "report.json"
-SPLITS = ("train", "test")
-VIDEO_SIDE = 256
+SPLITS = ("train", "test", "val", "random")  # the order fixes each split's rollout seeds
+RANDOM_VIDEOS = 2  # of many random conditions, videos of the first draws only
 
 
-def _nearest_trained(run: TrainedRun, cond: Condition, starts: dict[int, np.ndarray]) -> int:
-    """The trained condition whose initial state is nearest to ``cond``'s (itself when trained)."""
+def _nearest_trained(run: TrainedRun, cond: Condition, starts: dict[int, np.ndarray]) -> int | None:
+    """The trained condition whose initial state is nearest to ``cond``'s (itself when trained; None for
+    a run without per-condition controllers, behaviour cloning)."""
+    if not starts:
+        return None
     if cond.split == run.split and cond.index in run.final:
         return cond.index
     return nearest_condition(initial_state(run.task, cond, run.features), starts)
@@ -70,28 +79,63 @@ def _score_variant(run: TrainedRun, cond: Condition, controller: LinearGaussianC
     return score(run.task, cond, samples)
 
 
-def _video(run: TrainedRun, cond: Condition, controller: LinearGaussianController, out: Path,
+def _video(run: TrainedRun, cond: Condition, controller: LinearGaussianController | RobotPolicy, out: Path,
            rng: np.random.Generator) -> Path | None:
-    """One rollout of ``controller`` on ``cond`` as mp4 (OSMesa frames; feature points drawn)."""
+    """One rollout of ``controller`` (a controller, or the global policy's mean) on ``cond`` as mp4
+    (:func:`_video_frames`); None for a task without cameras."""
     if not run.task.cameras:
         return None
-    if run.features is not None:
-        traj = sample_trajectory(run.task, cond, controller, rng, run.features)
-        frames, points = traj.frames, traj.points
-        factor = max(1, VIDEO_SIDE // max(run.features.image_size))
-        frames = draw_points(upscale(frames, factor), points, radius=max(1, factor))
-    else:
-        frames = sample_trajectory(run.task, cond, controller, rng, None, camera=run.task.cameras[0],
-                                   image_size=(VIDEO_SIDE, VIDEO_SIDE)).frames
+    frames, _ = _video_frames(run, cond, controller, rng)
     return write_video(out / f"{cond.split}_{cond.index}.mp4", frames, run.task.fps)
+
+
+def _video_frames(run: TrainedRun, cond: Condition, controller: LinearGaussianController | RobotPolicy,
+                  rng: np.random.Generator) -> tuple[np.ndarray, Trajectory]:
+    """The frames of one rollout for people and the rollout: the policy's camera rendered apart from
+    the policy's own frames (:data:`gcl.envs.base.VIDEO_SIZE`, the simulator's full look), with the
+    policy's input and its feature points in the top left corner on a vision run."""
+    vision = run.features
+    camera = vision.cameras[0] if vision is not None else run.task.cameras[0]
+    if isinstance(controller, RobotPolicy):
+        traj = policy_trajectory(run.task, cond, controller, None, video_camera=camera)
+    else:
+        traj = sample_trajectory(run.task, cond, controller, rng, vision, video_camera=camera)
+    frames = traj.video
+    if vision is not None:
+        frames = with_inset(frames, _policy_input(vision, traj.frames, traj.points, frames.shape[1:3]))
+    return frames, traj
+
+
+_INSET_FRACTION = 1 / 3  # of the video's height: the policy's 64x64 input at twice its size
+_POINT_OUTLINE = np.array([0, 0, 0], dtype=np.uint8)  # a point on a patch of its own colour stays visible
+
+
+def _policy_input(vision: Any, frames: np.ndarray, points: np.ndarray, video_size: tuple[int, int]) -> np.ndarray:
+    """The policy's frames (T, h, w, 3) of its first camera scaled to ``_INSET_FRACTION`` of the video's
+    height (nearest neighbour), with that camera's tracked feature points f_t drawn: the tracker's
+    points come camera by camera, and another camera's points belong to its own frames."""
+    from gcl.perception.settings import feature_pixels
+
+    h, w = frames.shape[1:3]
+    side = max(1, int(video_size[0] * _INSET_FRACTION))
+    size = (side, max(1, round(side * w / h)))
+    encoder = vision.encoder
+    numbers = np.flatnonzero(encoder.kept[: encoder.settings.points])  # the first camera's kept points
+    first = len(numbers)
+    pixels = feature_pixels(np.asarray(points)[:, : 2 * first].reshape(len(frames), first, 2), vision.image_size, size)
+    # coloured by point number, as in the features stage's overlay.mp4
+    return draw_pixels(resize_nearest(frames, size), pixels, radius=max(2, side // 40), colours=numbers,
+                       outline=_POINT_OUTLINE)
 
 
 _METRIC_LABELS = {"true_cost": "true cost", "final_distance": "final distance", "reward": "env reward"}
 
 
 def learning_curves(history: list[dict[str, Any]], metric: str) -> list[tuple[float, float]]:
-    """(samples, metric) per iteration of a run's history (one line of paper Fig. 2)."""
-    return [(float(h["samples"]), float(h[metric])) for h in history]
+    """(samples, metric) per scored controller of a run's history (one line of paper Fig. 2): each
+    iteration's record is its controller before the update, plotted at the samples that trained it,
+    and the final record the controller the run returns."""
+    return [(float(h.get("controller_samples", h["samples"])), float(h[metric])) for h in history]
 
 
 def evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None = None) -> dict:
@@ -106,33 +150,60 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int |
         return _evaluate(settings, run_dir, output, workers)
 
 
-def _variants(settings: EvalSettings) -> list[str]:
-    return ["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
+def _variants(settings: EvalSettings, run: TrainedRun) -> list[str]:
+    if run.method == "bc":
+        return ["policy"]  # the cloned network is the run's one policy
+    return (["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
+            + (["global"] if run.global_policy is not None else []))
+
+
+def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[Condition]:
+    """The conditions ``settings.conditions`` names: the trained ones, a fixed split, or random draws."""
+    task = run.task
+    if settings.conditions == "train":
+        return [task.condition(run.split, c) for c in run.trained]
+    if settings.conditions == "random":
+        return task.random_conditions(settings.count, settings.seed)
+    if settings.conditions == "val":  # the first --count fixed val draws (tuning: docs/tuning.md)
+        return task.conditions("val", count=settings.count)
+    return task.conditions(settings.conditions)
 
 
 def _evaluate_condition(settings: EvalSettings, run_dir: str, split: str, index: int, source: int,
                         video_dir: str | None) -> tuple[dict[str, dict[str, Any]], str | None]:
-    """Every variant's record on one condition, and its video's path (one rollout of the policy)."""
+    """Every variant's record on one condition, and its video's path (one rollout of the policy: the
+    global one when the run has it)."""
     run = _cached_run(run_dir)
-    cond = run.task.condition(split, index)
+    cond = {c.index: c for c in eval_conditions(run, settings)}[index]
     ioc_samples = int(run.meta.get("samples_used", 0))
     records = {}
-    for vi, variant in enumerate(_variants(settings)):
+    for vi, variant in enumerate(_variants(settings, run)):
         rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
-        extra = int(run.meta.get("optimisation_samples", 0)) if variant == "policy" else 0
+        extra = int(run.meta.get("optimisation_samples", 0)) if variant in ("policy", "global") else 0
+        base = {"condition": cond.index, "source_condition": source}
+        if variant == "global" or run.method == "bc":
+            policy = RobotPolicy(run.global_policy, run.task, run.features)
+            samples = sample_policy(run.task, cond, policy, settings.rollouts)
+            records[variant] = {"condition": cond.index, "source_condition": None, **score(run.task, cond, samples),
+                                "samples": ioc_samples, "optimisation_samples": extra, "rollouts": len(samples)}
+            continue
         if variant == "initial":
             controller = _initial(run, cond, source)
         elif variant == "policy":
             controller = run.final[source]
         else:
             controller, extra = _reoptimize(run, cond, source, settings, rng)
-        records[variant] = {"condition": cond.index, "source_condition": source,
-                            **_score_variant(run, cond, controller, settings.rollouts, rng),
-                            "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra}
+        records[variant] = {**base, **_score_variant(run, cond, controller, settings.rollouts, rng),
+                            "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra,
+                            "rollouts": settings.rollouts}
+    if cond.split == "random":
+        records = {v: {**r, "params": cond.to_json()["params"]} for v, r in records.items()}
     video = None
-    if video_dir is not None:
+    if video_dir is not None and (cond.split != "random" or cond.index < RANDOM_VIDEOS):
         rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, 99])
-        path = _video(run, cond, run.final[source], Path(video_dir), rng)
+        shown = (RobotPolicy(run.global_policy, run.task, run.features) if run.global_policy is not None
+                 else run.final[source])
+        path = _video(run, cond, shown, Path(video_dir), rng)
         video = None if path is None else str(path)
     return records, video
 
@@ -155,7 +226,7 @@ def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[st
     for one worker, else spawned processes or Ray actors (a worker costs a few seconds to start)."""
     args = [(settings, str(run_dir), split, index, source, None if video_dir is None else str(video_dir))
             for split, index, source in jobs]
-    n = len(_variants(settings))
+    n = len(_variants(settings, _cached_run(str(run_dir))))
     if settings.ray_address:
         count = settings.workers  # None: the cluster's CPUs, at most one per condition
     else:
@@ -172,9 +243,9 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     output.mkdir(parents=True, exist_ok=True)
     task = run.task
     trained = [task.condition(run.split, c) for c in sorted(run.final)]
-    conds = trained if settings.conditions == "train" else task.conditions("test")
-    starts = {c.index: initial_state(task, c, run.features) for c in trained}
-    variants = _variants(settings)
+    conds = eval_conditions(run, settings)
+    starts = {c.index: initial_state(task, c, run.features) for c in trained}  # none for a BC run
+    variants = _variants(settings, run)
     ioc_samples = int(run.meta.get("samples_used", 0))
     video_dir = output / "videos" if settings.video else None
     if video_dir is not None:
@@ -191,13 +262,16 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     per = {v: [records[v] for records, _ in results] for v in variants}
     videos = {cond.name: str(Path(video).relative_to(output))
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
-    records = [{"task": task.name, "method": run.settings.ioc.method, "cost": run.settings.cost,
+    records = [{"task": task.name, "method": run.method, "cost": run.settings.cost,
                 "init": run.settings.init.source, "variant": v, "split": settings.conditions,
                 **mean_scores(per[v]), "samples": 0 if v == "initial" else ioc_samples,
+                "optimisation_samples": int(max((r["optimisation_samples"] for r in per[v]), default=0)),
+                "action": "mean of π_θ, one rollout per condition" if v == "global" or run.method == "bc" else
+                f"sampled from the controller, {settings.rollouts} rollouts per condition",
                 "per_condition": per[v]} for v in variants]
-    label = f"{run.settings.ioc.method} ({run.settings.init.source} init)"
+    label = f"{run.method} ({run.settings.init.source} init)"
     curves = {}
-    initial = mean_scores(per["initial"])
+    initial = mean_scores(per.get("initial", []))
     for metric, ylabel in _METRIC_LABELS.items():
         if metric not in initial or not all(metric in h for h in run.history):
             continue

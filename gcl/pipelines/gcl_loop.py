@@ -15,6 +15,12 @@ Each :meth:`GuidedCostLearning.iterate`:
 4. takes one KL-constrained LQR step of q_k on dynamics fitted to D_traj, under the current c_θ
    (line 6, Levine & Abbeel 2014; max-ent objective when ``traj_opt.max_ent``).
 
+With ``global_policy`` (mirror-descent guided policy search, §4.2 and §7; Montgomery & Levine 2016)
+step 4 is the C-step: the KL constraint is toward the global policy π_θ linearised about each
+condition's samples, and an S-step then regresses π_θ onto the improved controllers at those samples
+(:mod:`gcl.policy.global_policy`). On the first iteration π_θ is first fitted to q_0, as cbfinn/gps
+``algorithm_mdgps`` does. π_θ draws no samples of its own.
+
 The baselines of §6.1 (``relent``, ``piirl``) learn the cost from samples of the *fixed* initial
 controller q_0 (so their sample count is what IOC saw) and optimise a separate controller under the
 cost learned so far with additional samples that IOC never sees, so all methods are scored alike.
@@ -42,7 +48,9 @@ from gcl.pipelines.rollouts import (METRICS, LiveFeatures, SampleRequest, mean_s
 def train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
     """The conditions to run GCL on: training conditions (default: those with demos), or with
     ``split="test"`` the test conditions, as in paper Fig. 2 (IOC run on each test condition)."""
-    available = task.conditions(settings.split)
+    # training indices past the task's fixed ones are its fixed draws (demos generated with --conditions)
+    needed = max([*demos.conditions, *(settings.conditions or [])], default=0) + 1
+    available = task.conditions(settings.split, count=needed if settings.split == "train" else None)
     if settings.conditions is None:
         wanted = sorted(set(demos.conditions)) if settings.split == "train" else list(range(len(available)))
     else:
@@ -94,9 +102,10 @@ class GuidedCostLearning:
     def __init__(self, task: Task, settings: TrainSettings, conditions: list[Condition],
                  features: LiveFeatures | None, policies: list[ConditionPolicy], learners: list[Any],
                  rng: np.random.Generator, iteration: int = 0, history: list[dict[str, Any]] | None = None,
-                 samples_used: int = 0) -> None:
+                 samples_used: int = 0, global_policy: Any = None) -> None:
         self.task, self.settings, self.conditions, self.features = task, settings, conditions, features
         self.policies, self.learners, self.rng = policies, learners, rng
+        self.global_policy = global_policy
         self.iteration, self.history, self.samples_used = iteration, list(history or []), samples_used
         # one cost for every condition (train split) or one IOC run per condition (test split)
         self.shared = settings.split == "train"
@@ -119,7 +128,19 @@ class GuidedCostLearning:
         policies = [new_condition_policy(cond, initial_controller(task, cond, settings.init, demos, features),
                                          settings.traj_opt, settings.dynamics_prior, settings.seed)
                     for cond in conditions]
-        return cls(task, settings, conditions, features, policies, learners, rng)
+        global_policy = None
+        if settings.global_policy:
+            from gcl.policy.global_policy import GlobalPolicy
+
+            global_policy = GlobalPolicy(demos.dZ, demos.dU, policies[0].controller.horizon, settings.gps,
+                                         seed=settings.seed)
+        return cls(task, settings, conditions, features, policies, learners, rng, global_policy=global_policy)
+
+    def s_step(self, drawn: list[Any]) -> dict[str, float]:
+        """MDGPS S-step: π_θ regressed onto every condition's current controller at its samples."""
+        Z = np.concatenate([s.Z for s in drawn])
+        owners = [i for i, s in enumerate(drawn) for _ in range(len(s))]
+        return self.global_policy.fit(Z, [pol.controller for pol in self.policies], owners)
 
     def learner_of(self, i: int) -> tuple[Any, int]:
         """The cost learner of policy ``i`` and the condition label its samples go under."""
@@ -130,7 +151,10 @@ class GuidedCostLearning:
     def iterate(self) -> dict[str, Any]:
         """Lines 3-6 of Algorithm 1 on every condition; returns (and keeps) the history record."""
         task, settings, M = self.task, self.settings, self.settings.samples_per_iter
+        # the scores of this record are those of q_k's samples: the controller before this iteration's
+        # update, trained on ``controller_samples`` samples (the final controller: :meth:`score_final`)
         record: dict[str, Any] = {"iteration": self.iteration + 1, "samples": self.samples_used + M,
+                                  "controller": f"q_{self.iteration}", "controller_samples": self.samples_used,
                                   "conditions": []}
         # lines 3-4: every condition's M rollouts in one batch on the active executor's workers;
         # rollout j of condition c draws from its own seed (seed, iteration, c, j, stream)
@@ -155,17 +179,41 @@ class GuidedCostLearning:
         judged = [self.learner_of(i)[0].cost.expand(s.Z, s.U) if self.iteration > 0 else None
                   for i, s in enumerate(drawn)]
         ioc = [learner.update(settings.ioc_steps) for learner in self.learners]  # line 5
-        for i, (pol, samples) in enumerate(zip(self.policies, drawn, strict=True)):  # line 6
+        gps = self.global_policy
+        if gps is not None and not gps.fitted:
+            self.s_step(drawn)  # π_θ catches up with q_0 before the first C-step
+        for i, (pol, samples) in enumerate(zip(self.policies, drawn, strict=True)):  # line 6 (C-step)
             learner, label = self.learner_of(i)
             parts = ioc[0 if self.shared else i]
-            step = update_controller(pol, learner.cost, samples, judged[i])
+            reference = gps.linearize(samples.Z) if gps is not None else None
+            step = update_controller(pol, learner.cost, samples, judged[i], reference=reference)
             record["conditions"].append({"condition": pol.condition.index, **score(task, pol.condition, samples),
                                          **step, "ioc_loss": float(parts.get(f"ioc.{label}", parts["ioc"])),
                                          "ess": float(parts.get(f"ess.{label}", parts.get("ess", float("nan"))))})
+        if gps is not None:
+            record["global_loss"] = self.s_step(drawn)["loss"]  # S-step on the improved controllers
         self.samples_used += M
         record |= mean_scores(record["conditions"], METRICS + ("kl",))
         record["ioc_loss"] = float(np.mean([parts["loss"] for parts in ioc]))
         self.iteration += 1
+        self.history.append(record)
+        return record
+
+    def score_final(self) -> dict[str, Any]:
+        """Score the final controllers q_I on M fresh rollouts per condition (their own seed stream; never
+        given to the learner), so the history ends with the controller the run returns; appended to
+        the history as ``controller: "final"``."""
+        M = self.settings.samples_per_iter
+        requests = [SampleRequest(pol.condition, pol.controller,
+                                  rollout_seeds(M, self.settings.seed, self.iteration, pol.condition.index, stream=2))
+                    for pol in self.policies]
+        drawn = sample_batch(self.task, requests, self.features)
+        record: dict[str, Any] = {"iteration": self.iteration, "samples": self.samples_used, "controller": "final",
+                                  "controller_samples": self.samples_used, "evaluation_rollouts": M * len(drawn),
+                                  "conditions": [{"condition": pol.condition.index,
+                                                  **score(self.task, pol.condition, s)}
+                                                 for pol, s in zip(self.policies, drawn, strict=True)]}
+        record |= mean_scores(record["conditions"], METRICS)
         self.history.append(record)
         return record
 
@@ -182,6 +230,9 @@ class GuidedCostLearning:
         for i, learner in enumerate(self.learners):
             arrays |= ckpt.prefixed(f"learner{i}", {k: v.numpy() for k, v in learner.state_arrays().items()})
             meta["learners"].append(learner.state_json())
+        if self.global_policy is not None:
+            arrays |= ckpt.prefixed("global", self.global_policy.state_arrays())
+            meta["global_policy"] = self.global_policy.state_json()
         arrays["torch_rng"] = torch.get_rng_state().numpy()
         return arrays, meta
 
@@ -197,7 +248,12 @@ class GuidedCostLearning:
         learners = [CostLearner.restore({k: torch.from_numpy(np.array(v))
                                          for k, v in ckpt.unprefixed(f"learner{i}", arrays).items()}, m)
                     for i, m in enumerate(meta["learners"])]
+        global_policy = None
+        if meta.get("global_policy") is not None:
+            from gcl.policy.global_policy import GlobalPolicy
+
+            global_policy = GlobalPolicy.restore(ckpt.unprefixed("global", arrays), meta["global_policy"])
         torch.set_rng_state(torch.from_numpy(np.array(arrays["torch_rng"], dtype=np.uint8)))
         return cls(task, settings, conditions, features, policies, learners, _rng_from_json(meta["rng"]),
                    iteration=int(meta["iteration"]), history=list(meta["history"]),
-                   samples_used=int(meta["samples_used"]))
+                   samples_used=int(meta["samples_used"]), global_policy=global_policy)

@@ -21,13 +21,14 @@ ATTEMPTS_PER_EPISODE = 5
 
 
 def open_generate(options: IngestSettings) -> SourceData:
-    """Episode i follows train condition i mod C, from the expert with rng seeded by (seed, i, try).
+    """Episode i follows train condition i mod C (C: ``conditions``, default the task's fixed training
+    conditions), from the expert with rng seeded by (seed, i, try).
 
     Unless ``keep_failures``, a failed demo is retried (up to 5 tries) and never kept; the
     success rate over every try and each episode's condition index go to the provenance.
     """
     task = get_task(str(options.generate))
-    conditions = task.conditions("train")
+    conditions = task.conditions("train", count=options.conditions)
     camera = task.cameras[0] if task.cameras else None
     if options.cameras:
         wanted = [c for c in options.cameras if c not in task.cameras]

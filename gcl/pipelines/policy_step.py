@@ -91,17 +91,21 @@ def new_condition_policy(condition: Condition, initial: LinearGaussianController
 
 
 def update_controller(policy: ConditionPolicy, cost: Any, samples: Samples,
-                      step_expansion: CostExpansion | None = None) -> dict[str, float]:
+                      step_expansion: CostExpansion | None = None,
+                      reference: LinearGaussianController | None = None) -> dict[str, float]:
     """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6).
 
     ``step_expansion``: the cost q_k was optimised under, expanded about ``samples`` (taken before
     the IOC update of line 5), to judge q_k's step for the ε adaptation; None: ``cost``.
+    ``reference``: the KL constraint's q̄ (MDGPS: the global policy linearised about ``samples``);
+    None: q_k.
     """
     policy.prior.update(samples.Z, samples.U)
     dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
     x0_mean, x0_cov = initial_state_distribution(samples.Z)
     expansion = cost.expand(samples.Z, samples.U)
-    result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion)
+    result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion,
+                                     reference=reference)
     policy.controller = result.controller
     return {"kl": float(result.kl), "kl_target": float(result.kl_target), "eta": float(result.eta),
             "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost)}

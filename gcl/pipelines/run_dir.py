@@ -7,6 +7,8 @@
   optimised under (the same shared cost on training conditions), weights and ``Cost.spec``;
 - ``features/``: a copy of the encoder when the run used vision;
 - ``history.json``: one record per iteration;
+- ``global_policy.safetensors`` + ``global_policy.json``: the global policy π_θ (with
+  ``train.global_policy``; :mod:`gcl.pipelines.robot_policy` loads it as ``act(t, x, frame)``);
 - ``task/``: for a task built from the demos, ``task.json`` (env, state map, horizon, conditions)
   and ``models/`` (the demos' model XMLs), so evaluation rebuilds it without the dataset.
 """
@@ -64,6 +66,41 @@ def write_history(work_dir: Path, history: list[dict[str, Any]]) -> None:
     files.write_json(Path(work_dir) / HISTORY_JSON, history)
 
 
+def _write_inputs(work_dir: Path, task: Task, features: Path | None) -> bool:
+    """The encoder copy and, for a task built from the demos, its spec; whether it is one."""
+    if features is not None:
+        dest = work_dir / FEATURES_DIR
+        if dest.exists():
+            shutil.rmtree(dest)
+        copy_encoder(Path(features), dest)
+    dataset_task = isinstance(task, RobosuiteDatasetTask)
+    if dataset_task:
+        files.write_json(work_dir / TASK_DIR / TASK_JSON, task.describe())
+    return dataset_task
+
+
+def write_bc_run(work_dir: Path, settings: TrainSettings, task: Task, demos: DemoSet, policy: Any,
+                 features: Path | None, history: list[dict[str, Any]]) -> dict[str, Any]:
+    """A behaviour-cloning run: the policy as the global policy files, run.json, history.json."""
+    from gcl.pipelines.robot_policy import save_global_policy
+
+    dataset_task = _write_inputs(work_dir, task, features)
+    conditions = sorted(set(demos.conditions))
+    run = {
+        "task": task.name, "method": "bc", "dataset_task": f"{TASK_DIR}/{TASK_JSON}" if dataset_task else None,
+        "settings": config.to_dict(settings), "conditions": conditions, "split": "train",
+        "state_names": list(task.state_names), "action_names": list(task.action_names),
+        "dZ": demos.dZ, "dU": demos.dU, "vision": features is not None, "demos": str(demos.root),
+        "num_demos": int(demos.Z.shape[0]), "samples_used": 0, "iterations": len(history),
+        "optimisation_samples": 0,
+    }
+    save_global_policy(work_dir, policy, task, features is not None)
+    files.write_json(work_dir / RUN_JSON, run)
+    write_history(work_dir, history)
+    return {"task": task.name, "method": "bc", "iterations": len(history), "samples_used": 0,
+            "conditions": conditions, "bc_loss": history[-1]["bc_loss"] if history else None}
+
+
 def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features: Path | None) -> dict[str, Any]:
     """Write the finished run of ``alg`` into ``work_dir``; returns the stage summary."""
     work_dir, settings, task = Path(work_dir), alg.settings, alg.task
@@ -75,14 +112,7 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
     (work_dir / COSTS_DIR).mkdir(exist_ok=True)
     for i, pol in enumerate(alg.policies):
         save_cost(work_dir / COSTS_DIR, str(pol.condition.index), alg.learner_of(i)[0].cost)
-    if features is not None:
-        dest = work_dir / FEATURES_DIR
-        if dest.exists():
-            shutil.rmtree(dest)
-        copy_encoder(Path(features), dest)
-    dataset_task = isinstance(task, RobosuiteDatasetTask)
-    if dataset_task:
-        files.write_json(work_dir / TASK_DIR / TASK_JSON, task.describe())
+    dataset_task = _write_inputs(work_dir, task, features)
     run = {
         "task": task.name, "dataset_task": f"{TASK_DIR}/{TASK_JSON}" if dataset_task else None,
         "settings": config.to_dict(settings),
@@ -94,6 +124,10 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
         "optimisation_samples": 0 if settings.ioc.method == "gcl" else alg.samples_used,
     }
     files.write_json(work_dir / RUN_JSON, run)
+    if alg.global_policy is not None:
+        from gcl.pipelines.robot_policy import save_global_policy
+
+        save_global_policy(work_dir, alg.global_policy, task, features is not None)
     write_history(work_dir, alg.history)
     last = alg.history[-1] if alg.history else {}
     return {"task": task.name, "method": settings.ioc.method, "iterations": alg.iteration,
@@ -114,10 +148,21 @@ class TrainedRun:
     final: dict[int, LinearGaussianController]
     initial: dict[int, LinearGaussianController]
     history: list[dict[str, Any]]
+    global_policy: Any = None  # gcl.policy.global_policy.GlobalPolicy, when the run trained one
 
     @property
     def split(self) -> str:
         return self.settings.split
+
+    @property
+    def method(self) -> str:
+        """gcl, relent, piirl, or bc (behaviour cloning)."""
+        return self.settings.ioc.method
+
+    @property
+    def trained(self) -> list[int]:
+        """The condition indices the run trained on (a BC run: those its demos were recorded on)."""
+        return [int(c) for c in self.meta["conditions"]]
 
 
 def load_run(run_dir: Path) -> TrainedRun:
@@ -140,9 +185,15 @@ def load_run(run_dir: Path) -> TrainedRun:
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{path}: {exc}: missing or invalid") from None
     features = load_live_features(run_dir / FEATURES_DIR, task) if meta.get("vision") else None
+    from gcl.pipelines.robot_policy import load_global_policy
+
+    if settings.ioc.method == "bc":
+        return TrainedRun(run_dir, meta, settings, task, features, {}, {}, {},
+                          files.read_json(run_dir / HISTORY_JSON), load_global_policy(run_dir))
     arrays = files.read_arrays(run_dir / CONTROLLERS)
     final = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"final/{c}", arrays)) for c in trained}
     initial = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"initial/{c}", arrays)) for c in trained}
     history = files.read_json(run_dir / HISTORY_JSON)
     costs = {c: load_cost(run_dir / COSTS_DIR, str(c)) for c in trained}
-    return TrainedRun(run_dir, meta, settings, task, features, costs, final, initial, history)
+    return TrainedRun(run_dir, meta, settings, task, features, costs, final, initial, history,
+                      load_global_policy(run_dir))

@@ -146,6 +146,10 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         if fresh:  # bad input before any work: nothing to resume, nothing left behind
             shutil.rmtree(work_dir, ignore_errors=True)
         raise
+    if settings.ioc.method == "bc":  # behaviour cloning: no rollouts, so no workers
+        from gcl.pipelines.behaviour_cloning import train_bc
+
+        return train_bc(settings, work_dir, task, demo_set, features)
     with open_executor(settings.workers, settings.ray_address, sample_batches(settings, conds)) as ex, using(ex):
         # the workers build their simulators and encoders while this process sets up the learner
         ex.prepare(ex.setup_for(task, live), warm=partial(warm_up, condition=conds[0]))
@@ -180,6 +184,8 @@ def _iterate(settings: TrainSettings, work_dir: Path, resume: bool, callbacks: S
                 callback(alg, record)
     finally:
         bar.close()
+    if not alg.history or alg.history[-1].get("controller") != "final":
+        alg.score_final()  # the history ends with the controller the run returns
     summary = run_dir.write_run(work_dir, alg, demo_set, features)
     ckpt.remove_checkpoints(work_dir)
     return summary

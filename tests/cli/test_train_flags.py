@@ -107,7 +107,7 @@ def test_help_shows_the_nested_flags_with_their_defaults() -> None:
         assert table in text
     for flag, default in [("--iterations N", "(default: 10)"), ("--samples-per-iter N", "(default: 5)"),
                           ("--cost-inputs NAME,...", "(default: all)"), ("--init.source {demo,random}", "(default: demo)"),
-                          ("--init.variance X", "(default: 0.03)"), ("--ioc.method {gcl,relent,piirl}", "(default: gcl)"),
+                          ("--init.variance X", "(default: 0.03)"), ("--ioc.method {gcl,relent,piirl,bc}", "(default: gcl)"),
                           ("--ioc.learning-rate X", "(default: 0.01)"), ("--ioc.w-u X", "(default: 0.01)"),
                           ("--ioc.hidden A,B,...", "(default: 42,42)"), ("--traj-opt.kl-step X", "(default: 1)"),
                           ("--traj-opt.min-step-mult X", "(default: 0.1)"),

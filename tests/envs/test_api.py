@@ -27,7 +27,7 @@ def test_nav2d_conditions_are_four_per_split_and_json() -> None:
     doc = json.loads(json.dumps(train[0].to_json()))
     assert doc["task"] == "nav2d" and doc["split"] == "train" and doc["index"] == 0
     with pytest.raises(UserError, match="split"):
-        task.conditions("val")
+        task.conditions("nope")
 
 
 def test_rollout_shapes_and_policy_receives_step_and_state() -> None:

@@ -274,7 +274,7 @@ def test_train_resume_with_more_iterations_continues_the_killed_run(demos: Path,
     assert resumed.returncode == 0, resumed.stderr
     assert "resuming" in resumed.stderr
     history = _history(run)
-    assert len(history) == 8 and history[: len(done)] == done
+    assert len(history) == 8 + 1 and history[: len(done)] == done and history[-1]["controller"] == "final"
     assert json.loads((run / MANIFEST).read_text())["settings"]["iterations"] == 8
     assert not _partials(tmp_path)
 
@@ -303,7 +303,7 @@ def test_sigterm_during_run_keeps_train_partial_and_run_resume_continues_it(tmp_
     record = json.loads((out / "run.json").read_text())
     assert record["ingest"]["cached"] and not record["train"]["cached"]
     history = _history(out / "train")
-    assert len(history) == 6 and history[: len(done)] == done
+    assert len(history) == 6 + 1 and history[: len(done)] == done and history[-1]["controller"] == "final"
     assert not _partials(train_dir) and not any(p.exists() for p in stale)
 
 

@@ -54,6 +54,9 @@ def _run_arrays(run: Path) -> dict[str, np.ndarray]:
     arrays = {f"controllers/{k}": v for k, v in read_arrays(run / run_dir.CONTROLLERS).items()}
     for path in sorted((run / run_dir.COSTS_DIR).glob("*.safetensors")):
         arrays |= {f"{path.stem}/{k}": v for k, v in read_arrays(path).items()}
+    policy = run / "global_policy.safetensors"
+    if policy.is_file():
+        arrays |= {f"global_policy/{k}": v for k, v in read_arrays(policy).items()}
     return arrays
 
 
@@ -76,7 +79,10 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
         assert (run / name).is_file(), name
     assert not [p for p in run.iterdir() if p.name.startswith(("ckpt-", ".ckpt-"))]
     history = json.loads((run / "history.json").read_text())
-    assert [h["samples"] for h in history] == [5, 10, 15, 20]
+    assert [h["samples"] for h in history] == [5, 10, 15, 20, 20]
+    # each iteration scores the controller it started from; the last record is the returned one
+    assert [h["controller"] for h in history] == ["q_0", "q_1", "q_2", "q_3", "final"]
+    assert [h["controller_samples"] for h in history] == [0, 5, 10, 15, 20]
     meta = json.loads((run / "run.json").read_text())
     assert meta["task"] == "nav2d" and meta["conditions"] == [0] and meta["samples_used"] == 20
     # the resolved settings, nested as the TOML tables (the method lives in [train.ioc] only)
@@ -87,8 +93,9 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=5, reoptimize=True, reopt_iterations=4), run, out)
     report = json.loads((out / "report.json").read_text())
-    assert summary["report"] == "report.json" and len(summary["lines"]) == 3
-    initial, policy, reopt = (_record(report, v) for v in ("initial", "policy", "reopt"))
+    assert summary["report"] == "report.json" and len(summary["lines"]) == 4
+    initial, policy, reopt, glob = (_record(report, v) for v in ("initial", "policy", "reopt", "global"))
+    assert glob["samples"] == 20 and glob["optimisation_samples"] == 0
     # the learned controller beats q_0 on the ground-truth cost it never saw
     assert policy["true_cost"] < initial["true_cost"]
     assert policy["final_distance"] < initial["final_distance"]
@@ -159,6 +166,7 @@ def test_resume_after_a_kill_mid_iteration_is_bit_identical(
     assert not [p for p in work.iterdir() if p.name.endswith(".tmp")]
     summary = train(settings, nav_demos, None, work, resume=True)
     assert summary["iterations"] == 3
+    assert (work / "global_policy.safetensors").is_file()  # the global policy is on by default
     _assert_same_run(reference, work)
 
 
@@ -232,8 +240,9 @@ def test_eval_of_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
 
 
 def test_missing_demos_for_a_requested_condition(nav_demos: Path, tmp_path: Path) -> None:
-    with pytest.raises(UserError, match="conditions: 7"):
-        train(small(conditions=[7]), nav_demos, None, tmp_path / "run")
+    # condition 7 is one of nav2d's drawn training conditions: fine from random init, not from demos
+    with pytest.raises(UserError, match=r"no demonstrations for training condition\(s\) \[7\]"):
+        train(small(conditions=[7], init={"source": "demo"}), nav_demos, None, tmp_path / "run")
 
 
 @pytest.mark.slow
@@ -242,6 +251,7 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
     import av
 
     from gcl.envs import get_task
+    from gcl.envs.base import VIDEO_SIZE
     from gcl.perception import FeatureSettings
     from gcl.pipelines.features import extract_features
     from gcl.pipelines.demos import load_demos, load_live_features
@@ -272,7 +282,7 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
         stream = container.streams.video[0]
         frames = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
     assert stream.codec_context.name == "h264" and len(frames) == task.horizon
-    assert frames[0].shape == (256, 256, 3)
+    assert frames[0].shape == (*VIDEO_SIZE, 3)  # the view for people, with the policy's input inset
 
 
 @pytest.mark.slow

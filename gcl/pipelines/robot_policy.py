@@ -1,0 +1,144 @@
+"""A trained run's global policy as a robot policy: ``load_policy(run_dir).act(t, x, frame) -> u``.
+
+The policy is π_θ of mirror-descent guided policy search (:mod:`gcl.policy.global_policy`): it acts
+from the task state x_t and, when the run used vision, from the camera frame through the run's own
+spatial autoencoder (feature points and their velocities, tracked across the episode), so it serves
+any condition, not only the trained ones. Files: ``global_policy.safetensors`` (weights, scaling,
+Σ_π) and ``global_policy.json`` (architecture, settings, what the input is) in the run directory.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcl import files
+from gcl.envs import Condition, Task, rollout
+from gcl.envs.base import VIDEO_SIZE
+from gcl.errors import UserError
+from gcl.pipelines.rollouts import LiveFeatures, Samples, Trajectory
+
+POLICY_WEIGHTS = "global_policy.safetensors"
+POLICY_JSON = "global_policy.json"
+
+
+def save_global_policy(work_dir: Path, policy: Any, task: Task, vision: bool) -> None:
+    """π_θ into ``work_dir`` (weights and scaling, no optimiser state) with a JSON description."""
+    arrays = {k: v for k, v in policy.state_arrays().items() if not k.startswith("adam")}
+    files.write_arrays(Path(work_dir) / POLICY_WEIGHTS, arrays)
+    files.write_json(Path(work_dir) / POLICY_JSON, {
+        **policy.state_json(), "task": task.name, "state_names": list(task.state_names),
+        "action_names": list(task.action_names), "vision": bool(vision),
+        "input": "z_t = [x_t, f_t, f'_t] (task state, then feature points and velocities with vision)"
+                 + (" and t/T" if policy.settings.time_input else ""),
+        "action_low": [float(v) for v in task.action_low], "action_high": [float(v) for v in task.action_high],
+    })
+
+
+def load_global_policy(run_dir: Path) -> Any | None:
+    """π_θ of a run directory (:class:`gcl.policy.global_policy.GlobalPolicy`), None if it has none."""
+    run_dir = Path(run_dir)
+    if not (run_dir / POLICY_JSON).is_file():
+        return None
+    from gcl.policy.global_policy import GlobalPolicy
+
+    meta = files.read_json(run_dir / POLICY_JSON)
+    policy = GlobalPolicy.restore(files.read_arrays(run_dir / POLICY_WEIGHTS), meta)
+    return policy
+
+
+class RobotPolicy:
+    """``act(t, x, frame) -> u``: the global policy on the live state (and camera frame with vision).
+
+    Feature velocities are tracked over the episode: a call with ``t == 0`` starts a new one.
+    ``noise`` (a generator) samples u ~ π_θ(u|o) instead of taking its mean."""
+
+    def __init__(self, policy: Any, task: Task, features: LiveFeatures | None) -> None:
+        self.policy, self.task, self.features = policy, task, features
+        self._tracker = None
+        self.last_z: np.ndarray | None = None
+        self.last_points: np.ndarray | None = None
+
+    @property
+    def camera(self) -> str | None:
+        """The camera the policy looks through (None: it acts on the state alone)."""
+        return None if self.features is None else self.features.camera
+
+    def observation(self, t: int, x: np.ndarray, frame: np.ndarray | None) -> np.ndarray:
+        """z_t: x_t and, with vision, the tracked feature points and velocities of ``frame``."""
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        if self.features is None:
+            return x
+        if frame is None:
+            raise UserError(f"policy of task {self.task.name}: step {t}: frame: the policy needs the "
+                            f"{self.features.camera!r} camera image")
+        if t == 0 or self._tracker is None:
+            self._tracker = self.features.tracker()
+            self._tracker.reset()
+        f, fdot = self._tracker(frame)
+        self.last_points = np.asarray(f, dtype=np.float64)
+        return np.concatenate([x, self.last_points, np.asarray(fdot, dtype=np.float64)])
+
+    def act(self, t: int, x: np.ndarray, frame: np.ndarray | None = None,
+            noise: np.random.Generator | None = None) -> np.ndarray:
+        z = self.observation(t, x, frame)
+        self.last_z = z
+        eps = None if noise is None else noise.standard_normal(self.policy.dU)
+        return np.clip(self.policy.act(t, z, eps), self.task.action_low, self.task.action_high)
+
+    __call__ = act
+
+
+def load_policy(run_dir: Path, task: Task | None = None, features: LiveFeatures | None = None) -> RobotPolicy:
+    """The global policy of a ``train`` output folder as a :class:`RobotPolicy` (its task and, with
+    vision, its encoder loaded from the run unless given)."""
+    run_dir = Path(run_dir)
+    policy = load_global_policy(run_dir)
+    if policy is None:
+        raise UserError(f"{run_dir / POLICY_JSON}: not found (train with --global-policy)")
+    if task is None:
+        from gcl.pipelines.run_dir import load_run
+
+        run = load_run(run_dir)
+        task, features = run.task, run.features
+    return RobotPolicy(policy, task, features)
+
+
+def policy_trajectory(task: Task, condition: Condition, policy: RobotPolicy, rng: np.random.Generator | None = None,
+                      camera: str | None = None, image_size: tuple[int, int] = (64, 64),
+                      video_camera: str | None = None, video_size: tuple[int, int] = VIDEO_SIZE) -> Trajectory:
+    """One rollout of the global policy (its mean; ``rng`` given: sampled) on ``condition``; frames are
+    recorded from the policy's own camera(s) (the first one's kept), or ``camera`` when it has none;
+    ``video_camera`` records frames of ``video_size`` for people apart from them (``Trajectory.video``)."""
+    T = task.horizon
+    Z: list[np.ndarray] = []
+    points: list[np.ndarray] = []
+    if policy.camera is not None:
+        camera, image_size = policy.features.view, policy.features.image_size
+
+    def act(t: int, x: np.ndarray, frame: np.ndarray | None) -> np.ndarray:
+        u = policy.act(t, x, frame if policy.camera is not None else None, noise=rng)
+        Z.append(policy.last_z)
+        if policy.last_points is not None:
+            points.append(policy.last_points)
+        return u
+
+    result = rollout(task, condition, act, camera=camera, image_size=image_size, video_camera=video_camera,
+                     video_size=video_size)
+    if len(Z) != T:  # pragma: no cover - rollout calls the policy once per step
+        raise UserError(f"task {task.name}: rollout: {len(Z)} policy calls for T={T}")
+    return Trajectory(np.stack(Z), result.U, result.X, result.frames, np.stack(points) if points else None,
+                      result.rewards, result.succeeded, result.video)
+
+
+def sample_policy(task: Task, condition: Condition, policy: RobotPolicy, n: int,
+                  rng: np.random.Generator | None = None) -> Samples:
+    """``n`` rollouts of the global policy on ``condition`` sampled with ``rng``; without ``rng``, its
+    mean: one rollout, since a task's reset is deterministic (``Task.make_env``)."""
+    out = [policy_trajectory(task, condition, policy, rng) for _ in range(n if rng is not None else 1)]
+    scored = all(o.rewards is not None for o in out)
+    return Samples(Z=np.stack([o.Z for o in out]), U=np.stack([o.U for o in out]), X=np.stack([o.X for o in out]),
+                   rewards=np.stack([o.rewards for o in out]) if scored else None,
+                   successes=np.array([bool(o.succeeded) for o in out]) if scored else None)

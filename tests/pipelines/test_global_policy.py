@@ -1,0 +1,103 @@
+"""The global policy through the pipeline: saved in the run, loaded as act(t, x, frame), scored by eval
+on random conditions as variant ``global``, with its sample count."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcl import config
+from gcl.envs import get_task
+from gcl.errors import UserError
+from gcl.pipelines.config import EvalSettings, stage_settings
+from gcl.pipelines.evaluate import evaluate
+from gcl.pipelines.generate import generate_demos
+from gcl.pipelines.robot_policy import load_policy
+from gcl.pipelines.trainer import train
+
+RAW = {"task": "nav2d", "conditions": [0, 1], "iterations": 3, "samples_per_iter": 4, "ioc_steps": 30, "seed": 1,
+       "gps": {"steps": 60}}
+
+
+@pytest.fixture(scope="module")
+def gps_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("gps")
+    generate_demos("nav2d", 4, root / "demos", seed=0)
+    train(stage_settings("train", RAW), root / "demos", None, root / "run")
+    return root / "run"
+
+
+def _record(report: dict, variant: str) -> dict:
+    (rec,) = [r for r in report["records"] if r["variant"] == variant]
+    return rec
+
+
+def test_the_run_holds_the_global_policy_and_it_acts_on_any_condition(gps_run: Path) -> None:
+    meta = json.loads((gps_run / "global_policy.json").read_text())
+    assert meta["dZ"] == 4 and meta["dU"] == 2 and meta["updates"] == 4  # catch-up S-step + one per iteration
+    assert meta["state_names"] == ["px", "py", "vx", "vy"] and meta["vision"] is False
+    history = json.loads((gps_run / "history.json").read_text())
+    assert all(np.isfinite(h["global_loss"]) for h in history if h["controller"] != "final")
+    policy = load_policy(gps_run)
+    task = get_task("nav2d")
+    for cond in task.random_conditions(3, seed=0):
+        x0 = task.initial_state(cond)
+        u = policy.act(0, x0)
+        assert u.shape == (2,) and np.all(np.isfinite(u))
+        assert np.all(u <= task.action_high) and np.all(u >= task.action_low)
+    assert not np.array_equal(policy.act(0, np.zeros(4)), policy.act(0, np.array([-1.0, 0.5, 0, 0])))
+
+
+def test_eval_on_random_conditions_scores_the_global_policy_deterministically(gps_run: Path, tmp_path: Path) -> None:
+    settings = EvalSettings(conditions="random", count=3, rollouts=2, seed=4)
+    evaluate(settings, gps_run, tmp_path / "a", workers=1)
+    evaluate(settings, gps_run, tmp_path / "b", workers=2)
+    a = json.loads((tmp_path / "a" / "report.json").read_text())
+    b = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert a["records"] == b["records"]
+    variants = [r["variant"] for r in a["records"]]
+    assert variants == ["initial", "policy", "global"]
+    glob, pol = _record(a, "global"), _record(a, "policy")
+    run = json.loads((gps_run / "run.json").read_text())
+    assert glob["samples"] == pol["samples"] == run["samples_used"] == 12  # no samples of its own
+    assert [r["rollouts"] for r in glob["per_condition"]] == [1, 1, 1]  # its mean, on a deterministic reset
+    drawn = [c.to_json()["params"] for c in get_task("nav2d").random_conditions(3, seed=4)]
+    assert [r["params"] for r in glob["per_condition"]] == drawn
+    assert all(r["source_condition"] in (0, 1) for r in pol["per_condition"])
+    evaluate(EvalSettings(conditions="random", count=3, rollouts=2, seed=5), gps_run, tmp_path / "c", workers=1)
+    c = json.loads((tmp_path / "c" / "report.json").read_text())
+    assert [r["params"] for r in _record(c, "global")["per_condition"]] != drawn
+
+
+def test_a_run_without_the_global_policy_has_no_global_variant(tmp_path: Path, gps_run: Path) -> None:
+    demos = gps_run.parent / "demos"
+    work = tmp_path / "lg"
+    train(stage_settings("train", config.merge(RAW, {"global_policy": False, "iterations": 1})), demos, None, work)
+    assert not (work / "global_policy.json").exists()
+    evaluate(EvalSettings(conditions="val", count=4, rollouts=1), work, tmp_path / "ev", workers=1)
+    report = json.loads((tmp_path / "ev" / "report.json").read_text())
+    assert [r["variant"] for r in report["records"]] == ["initial", "policy"]
+    assert [r["condition"] for r in report["records"][0]["per_condition"]] == [0, 1, 2, 3]
+    with pytest.raises(UserError, match="global_policy.json: not found"):
+        load_policy(work)
+
+
+def test_behaviour_cloning_trains_the_same_network_on_the_demos_and_eval_scores_it(gps_run: Path,
+                                                                                   tmp_path: Path) -> None:
+    demos = gps_run.parent / "demos"
+    work = tmp_path / "bc"
+    summary = train(stage_settings("train", config.merge(RAW, {"ioc": {"method": "bc"}})), demos, None, work)
+    assert summary["method"] == "bc" and summary["samples_used"] == 0
+    meta = json.loads((work / "run.json").read_text())
+    assert meta["method"] == "bc" and meta["conditions"] == [0, 1, 2, 3] and meta["samples_used"] == 0
+    history = json.loads((work / "history.json").read_text())
+    assert len(history) == 3 and history[-1]["bc_loss"] < history[0]["bc_loss"]
+    assert json.loads((work / "global_policy.json").read_text())["settings"]["hidden"] == [64, 64]
+    evaluate(EvalSettings(conditions="random", count=2, seed=4), work, tmp_path / "ev", workers=1)
+    report = json.loads((tmp_path / "ev" / "report.json").read_text())
+    (rec,) = report["records"]
+    assert rec["variant"] == "policy" and rec["method"] == "bc" and rec["samples"] == 0
+    assert [r["source_condition"] for r in rec["per_condition"]] == [None, None]
