@@ -25,7 +25,8 @@ def train_bc(settings: TrainSettings, work_dir: Path, task: Any, demos: DemoSet,
     from gcl.policy.global_policy import GlobalPolicy
 
     torch.manual_seed(settings.seed)
-    policy = GlobalPolicy(demos.dZ, demos.dU, int(demos.Z.shape[1]), settings.gps, seed=settings.seed)
+    policy = GlobalPolicy(demos.dZ, demos.dU, int(demos.Z.shape[1]), settings.gps, seed=settings.seed,
+                          action_low=task.action_low, action_high=task.action_high)
     history: list[dict[str, Any]] = []
     bar = tqdm(total=settings.iterations, desc=f"train {task.name} bc", file=sys.stderr, unit="it", disable=None)
     try:

@@ -211,6 +211,8 @@ class _Workers(Executor):
     """Workers that each take one job at a time: a job goes to the first one free. A worker that
     has not been sent a setup yet gets it with its first job of that setup."""
 
+    shares = False  # whether this process runs jobs too, beside its workers
+
     def __init__(self) -> None:
         self._handles: list[Any] = []
         self._installed: list[set[str]] = []
@@ -220,8 +222,8 @@ class _Workers(Executor):
     def _submit(self, w: int, args: tuple) -> None:
         raise NotImplementedError
 
-    def _ready(self, busy: Sequence[int]) -> list[int]:
-        """Workers among ``busy`` with a result ready (blocks until there is one)."""
+    def _ready(self, busy: Sequence[int], block: bool = True) -> list[int]:
+        """Workers among ``busy`` with a result ready (with ``block``, waits until there is one)."""
         raise NotImplementedError
 
     def _receive(self, w: int) -> Any:
@@ -243,7 +245,7 @@ class _Workers(Executor):
         return self._receive(w)
 
     def prepare(self, setup: WorkerSetup, warm: Callable[[Context], Any] | None = None) -> None:
-        for w in range(self.workers):
+        for w in range(len(self._handles)):
             self._send(w, _warm, (warm,), setup)
 
     def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
@@ -258,11 +260,25 @@ class _Workers(Executor):
             self._send(w, fn, jobs[i], setup)
             running.setdefault(w, deque()).append(i)
 
-        for w in range(self.workers):
+        def done(i: int, value: Any) -> None:
+            results[i] = value
+            if on_result is not None:
+                on_result(i, value)
+
+        for w in range(len(self._handles)):
             if queue and w not in running:
                 feed(w)
-        while running:
-            for w in self._ready(list(running)):
+        while running or (self.shares and queue):
+            if self.shares and queue:  # this process takes the next job while the workers run theirs
+                i = queue.popleft()
+                try:
+                    done(i, fn(*jobs[i]) if setup is None else fn(setup.local, *jobs[i]))
+                except BaseException as exc:  # noqa: BLE001 - raised once every worker is drained
+                    failure = failure or exc
+                    queue.clear()
+                if not running:
+                    continue
+            for w in self._ready(list(running), block=not (self.shares and queue)):
                 i = running[w].popleft()
                 if not running[w]:
                     del running[w]
@@ -275,9 +291,7 @@ class _Workers(Executor):
                         raise exc.error from None
                     continue
                 if i is not None:
-                    results[i] = value
-                    if on_result is not None:
-                        on_result(i, value)
+                    done(i, value)
                 if queue and w not in running:
                     feed(w)
         if failure is not None:
@@ -294,21 +308,24 @@ class _Lost(Exception):
 
 
 class LocalPool(_Workers):
-    """``workers`` worker processes on this machine (:class:`gcl.processes.WorkerProcess`)."""
+    """``workers`` processes on this machine (:class:`gcl.processes.WorkerProcess`); with ``share``
+    this process is one of them (``workers − 1`` are started), running jobs on its own task and
+    encoder between handing jobs to the others, so it does not sit idle and one start-up is saved."""
 
     kind = "processes"
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, share: bool = False) -> None:
         super().__init__()
         self.workers = int(workers)
-        self._handles = [WorkerProcess() for _ in range(self.workers)]
+        self.shares = bool(share) and self.workers > 1
+        self._handles = [WorkerProcess() for _ in range(self.workers - self.shares)]
         self._installed = [set() for _ in self._handles]
 
     def _submit(self, w: int, args: tuple) -> None:
         self._handles[w].send(_call, *args)
 
-    def _ready(self, busy: Sequence[int]) -> list[int]:
-        ready = wait_any([self._handles[w] for w in busy])
+    def _ready(self, busy: Sequence[int], block: bool = True) -> list[int]:
+        ready = wait_any([self._handles[w] for w in busy], None if block else 0)
         return [w for w in busy if self._handles[w] in ready]
 
     def _receive(self, w: int) -> Any:
@@ -382,9 +399,9 @@ class RayPool(_Workers):
     def _submit(self, w: int, args: tuple) -> None:
         self._refs.setdefault(w, deque()).append(self._handles[w].run.remote(*args))
 
-    def _ready(self, busy: Sequence[int]) -> list[int]:
+    def _ready(self, busy: Sequence[int], block: bool = True) -> list[int]:
         heads = {self._refs[w][0]: w for w in busy}
-        done, _ = self._ray.wait(list(heads), num_returns=1)
+        done, _ = self._ray.wait(list(heads), num_returns=1, timeout=None if block else 0)
         return [heads[r] for r in done]
 
     def _receive(self, w: int) -> Any:
@@ -413,13 +430,15 @@ def default_workers(jobs: int) -> int:
     return max(1, min(os.cpu_count() or 1, int(jobs)))
 
 
-def open_executor(workers: int | None, ray_address: str | None = None, jobs: int | None = None) -> Executor:
+def open_executor(workers: int | None, ray_address: str | None = None, jobs: int | None = None,
+                  share: bool = False) -> Executor:
     """The executor for ``workers`` (None: :func:`default_workers` of ``jobs``; on Ray, the
-    cluster's CPUs, at most ``jobs``) and ``ray_address`` (None: this machine)."""
+    cluster's CPUs, at most ``jobs``) and ``ray_address`` (None: this machine); with ``share``
+    this process counts as one of the local workers (:class:`LocalPool`)."""
     if ray_address:
         return RayPool(ray_address, workers, jobs)
     n = int(workers) if workers is not None else default_workers(jobs or 1)
-    return InProcess() if n <= 1 else LocalPool(n)
+    return InProcess() if n <= 1 else LocalPool(n, share=share)
 
 
 # -- the active executor -------------------------------------------------------------------------

@@ -133,7 +133,7 @@ class GuidedCostLearning:
             from gcl.policy.global_policy import GlobalPolicy
 
             global_policy = GlobalPolicy(demos.dZ, demos.dU, policies[0].controller.horizon, settings.gps,
-                                         seed=settings.seed)
+                                         seed=settings.seed, action_low=task.action_low, action_high=task.action_high)
         return cls(task, settings, conditions, features, policies, learners, rng, global_policy=global_policy)
 
     def s_step(self, drawn: list[Any]) -> dict[str, float]:

@@ -108,9 +108,10 @@ def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir:
 
     Torch runs on one thread inside (the caller's count is restored): the cost network and the
     feature tracker are small, so a second thread only adds contention, and the run does not
-    depend on the core count. The rollouts of every iteration run on ``settings.workers`` worker
-    processes (or Ray actors, ``settings.ray_address``), started once for the whole run; each
-    rollout has its own seed, so the run is the same whatever the worker count.
+    depend on the core count. The rollouts of every iteration run on ``settings.workers`` processes
+    (this one and ``workers − 1`` started once for the whole run) or Ray actors
+    (``settings.ray_address``); each rollout has its own seed, so the run is the same whatever the
+    worker count.
     """
     from gcl.perception.training import single_thread
 
@@ -150,9 +151,12 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         from gcl.pipelines.behaviour_cloning import train_bc
 
         return train_bc(settings, work_dir, task, demo_set, features)
-    with open_executor(settings.workers, settings.ray_address, sample_batches(settings, conds)) as ex, using(ex):
+    # with local workers this process samples too: it holds a simulator (and the encoder) already
+    with open_executor(settings.workers, settings.ray_address, sample_batches(settings, conds), share=True) as ex, \
+            using(ex):
         # the workers build their simulators and encoders while this process sets up the learner
-        ex.prepare(ex.setup_for(task, live), warm=partial(warm_up, condition=conds[0]))
+        if conds:
+            ex.prepare(ex.setup_for(task, live), warm=partial(warm_up, condition=conds[0]))
         return _iterate(settings, work_dir, resume, callbacks, task, live, demo_set, features, conds)
 
 

@@ -43,9 +43,12 @@ class GlobalPolicy:
     """π_θ(u|o) on observations of size ``dZ`` with ``dU`` actions over horizon ``T``."""
 
     def __init__(self, dZ: int, dU: int, T: int, settings: GlobalPolicySettings | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, action_low: np.ndarray | None = None, action_high: np.ndarray | None = None) -> None:
         self.settings = settings if settings is not None else GlobalPolicySettings()
         self.dZ, self.dU, self.T, self.seed = int(dZ), int(dU), int(T), int(seed)
+        # the S-step's targets are the actions the simulator applies: clipped to the action bounds
+        self.action_low = None if action_low is None else np.asarray(action_low, dtype=np.float64).reshape(self.dU)
+        self.action_high = None if action_high is None else np.asarray(action_high, dtype=np.float64).reshape(self.dU)
         s = self.settings
         generator = torch.Generator().manual_seed(self.seed)
         widths = [self.dZ + int(s.time_input), *s.hidden, self.dU]
@@ -161,6 +164,8 @@ class GlobalPolicy:
         Σ_π becomes the inverse mean Λ. Returns the full-batch loss before and after."""
         N, T, dZ = Z.shape
         Zf, Uf = Z.reshape(N * T, dZ), np.asarray(targets, dtype=np.float64).reshape(N * T, self.dU)
+        if self.action_low is not None and self.action_high is not None:
+            Uf = np.clip(Uf, self.action_low, self.action_high)
         Pf = np.asarray(precision, dtype=np.float64).reshape(N * T, self.dU, self.dU)
         tf = np.tile(np.arange(T), N)
         if not self.fitted:
@@ -218,14 +223,17 @@ class GlobalPolicy:
     def state_json(self) -> dict[str, Any]:
         """The architecture and counters: what :meth:`restore` needs besides the arrays."""
         return {"dZ": self.dZ, "dU": self.dU, "T": self.T, "seed": self.seed, "updates": self.updates,
-                "settings": config.to_dict(self.settings)}
+                "settings": config.to_dict(self.settings),
+                "action_low": None if self.action_low is None else [float(v) for v in self.action_low],
+                "action_high": None if self.action_high is None else [float(v) for v in self.action_high]}
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "GlobalPolicy":
         """Inverse of :meth:`state_arrays` / :meth:`state_json`."""
         try:
             settings = config.build(GlobalPolicySettings, meta["settings"], "global policy: settings")
-            pol = cls(int(meta["dZ"]), int(meta["dU"]), int(meta["T"]), settings, int(meta["seed"]))
+            pol = cls(int(meta["dZ"]), int(meta["dU"]), int(meta["T"]), settings, int(meta["seed"]),
+                      meta.get("action_low"), meta.get("action_high"))
             pol.updates = int(meta["updates"])
             with torch.no_grad():
                 for i, layer in enumerate(pol.layers):

@@ -72,9 +72,9 @@ def test_eval_workers_exit_when_their_parent_is_killed(tmp_path) -> None:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[int] = []
     deadline = time.time() + 120
-    while time.time() < deadline and len(workers) < 2:  # the pool's workers (and its resource tracker)
+    while time.time() < deadline and len(workers) < 2:  # the pool's workers, one per condition
         time.sleep(0.5)
-        workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()
+        workers = [c for c in _children(proc.pid) if "gcl.processes" in Path(f"/proc/{c}/cmdline").read_bytes()
                    .decode(errors="replace")]
     assert len(workers) >= 2, "eval did not start its worker pool"
     proc.send_signal(signal.SIGKILL)

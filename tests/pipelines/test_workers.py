@@ -158,6 +158,14 @@ def test_a_worker_killed_during_a_job_is_reported() -> None:
             pool.map(time.sleep, [(0.1,)])
 
 
+def test_a_sharing_pool_runs_jobs_here_and_on_its_workers() -> None:
+    with LocalPool(2, share=True) as pool:
+        pids = pool.map(os.getpid, [()] * 6)  # the worker is handed the first job, this process the next
+        assert len(set(pids)) == 2 and os.getpid() in pids
+        with pytest.raises(UserError, match=r"^task: 'nav3d'"):
+            pool.map(get_task, [("nav3d",)] * 4)  # failing here or there, the same error
+
+
 def test_one_worker_runs_in_this_process() -> None:
     with open_executor(1) as executor:
         assert executor.map(os.getpid, [(), ()]) == [os.getpid()] * 2
