@@ -1,15 +1,25 @@
-"""What the paper-comparison benchmarks share: content-addressed stage runs and ``--train-set``."""
+"""What the paper-comparison benchmarks share: content-addressed stage runs, ``--train-set`` and the
+seeds × conditions × methods grid run across processes."""
 
 from __future__ import annotations
 
 import json
+import multiprocessing
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from gcl.pipelines import stages
+if TYPE_CHECKING:
+    from gcl.pipelines.stages import Plan
 
 
-def cached_stage(plan: stages.Plan, root: Path) -> Path:
+def cached_stage(plan: Plan, root: Path) -> Path:
     """Run a planned stage into ``root/cache/<stage>/<key16>`` (reused when it is already there)."""
+    from gcl.pipelines import stages  # here, not at the top: a grid worker imports this module first
+
     target = root / "cache" / plan.spec.name / plan.spec.key()[:16]
     return stages.execute(plan, target).path
 
@@ -32,3 +42,44 @@ def train_overrides(pairs: list[str]) -> dict:
             node = node.setdefault(table, {})
         node[name] = parsed
     return out
+
+
+def build_seconds(artifact: Path) -> float:
+    """How long the stage that wrote ``artifact`` took to build (its manifest's timing, so a cache
+    hit still reports what the stage costs)."""
+    return float(json.loads((Path(artifact) / "manifest.json").read_text())["timings"]["seconds"])
+
+
+def run_grid(fn: Callable[[dict], dict], jobs: list[dict], workers: int) -> list[dict]:
+    """``fn(job)`` for every job, results in job order, on ``workers`` spawned processes (1: in this
+    process). A job is one chain of :func:`cached_stage` calls whose stages are all seeded, so the
+    results do not depend on ``workers`` or on the order the jobs finish in (the stages run torch on
+    one thread themselves, so ``workers`` jobs use ``workers`` cores). Each finished job prints
+    one line (its ``label``, wall time) on stderr; the first failure ends the running jobs and is raised."""
+    workers = max(1, min(int(workers), len(jobs)))
+    started = time.perf_counter()
+    results: list[dict | None] = [None] * len(jobs)
+
+    def done(i: int, result: dict, count: int) -> None:
+        results[i] = result
+        print(f"  [{count}/{len(jobs)}] {jobs[i].get('label', i)}: {result.get('seconds', 0):.0f} s "
+              f"(grid {time.perf_counter() - started:.0f} s)", file=sys.stderr, flush=True)
+
+    if workers == 1:
+        for i, job in enumerate(jobs):
+            done(i, fn(job), i + 1)
+        return results  # type: ignore[return-value]
+    context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked MuJoCo/torch state
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    try:
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        for count, future in enumerate(as_completed(futures), 1):
+            done(futures[future], future.result(), count)
+    except BaseException:
+        # end the jobs still running (SIGTERM: a stage removes its partial work) rather than wait for them
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return results  # type: ignore[return-value]

@@ -1,25 +1,27 @@
-"""Reproduce paper Fig. 2 (short version): GCL vs RelEnt IRL vs PI-IRL, demo and random init.
+"""Reproduce paper Fig. 2: GCL vs RelEnt IRL vs PI-IRL, demo and random init, beside behaviour cloning.
 
-Protocol (paper §6.1): expert demos on the training conditions; each method then runs one IOC
+Protocol (paper §6.1): expert demos on the training conditions; each IOC method then runs one IOC
 problem per *test* condition (``split="test"``), five samples per iteration. For GCL the samples
 come from the controller being optimised; for the baselines they are the "suboptimal" samples of a
 fixed controller (random or demo-fitted) and the reported controller is optimised under their
-cost with extra samples IOC never sees. The metric against samples is the true cost (nav2d) or
-the final distance to the goal (reacher3, peg7), averaged over the test conditions.
+cost with extra samples IOC never sees. A cell's metric is the final controller's (the history's
+last record, ``controller: "final"``): the true cost (nav2d) or the final distance to the goal
+(reacher3, peg7), averaged over the test conditions; lower is better.
 
-Stages go through the on-disk stage cache under ``--output``/cache, so a rerun reuses what it can.
-Writes ``--output``/paper_fig2.json and one PNG per task (benchmarks/results is gitignored).
+Beside them: "GCL global", the global policy π_θ the GCL runs train (MDGPS), one deterministic
+rollout per test condition (``eval``, variant ``global``); and "BC", behaviour cloning of the same
+demos (``train --ioc.method bc``, as many Adam steps as the global policy gets), scored by ``eval
+--conditions test``. BC has no initial controller: its runs are the same in both init rows.
 
-    .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 5]
-        [--conditions 0,1,2,3] [--methods gcl,relent,piirl] [--inits demo,random] [--episodes 8]
-        [--seeds 0,1,2] [--train-set ioc.w_u=0.03 ...]
+Every cell is the mean over ``--seeds`` (each its own demos, q_0, cost initialisation and samples)
+with a 95 % Student-t interval over the seeds (benchmarks/stats.py). The seeds × methods × inits
+grid runs on ``--workers`` processes through the stage cache under ``--output``/cache, so a rerun
+reuses what it can and the numbers do not depend on the worker count. Writes
+``--output``/paper_fig2.json and one PNG of mean learning curves per task.
 
-With several seeds (each its own demos, q_0 and cost initialisation) every curve is the mean over
-seeds; the per-seed curves are in the JSON, and the closing table gives the spread.
-
-At the end it prints, per task and init, each method's metric at the last sample count and whether
-GCL is ahead of both baselines there (the paper's ordering), and for peg7 whether GCL inserted the
-peg (final distance below the 0.1 m hole depth).
+    .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 17]
+        [--conditions 0,1,2,3] [--methods gcl,relent,piirl,bc] [--inits demo,random] [--episodes 8]
+        [--seeds 0,1,2,3,4] [--workers 2] [--train-set ioc.w_u=0.03 ...]
 """
 
 from __future__ import annotations
@@ -33,145 +35,244 @@ from pathlib import Path
 import gcl  # noqa: F401  (process defaults before mujoco)
 
 import numpy as np
-import torch
 
 from gcl import config
-from gcl.envs import get_task
 from gcl.files import read_json, write_json
-from gcl.pipelines import stages
 
-from bench_common import cached_stage, train_overrides  # noqa: E402  (benchmarks/ is the script's folder)
-from gcl.pipelines.demos import load_demos
-from gcl.pipelines.evaluate import learning_curves
-from gcl.plots import plot_learning_curves
+from bench_common import build_seconds, cached_stage, run_grid, train_overrides  # noqa: E402  (the script's folder)
+from stats import Interval, separated, t_interval  # noqa: E402
 
 METRIC = {"nav2d": "true_cost", "reacher3": "final_distance", "peg7": "final_distance"}
-LABEL = {"gcl": "ours (GCL)", "relent": "RelEnt", "piirl": "PIIRL"}
+IOC_METHODS = ("gcl", "relent", "piirl")
+LABEL = {"gcl": "GCL", "relent": "RelEnt", "piirl": "PI-IRL", "global": "GCL global", "bc": "BC"}
+COLUMNS = ("gcl", "relent", "piirl", "global", "bc")
 PEG_HOLE_DEPTH = 0.1  # m (paper Fig. 2: below it the peg is in the hole)
 
 
-
-def demos_metric(task_name: str, demos: Path, metric: str) -> float:
-    """The metric of the expert demos themselves (the level a perfect imitation reaches)."""
-    task = get_task(task_name)
-    demo_set = load_demos(demos, task)
-    values = []
-    for c in sorted(set(demo_set.conditions)):
-        Z, U = demo_set.of_condition(c)
-        cond = task.condition("train", c)
-        values.append(task.true_cost(Z, U, cond).sum(axis=1).mean() if metric == "true_cost"
-                      else task.final_distance(Z, cond).mean())
-    return float(np.mean(values))
-
-
-def mean_curve(runs: list[list[tuple[float, float]]]) -> list[tuple[float, float]]:
-    """Pointwise mean of several seeds' (samples, metric) curves, up to the shortest."""
-    n = min(len(run) for run in runs)
-    return [(runs[0][i][0], float(np.mean([run[i][1] for run in runs]))) for i in range(n)]
-
-
-def ordering(tasks: dict) -> list[dict]:
-    """Per task and init: each method's metric at the last sample count, whether GCL beats both
-    baselines there (paper Fig. 2), and for peg7 whether its final distance is below the hole depth
-    and in how many single runs (seed × test condition) each method's was."""
-    rows = []
-    for task, result in tasks.items():
-        inits = sorted({label.split(", ")[1].split(" ")[0] for label in result["curves"]})
-        for init in inits:
-            last = {label.split(",")[0]: points[-1] for label, points in result["curves"].items()
-                    if label.endswith(f"{init} init") and points}
-            if LABEL["gcl"] not in last:
-                continue
-            gcl_value = last[LABEL["gcl"]][1]
-            others = [v for m, (_, v) in last.items() if m != LABEL["gcl"]]
-            per_seed = {label.split(",")[0]: [run[-1][1] for run in runs]
-                        for label, runs in result.get("per_seed", {}).items() if label.endswith(f"{init} init")}
-            rows.append({"task": task, "init": init, "samples": last[LABEL["gcl"]][0],
-                         "values": {m: v for m, (_, v) in last.items()}, "per_seed": per_seed,
-                         "gcl_ahead": bool(others) and all(gcl_value < v for v in others),
-                         "inserted": bool(gcl_value < PEG_HOLE_DEPTH) if task == "peg7" else None,
-                         "runs_inserted": {label.split(",")[0]: [int(np.sum(np.array(v) < PEG_HOLE_DEPTH)), len(v)]
-                                           for label, v in result.get("finals", {}).items()
-                                           if label.endswith(f"{init} init")} if task == "peg7" else None})
-    return rows
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="nav2d,reacher3,peg7")
-    p.add_argument("--methods", default="gcl,relent,piirl")
+    p.add_argument("--methods", default="gcl,relent,piirl,bc")
     p.add_argument("--inits", default="demo,random")
     p.add_argument("--iterations", type=int, default=17, help="5 samples each: 17 reach the paper's 85 samples")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
     p.add_argument("--episodes", type=int, default=8, help="expert demos (over the 4 training conditions)")
-    p.add_argument("--seeds", default="0", help="comma-separated; curves are averaged over them")
+    p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated; each cell is their mean and 95 %% CI")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values; TABLE.NAME for a nested one), e.g. ioc.w_u=0.03")
+
+
+# -- the jobs (each runs in a worker process) ----------------------------------------------------
+def demos_job(job: dict) -> dict:
+    """Ingest the expert demos of one (task, seed); their own metric (the level a perfect imitation
+    reaches on the training conditions)."""
+    from gcl.envs import get_task
+    from gcl.pipelines import stages
+    from gcl.pipelines.demos import load_demos
+
+    t0 = time.perf_counter()
+    demos = cached_stage(stages.plan_ingest({"generate": job["task"], "episodes": job["episodes"],
+                                             "seed": job["seed"]}), Path(job["root"]))
+    task = get_task(job["task"])
+    demo_set = load_demos(demos, task)
+    values = []
+    for c in sorted(set(demo_set.conditions)):
+        Z, U = demo_set.of_condition(c)
+        cond = task.condition("train", c)
+        values.append(task.true_cost(Z, U, cond).sum(axis=1).mean() if job["metric"] == "true_cost"
+                      else task.final_distance(Z, cond).mean())
+    return {"demos": str(demos), "reference": float(np.mean(values)), "seconds": time.perf_counter() - t0,
+            "build_seconds": build_seconds(demos)}
+
+
+def _per_condition(report: dict, variant: str, metric: str, conditions: list[int]) -> dict[int, float] | None:
+    for record in report["records"]:
+        if record["variant"] == variant:
+            return {int(c["condition"]): float(c[metric]) for c in record["per_condition"]
+                    if int(c["condition"]) in conditions}
+    return None
+
+
+def run_job(job: dict) -> dict:
+    """One method on one (task, seed, init): train (and eval for BC and GCL's global policy); the
+    final metric per test condition, and for the IOC methods the learning curve."""
+    from gcl.pipelines import stages
+    from gcl.pipelines.evaluate import learning_curves
+
+    t0 = time.perf_counter()
+    root, metric, conditions, method = Path(job["root"]), job["metric"], job["conditions"], job["method"]
+    common = {"task": job["task"], "seed": job["seed"], "demos": job["demos"], "iterations": job["iterations"],
+              "workers": 1}
+    if method == "bc":
+        settings = config.merge(job["overrides"], common | {"ioc": {"method": "bc"}})
+    else:
+        settings = config.merge(job["overrides"], common | {
+            "ioc": {"method": method}, "init": {"source": job["init"]}, "split": "test", "conditions": conditions,
+            "samples_per_iter": job["samples_per_iter"], "ioc_steps": job["ioc_steps"]})
+    run = cached_stage(stages.plan_train(settings), root)
+    out: dict = {"train_seconds": build_seconds(run)}
+    if method == "bc":
+        ev = cached_stage(stages.plan_eval({"run": run, "conditions": "test", "rollouts": 1, "seed": job["seed"],
+                                            "workers": 1}), root)
+        out["per_condition"] = _per_condition(read_json(ev / "report.json"), "policy", metric, conditions)
+        out["eval_seconds"] = build_seconds(ev)
+    else:
+        history = read_json(run / "history.json")
+        final = history[-1]
+        if final.get("controller") != "final":
+            raise SystemExit(f"{run / 'history.json'}: the last record is not the final controller's")
+        out["per_condition"] = {int(c["condition"]): float(c[metric]) for c in final["conditions"]}
+        out["curve"] = learning_curves(history, metric)
+        if method == "gcl" and read_json(run / "run.json")["settings"]["global_policy"]:
+            # the run's own (test) conditions; one rollout: the policy's mean is deterministic
+            ev = cached_stage(stages.plan_eval({"run": run, "conditions": "train", "rollouts": 1,
+                                                "seed": job["seed"], "workers": 1}), root)
+            out["global"] = _per_condition(read_json(ev / "report.json"), "global", metric, conditions)
+            out["eval_seconds"] = build_seconds(ev)
+    missing = sorted(set(conditions) - set(out["per_condition"] or {}))
+    if missing:
+        raise SystemExit(f"{run}: no {metric} for test condition(s) {missing}")
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+# -- the grid --------------------------------------------------------------------------------------
+def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
+    """Run the grid; per task and init each column's per-seed values and interval."""
+    conditions = [int(c) for c in args.conditions.split(",")]
+    seeds = [int(s) for s in args.seeds.split(",")]
+    tasks, methods, inits = args.tasks.split(","), args.methods.split(","), args.inits.split(",")
+    unknown = sorted(set(methods) - set(IOC_METHODS) - {"bc"})
+    if unknown:
+        raise SystemExit(f"--methods: unknown {', '.join(unknown)}; known: {', '.join(IOC_METHODS)}, bc")
+    overrides = train_overrides(args.train_set)
+    base = {"root": str(root), "episodes": args.episodes}
+    ingest = [base | {"task": t, "seed": s, "metric": METRIC.get(t, "final_distance"),
+                      "label": f"ingest {t} seed {s}"} for t in tasks for s in seeds]
+    print(f"fig2: {len(ingest)} demo sets on {workers} worker(s)", file=sys.stderr)
+    demos = {(j["task"], j["seed"]): r for j, r in zip(ingest, run_grid(demos_job, ingest, workers), strict=True)}
+    jobs = []
+    for t in tasks:
+        for s in seeds:
+            for m in methods:
+                for init in (inits if m != "bc" else ["-"]):
+                    jobs.append(base | {
+                        "task": t, "seed": s, "method": m, "init": init, "demos": demos[(t, s)]["demos"],
+                        "metric": METRIC.get(t, "final_distance"), "conditions": conditions,
+                        "iterations": args.iterations, "samples_per_iter": args.samples_per_iter,
+                        "ioc_steps": args.ioc_steps, "overrides": overrides,
+                        "label": f"{t} {m}" + (f" {init} init" if m != "bc" else "") + f" seed {s}"})
+    print(f"fig2: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
+    done = run_grid(run_job, jobs, workers)
+    rows = []
+    for t in tasks:
+        metric = METRIC.get(t, "final_distance")
+        for init in inits:
+            cells: dict[str, dict] = {}
+            curves: dict[str, list] = {}
+            for column in COLUMNS:
+                method, key = ("gcl", "global") if column == "global" else (column, "per_condition")
+                per_seed, finals = [], []
+                for job, result in zip(jobs, done, strict=True):
+                    if (job["task"], job["method"]) != (t, method) or job["init"] not in (init, "-"):
+                        continue
+                    values = result.get(key)
+                    if values is None:
+                        continue
+                    per_seed.append(float(np.mean([values[c] for c in conditions])))
+                    finals.extend(values[c] for c in conditions)
+                    if column in IOC_METHODS:
+                        curves.setdefault(LABEL[column], []).append(result["curve"])
+                if per_seed:
+                    cells[column] = {"per_seed": per_seed, "per_run": finals, "interval": t_interval(per_seed)}
+            rows.append({"task": t, "init": init, "metric": metric, "cells": cells, "curves": curves,
+                         "reference": float(np.mean([demos[(t, s)]["reference"] for s in seeds])),
+                         "verdict": verdict(cells)})
+    build = {"ingest": [r["build_seconds"] for r in demos.values()],
+             **{m: [r["train_seconds"] + r.get("eval_seconds", 0.0) for j, r in zip(jobs, done, strict=True)
+                    if j["method"] == m] for m in methods}}
+    return {"conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
+            "jobs": [{k: v for k, v in j.items() if k not in ("root", "overrides")} | {"result": r}
+                     for j, r in zip(jobs, done, strict=True)]}
+
+
+def verdict(cells: dict[str, dict]) -> str:
+    """Whether the paper's ordering holds in a row: GCL's final metric below both IOC baselines'
+    (lower is better), and whether the 95 % intervals separate them."""
+    if "gcl" not in cells:
+        return "-"
+    ours: Interval = cells["gcl"]["interval"]
+    baselines = [m for m in ("relent", "piirl") if m in cells]
+    if not baselines:
+        return "-"
+    behind, overlap = [], []
+    for m in baselines:
+        theirs: Interval = cells[m]["interval"]
+        if theirs.mean <= ours.mean:
+            behind.append(LABEL[m] + (" (CIs separate)" if separated(ours, theirs) else ""))
+        elif not separated(ours, theirs):
+            overlap.append(LABEL[m])
+    if behind:
+        return "does not hold: " + ", ".join(behind) + " ahead of GCL"
+    if overlap:
+        return "holds by the means; CIs overlap with " + ", ".join(overlap)
+    return "holds (CIs separate)"
+
+
+def plot(result: dict, root: Path) -> list[Path]:
+    """One PNG per task: each IOC method's learning curve, the pointwise mean over the seeds."""
+    from gcl.plots import plot_learning_curves
+
+    paths = []
+    for task in dict.fromkeys(r["task"] for r in result["rows"]):
+        curves, reference, metric = {}, None, None
+        for row in (r for r in result["rows"] if r["task"] == task):
+            reference, metric = row["reference"], row["metric"]
+            for label, runs in row["curves"].items():
+                n = min(len(run) for run in runs)
+                curves[f"{label}, {row['init']} init"] = [(runs[0][i][0], float(np.mean([run[i][1] for run in runs])))
+                                                          for i in range(n)]
+        png = root / f"paper_fig2_{task}.png"
+        plot_learning_curves(curves, png, metric.replace("_", " "),
+                             f"{task}: test conditions, mean of seeds {','.join(map(str, result['seeds']))}",
+                             reference=reference, reference_label="expert demos (train conditions)")
+        paths.append(png)
+    return paths
+
+
+def print_table(result: dict) -> None:
+    from stats import format_interval
+
+    print(f"\nFig. 2: final metric on test conditions {result['conditions']}, mean ± 95 % CI over seeds "
+          f"{result['seeds']} (lower is better)")
+    print(f"{'task':9s} {'init':7s} " + " ".join(f"{LABEL[c]:>16s}" for c in COLUMNS) + "  paper's ordering")
+    for row in result["rows"]:
+        cells = [format_interval(row["cells"][c]["interval"]) if c in row["cells"] else "-" for c in COLUMNS]
+        print(f"{row['task']:9s} {row['init']:7s} " + " ".join(f"{c:>16s}" for c in cells) + f"  {row['verdict']}")
+        if row["task"] == "peg7":
+            print(f"{'':17s} runs (seed × condition) below the {PEG_HOLE_DEPTH} m hole depth: "
+                  + ", ".join(f"{LABEL[c]} {sum(v < PEG_HOLE_DEPTH for v in row['cells'][c]['per_run'])}/"
+                              f"{len(row['cells'][c]['per_run'])}" for c in COLUMNS if c in row["cells"]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(p)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
     root = args.output.absolute()
     root.mkdir(parents=True, exist_ok=True)
-    conditions = [int(c) for c in args.conditions.split(",")]
     started = time.perf_counter()
-    results: dict = {"settings": vars(args) | {"output": str(root)}, "tasks": {}}
-    seeds = [int(x) for x in args.seeds.split(",")]
-    for task in args.tasks.split(","):
-        t0 = time.perf_counter()
-        metric = METRIC.get(task, "final_distance")
-        per_seed: dict[str, list[list[tuple[float, float]]]] = {}
-        finals: dict[str, list[float]] = {}  # the metric at the last sample count, per seed and condition
-        references = []
-        for seed in seeds:
-            demos = cached_stage(stages.plan_ingest({"generate": task, "episodes": args.episodes,
-                                                         "seed": seed}), root)
-            references.append(demos_metric(task, demos, metric))
-            for method in args.methods.split(","):
-                for init in args.inits.split(","):
-                    settings = config.merge(train_overrides(args.train_set), {
-                        "task": task, "ioc": {"method": method}, "init": {"source": init}, "split": "test",
-                        "conditions": conditions, "iterations": args.iterations,
-                        "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                        "seed": seed, "demos": demos})
-                    run = cached_stage(stages.plan_train(settings), root)
-                    history = read_json(run / "history.json")
-                    label = f"{LABEL[method]}, {init} init"
-                    per_seed.setdefault(label, []).append(learning_curves(history, metric))
-                    finals.setdefault(label, []).extend(c[metric] for c in history[-1]["conditions"])
-        curves = {label: mean_curve(runs) for label, runs in per_seed.items()}
-        reference = float(np.mean(references))
-        png = root / f"paper_fig2_{task}.png"
-        seeds_text = f", mean of seeds {args.seeds}" if len(seeds) > 1 else ""
-        plot_learning_curves(curves, png, metric.replace("_", " "),
-                             f"{task}: test conditions {conditions}{seeds_text}",
-                             reference=reference, reference_label="expert demos (train conditions)")
-        results["tasks"][task] = {"metric": metric, "curves": curves, "per_seed": per_seed, "finals": finals,
-                                  "demos": reference,
-                                  "png": str(png), "seconds": time.perf_counter() - t0}
-        print(f"\n{task}: {metric} vs samples on test conditions {conditions}{seeds_text} "
-              f"(expert demos: {reference:.4g}; {time.perf_counter() - t0:.0f} s)")
-        for label, points in curves.items():
-            print(f"  {label:28s} " + "  ".join(f"{s:>3.0f}:{v:8.4g}" for s, v in points))
-    results["ordering"] = ordering(results["tasks"])
-    print("\nat the last sample count (lower is better" + (f"; mean, and per seed {args.seeds}" if len(seeds) > 1 else "")
-          + "):")
-    for row in results["ordering"]:
-        values = "  ".join(f"{m}={v:.4g}" + (f" ({'/'.join(f'{x:.3g}' for x in row['per_seed'][m])})"
-                                              if len(seeds) > 1 else "")
-                           for m, v in row["values"].items())
-        verdict = "GCL ahead" if row["gcl_ahead"] else "GCL NOT ahead"
-        inserted = "" if row["inserted"] is None else ("; peg inserted" if row["inserted"] else "; peg not inserted")
-        print(f"  {row['task']:9s} {row['init']:6s} init, {row['samples']:.0f} samples: {values}  -> {verdict}{inserted}")
-        if row["runs_inserted"]:
-            print(f"  {'':9s} runs (seed x condition) below the {PEG_HOLE_DEPTH} m hole depth: "
-                  + ", ".join(f"{m} {k}/{n}" for m, (k, n) in row["runs_inserted"].items()))
-    results["seconds"] = time.perf_counter() - started
-    results["load_average"] = os.getloadavg()
-    write_json(root / "paper_fig2.json", results)
-    print(f"\nwrote {root / 'paper_fig2.json'} in {results['seconds']:.0f} s "
-          f"(load average {results['load_average'][0]:.1f} on {os.cpu_count()} cores)", file=sys.stderr)
+    result = collect(args, root, args.workers)
+    plot(result, root)
+    print_table(result)
+    seconds = time.perf_counter() - started
+    write_json(root / "paper_fig2.json", {"settings": vars(args) | {"output": str(root)}, **result,
+                                          "seconds": seconds, "load_average": os.getloadavg()})
+    print(f"\nwrote {root / 'paper_fig2.json'} in {seconds:.0f} s ({args.workers} workers, load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)", file=sys.stderr)
     return 0
 
 

@@ -1,30 +1,35 @@
-"""Reproduce paper Table 1 (short version): success of RelEnt IRL, the GCL policy and GCL reopt.
+"""Reproduce paper Table 1: success of q_0, RelEnt IRL, behaviour cloning and GCL (policy, reopt, global).
 
 Our stand-ins for the PR2 tasks (paper §6.2): ``reach_visual`` for pouring (the target is only
 visible in the camera image, so the cost must use spatial-autoencoder feature points; NN and
-affine cost) and ``lift`` (robosuite Lift, state only; NN cost) for the manipulation task.
-Columns: "RelEnt IRL" = the controller optimised under the RelEnt cost (fixed demo-fitted sampler),
-"GCL q(u|x)" = the controller learned with GCL, "GCL reopt" = a controller optimised from q_0
-under the learned GCL cost. Sample counts are for IOC, omitting those used to optimise a learned
-cost (as in the paper's table).
+affine cost) and ``lift`` (state only; NN cost) for the manipulation task. Each IOC method runs the
+Fig. 2 protocol on the *test* conditions (``split="test"``: the demos are recorded on the training
+conditions, one IOC problem per test condition). Columns, all scored on those test conditions:
+"q_0" the demo-fitted initial controller, "RelEnt" the controller optimised under the RelEnt cost
+(fixed demo-fitted sampler), "BC" behaviour cloning of the demos (``train --ioc.method bc``, one
+deterministic rollout per condition), "GCL policy" the controller learned with GCL, "GCL reopt" a
+controller optimised from q_0 under GCL's final cost, "GCL global" GCL's global policy π_θ (one
+deterministic rollout per condition). Sample counts are for IOC, omitting those used to optimise a
+learned cost (as in the paper's table). BC has no cost: its runs are the same in every cost row.
 
-Stages go through the stage cache under ``--output``/cache. Writes ``--output``/paper_table1.json.
+Every cell is the success rate averaged over the conditions and rollouts of one seed, then the mean
+over ``--seeds`` with a 95 % Student-t interval over the seeds (benchmarks/stats.py). The grid runs
+on ``--workers`` processes through the stage cache under ``--output``/cache. Writes
+``--output``/paper_table1.json.
 
     .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
-        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12] [--kl-step 0.3]
-        [--init-variance 0.03] [--train-set ioc.lcr_weight=0 ...]
+        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12]
+        [--kl-step 0.3] [--init-variance 0.03] [--seeds 0,1,2,3,4] [--workers 2] [--train-set ...]
 
 ``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
 range) for every task. By default each task gets a noisier q_0 than its own default (``NOISY_Q0``),
-so the demo-fitted q_0 fails on its own about half the time or more, as the paper's "roughly
-tracked the average trajectory" q_0 did, and the methods have something to fix. With the tasks'
-own defaults every method succeeded in every rollout, which cannot tell them apart.
+so that the demo-fitted q_0 alone fails often, as the paper's "roughly tracked the average
+trajectory" q_0 did, and the methods have something to fix.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -32,32 +37,33 @@ from pathlib import Path
 
 import gcl  # noqa: F401  (process defaults before mujoco)
 
-import torch
+import numpy as np
 
 from gcl import config
 from gcl.files import read_json, write_json
-from gcl.pipelines import stages
 
-from bench_common import cached_stage, train_overrides  # noqa: E402  (benchmarks/ is the script's folder)
+from bench_common import build_seconds, cached_stage, run_grid, train_overrides  # noqa: E402  (the script's folder)
+from stats import Interval, format_interval, separated, t_interval  # noqa: E402
 
 VISION_TASKS = ("reach_visual",)
-# q_0's exploration variance per task: its demo-fitted q_0 alone succeeded in 55 % (reach_visual)
-# and 28-35 % (lift) of the rollouts with these
+# q_0's exploration variance per task (a fraction of the squared half action range); docs/tuning.md
 NOISY_Q0 = {"reach_visual": 0.1, "lift": 0.03}
+COLUMNS = ("initial", "relent", "bc", "gcl_policy", "gcl_reopt", "gcl_global")
+LABEL = {"initial": "q_0", "relent": "RelEnt", "bc": "BC", "gcl_policy": "GCL policy", "gcl_reopt": "GCL reopt",
+         "gcl_global": "GCL global"}
+# where each column comes from: (method of the run, eval variant)
+SOURCE = {"initial": ("gcl", "initial"), "relent": ("relent", "policy"), "bc": ("bc", "policy"),
+          "gcl_policy": ("gcl", "policy"), "gcl_reopt": ("gcl", "reopt"), "gcl_global": ("gcl", "global")}
 
 
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="reach_visual,lift")
     p.add_argument("--costs", default="nn,affine", help="cost parameterisations for the vision task")
-    p.add_argument("--iterations", type=int, default=12,
-                   help="GCL iterations (12 x 5 = 60 IOC samples; the paper used 75-130; with 4 the GCL policy fell below q_0)")
+    p.add_argument("--iterations", type=int, default=12, help="GCL iterations (12 x 5 = 60 IOC samples; the paper used 75-130)")
     p.add_argument("--kl-step", type=float, default=0.3, help="ε per time step (the demo's: stay near the demo-fitted q_0)")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
-    p.add_argument("--conditions", default="0,1", help="training conditions")
+    p.add_argument("--conditions", default="0,1", help="test conditions")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
@@ -69,64 +75,172 @@ def main(argv: list[str] | None = None) -> int:
                    + "; others: the task's own)")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values; TABLE.NAME for a nested one), e.g. ioc.lcr_weight=0")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated; each cell is their mean and 95 %% CI")
+
+
+# -- the jobs (each runs in a worker process) ----------------------------------------------------
+def inputs_job(job: dict) -> dict:
+    """The demos of one (task, seed) and, for a vision task, its feature points."""
+    from gcl.pipelines import stages
+
+    t0 = time.perf_counter()
+    root = Path(job["root"])
+    demos = cached_stage(stages.plan_ingest({"generate": job["task"], "episodes": job["episodes"],
+                                             "seed": job["seed"], "image_size": [job["image_size"]] * 2}), root)
+    out = {"demos": str(demos), "features": None, "build_seconds": build_seconds(demos)}
+    if job["vision"]:
+        features = cached_stage(stages.plan_features(
+            {"dataset": demos, "autoencoder": {"points": job["points"]}, "training": {"epochs": job["epochs"]},
+             "seed": job["seed"]}), root)
+        out |= {"features": str(features), "build_seconds": out["build_seconds"] + build_seconds(features)}
+    return out | {"seconds": time.perf_counter() - t0}
+
+
+def run_job(job: dict) -> dict:
+    """One method on one (task, cost, seed): train, then eval on the test conditions; per eval
+    variant, the per-condition records of ``job["conditions"]``."""
+    from gcl.pipelines import stages
+
+    t0 = time.perf_counter()
+    root, method, conditions = Path(job["root"]), job["method"], job["conditions"]
+    settings = {"task": job["task"], "iterations": job["iterations"], "seed": job["seed"], "demos": job["demos"],
+                "workers": 1} | ({"features": job["features"]} if job["features"] else {})
+    if method == "bc":
+        settings = config.merge(job["overrides"], settings | {"ioc": {"method": "bc"}})
+        evaluation = {"conditions": "test", "rollouts": 1}
+    else:
+        settings = config.merge(settings | {
+            "split": "test", "conditions": conditions, "cost": job["cost"], "ioc": {"method": method},
+            "samples_per_iter": job["samples_per_iter"], "ioc_steps": job["ioc_steps"],
+            # no variance given: the task's own (gcl/configs/tasks/<task>.toml)
+            "init": {"source": "demo"} | ({} if job["variance"] is None else {"variance": job["variance"]}),
+            "traj_opt": {"kl_step": job["kl_step"]}}, job["overrides"])
+        # "train": the run's own conditions, which are the test conditions
+        evaluation = {"conditions": "train", "rollouts": job["rollouts"], "reoptimize": method == "gcl",
+                      "reopt_iterations": job["reopt_iterations"]}
+    run = cached_stage(stages.plan_train(settings), root)
+    ev = cached_stage(stages.plan_eval({"run": run, "seed": job["seed"], "workers": 1} | evaluation), root)
+    report = read_json(ev / "report.json")
+    variants = {}
+    for record in report["records"]:
+        per = [c for c in record["per_condition"] if int(c["condition"]) in conditions]
+        if sorted(int(c["condition"]) for c in per) != sorted(conditions):
+            raise SystemExit(f"{ev / 'report.json'}: {record['variant']} lacks test condition(s) of {conditions}")
+        variants[record["variant"]] = {"per_condition": per, "samples": record["samples"],
+                                       "rollouts_per_condition": int(per[0].get("rollouts", job["rollouts"]))}
+    return {"variants": variants, "train_seconds": build_seconds(run), "eval_seconds": build_seconds(ev),
+            "seconds": time.perf_counter() - t0}
+
+
+# -- the grid --------------------------------------------------------------------------------------
+def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
+    conditions = [int(c) for c in args.conditions.split(",")]
+    seeds = [int(s) for s in args.seeds.split(",")]
+    tasks = args.tasks.split(",")
+    overrides = train_overrides(args.train_set)
+    base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size}
+    prep = [base | {"task": t, "seed": s, "vision": t in VISION_TASKS, "points": args.points, "epochs": args.epochs,
+                    "label": f"inputs {t} seed {s}"} for t in tasks for s in seeds]
+    print(f"table1: {len(prep)} demo sets (and features) on {workers} worker(s)", file=sys.stderr)
+    inputs = {(j["task"], j["seed"]): r for j, r in zip(prep, run_grid(inputs_job, prep, workers), strict=True)}
+    jobs = []
+    for t in tasks:
+        costs = args.costs.split(",") if t in VISION_TASKS else ["nn"]
+        for s in seeds:
+            for cost in costs:
+                for m in ("relent", "gcl") + (("bc",) if cost == costs[0] else ()):
+                    jobs.append(base | {
+                        "task": t, "seed": s, "cost": cost, "method": m, "demos": inputs[(t, s)]["demos"],
+                        "features": inputs[(t, s)]["features"], "conditions": conditions,
+                        "iterations": args.iterations, "samples_per_iter": args.samples_per_iter,
+                        "ioc_steps": args.ioc_steps, "kl_step": args.kl_step, "rollouts": args.rollouts,
+                        "reopt_iterations": args.reopt_iterations,
+                        "variance": NOISY_Q0.get(t) if args.init_variance is None else args.init_variance,
+                        "overrides": overrides, "label": f"{t} ({cost}) {m} seed {s}"})
+    print(f"table1: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
+    done = run_grid(run_job, jobs, workers)
+    rows = []
+    for t in tasks:
+        for cost in (args.costs.split(",") if t in VISION_TASKS else ["nn"]):
+            cells = {}
+            for column in COLUMNS:
+                method, variant = SOURCE[column]
+                per_seed, samples, rollouts = [], set(), set()
+                for job, result in zip(jobs, done, strict=True):
+                    if (job["task"], job["method"]) != (t, method) or (method != "bc" and job["cost"] != cost):
+                        continue
+                    record = result["variants"].get(variant)
+                    if record is None:
+                        continue
+                    per_seed.append(float(np.mean([c["success_rate"] for c in record["per_condition"]])))
+                    samples.add(record["samples"])
+                    rollouts.add(record["rollouts_per_condition"])
+                if per_seed:
+                    cells[column] = {"per_seed": per_seed, "interval": t_interval(per_seed),
+                                     "samples": sorted(samples), "rollouts_per_condition": sorted(rollouts)}
+            rows.append({"task": t, "cost": cost, "vision": t in VISION_TASKS, "cells": cells,
+                         "verdict": verdict(cells)})
+    build = {"inputs": [r["build_seconds"] for r in inputs.values()],
+             **{m: [r["train_seconds"] + r["eval_seconds"] for j, r in zip(jobs, done, strict=True) if j["method"] == m]
+                for m in ("relent", "gcl", "bc")}}
+    return {"conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
+            "jobs": [{k: v for k, v in j.items() if k not in ("root", "overrides")} | {"result": r}
+                     for j, r in zip(jobs, done, strict=True)]}
+
+
+# the paper's Table 1 ordering (pouring: GCL policy 84.7 %, GCL reopt 34 %, RelEnt 10 %), and the
+# learned policy ahead of the controller it started from; pairs (ahead, behind), higher is better
+ORDERING = (("gcl_policy", "gcl_reopt"), ("gcl_reopt", "relent"), ("gcl_policy", "initial"))
+
+
+def verdict(cells: dict[str, dict]) -> str:
+    """Whether each pair of :data:`ORDERING` holds in a row, and whether the 95 % intervals
+    separate the pair."""
+    pairs = [(a, b) for a, b in ORDERING if a in cells and b in cells]
+    if not pairs:
+        return "-"
+    broken, overlap = [], []
+    for a, b in pairs:
+        ahead: Interval = cells[a]["interval"]
+        behind: Interval = cells[b]["interval"]
+        if ahead.mean <= behind.mean:
+            broken.append(f"{LABEL[a]} not ahead of {LABEL[b]}" + (" (CIs separate)" if separated(ahead, behind) else ""))
+        elif not separated(ahead, behind):
+            overlap.append(f"{LABEL[a]} / {LABEL[b]}")
+    if broken:
+        return "does not hold: " + "; ".join(broken)
+    if overlap:
+        return "holds by the means; CIs overlap for " + ", ".join(overlap)
+    return "holds (CIs separate)"
+
+
+def print_table(result: dict) -> None:
+    print(f"\nTable 1: success on test conditions {result['conditions']}, mean ± 95 % CI over seeds "
+          f"{result['seeds']} (%)")
+    print(f"{'task (cost)':20s} " + " ".join(f"{LABEL[c]:>13s}" for c in COLUMNS) + "  paper's ordering")
+    for row in result["rows"]:
+        cells = [format_interval(row["cells"][c]["interval"], scale=100, decimals=0) if c in row["cells"] else "-"
+                 for c in COLUMNS]
+        print(f"{row['task'] + ' (' + row['cost'] + ')':20s} " + " ".join(f"{c:>13s}" for c in cells)
+              + f"  {row['verdict']}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(p)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
     root = args.output.absolute()
     root.mkdir(parents=True, exist_ok=True)
-    conditions = [int(c) for c in args.conditions.split(",")]
     started = time.perf_counter()
-    rows = []
-    for task in args.tasks.split(","):
-        t0 = time.perf_counter()
-        vision = task in VISION_TASKS
-        ingest = {"generate": task, "episodes": args.episodes, "seed": args.seed,
-                  "image_size": [args.image_size, args.image_size]}
-        demos = cached_stage(stages.plan_ingest(ingest), root)
-        variance = NOISY_Q0.get(task) if args.init_variance is None else args.init_variance
-        train_base = config.merge({"task": task, "conditions": conditions, "iterations": args.iterations,
-                                   "samples_per_iter": args.samples_per_iter, "ioc_steps": args.ioc_steps,
-                                   "seed": args.seed, "demos": demos,
-                                   # no variance given: the task's own (gcl/configs/tasks/<task>.toml)
-                                   "init": {"source": "demo"} | ({} if variance is None else {"variance": variance}),
-                                   "traj_opt": {"kl_step": args.kl_step}},
-                                  train_overrides(args.train_set))
-        if vision:
-            train_base["features"] = cached_stage(stages.plan_features(
-                {"dataset": demos, "autoencoder": {"points": args.points}, "training": {"epochs": args.epochs},
-                 "seed": args.seed}), root)
-        for cost in (args.costs.split(",") if vision else ["nn"]):
-            scores = {}
-            for method in ("relent", "gcl"):
-                run = cached_stage(stages.plan_train(config.merge(train_base, {"ioc": {"method": method},
-                                                                                  "cost": cost})), root)
-                ev = cached_stage(stages.plan_eval({"run": run, "conditions": "train", "rollouts": args.rollouts,
-                                                      "reoptimize": method == "gcl",
-                                                      "reopt_iterations": args.reopt_iterations,
-                                                      "seed": args.seed}), root)
-                report = read_json(ev / "report.json")
-                for rec in report["records"]:
-                    scores[(method, rec["variant"])] = rec
-            rows.append({
-                "task": task, "cost": cost, "vision": vision, "seconds": time.perf_counter() - t0,
-                "relent": scores[("relent", "policy")], "gcl_policy": scores[("gcl", "policy")],
-                "gcl_reopt": scores[("gcl", "reopt")], "initial": scores[("gcl", "initial")],
-            })
-    print(f"\n{'task (cost)':26s} {'initial q0':>12s} {'RelEnt IRL':>12s} {'GCL q(u|x)':>12s} {'GCL reopt':>12s}")
-    for r in rows:
-        cells = [f"{100 * r[k]['success_rate']:.0f}%" for k in ("initial", "relent", "gcl_policy", "gcl_reopt")]
-        print(f"{r['task'] + ' (' + r['cost'] + ')':26s} " + " ".join(f"{c:>12s}" for c in cells))
-        samples = [str(r[k]["samples"]) for k in ("initial", "relent", "gcl_policy", "gcl_reopt")]
-        print(f"{'  # samples':26s} " + " ".join(f"{s:>12s}" for s in samples))
-        dists = [f"{r[k]['final_distance']:.3g}" for k in ("initial", "relent", "gcl_policy", "gcl_reopt")]
-        print(f"{'  final distance':26s} " + " ".join(f"{d:>12s}" for d in dists))
+    result = collect(args, root, args.workers)
+    print_table(result)
     seconds = time.perf_counter() - started
-    load = os.getloadavg()
-    write_json(root / "paper_table1.json", {"settings": vars(args) | {"output": str(root)}, "rows": rows,
-                                            "seconds": seconds, "load_average": load})
-    print(f"\nwrote {root / 'paper_table1.json'} in {seconds:.0f} s (load average {load[0]:.1f} on "
-          f"{os.cpu_count()} cores)", file=sys.stderr)
+    write_json(root / "paper_table1.json", {"settings": vars(args) | {"output": str(root)}, **result,
+                                            "seconds": seconds, "load_average": os.getloadavg()})
+    print(f"\nwrote {root / 'paper_table1.json'} in {seconds:.0f} s ({args.workers} workers, load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)", file=sys.stderr)
     return 0
 
 

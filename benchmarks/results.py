@@ -1,0 +1,239 @@
+"""Run both paper reproductions (Fig. 2 and Table 1) and write docs/results.md from what they measure.
+
+docs/results.md is generated only by this command, never edited by hand: its header holds the exact
+command, the commit (``-dirty`` when the working tree has changes), the date and the machine; then
+one table per figure, every cell the mean ± the half-width of a 95 % Student-t interval over the
+seeds (benchmarks/stats.py) with n, and the rows where the paper's ordering does not hold. A full
+run also refreshes the block of README.md between ``<!-- results:begin -->`` and
+``<!-- results:end -->`` from the same text, so the README quotes this file.
+
+    .venv/bin/python benchmarks/results.py [--quick] [--workers 2] [--output benchmarks/results]
+
+``--quick`` is a smoke test of the whole pipeline (2 seeds; Fig. 2 on nav2d from demo init with 2
+iterations, Table 1 on reach_visual with the NN cost, one condition, one iteration of 2 samples and a
+3-epoch autoencoder): its header says so, and it leaves the README as it is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import gcl  # noqa: F401  (process defaults before mujoco)
+
+from gcl.files import replacing, write_json
+
+import paper_fig2  # noqa: E402  (benchmarks/ is the script's folder)
+import paper_table1  # noqa: E402
+from stats import format_interval  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS_MD = REPO / "docs" / "results.md"
+README = REPO / "README.md"
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+QUICK_FIG2 = ["--tasks", "nav2d", "--inits", "demo", "--seeds", "0,1", "--iterations", "2"]
+QUICK_TABLE1 = ["--tasks", "reach_visual", "--costs", "nn", "--seeds", "0,1", "--iterations", "1",
+                "--samples-per-iter", "2", "--ioc-steps", "20", "--epochs", "3", "--rollouts", "1",
+                "--reopt-iterations", "1", "--conditions", "0"]
+METRIC_TEXT = {"true_cost": "true cost", "final_distance": "final distance, m"}
+
+
+def percent(cell: Any) -> str:
+    """A success rate's cell in whole percent."""
+    return format_interval(cell, scale=100, unit=" %", decimals=0)
+
+
+def commit() -> str:
+    """``git rev-parse --short HEAD``, with ``-dirty`` when the working tree has changes."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        return head + ("-dirty" if git("status", "--porcelain") else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+
+
+def fig2_table(result: dict) -> list[str]:
+    columns = paper_fig2.COLUMNS
+    lines = ["| task (metric) | init | " + " | ".join(paper_fig2.LABEL[c] for c in columns)
+             + " | paper's ordering (GCL below RelEnt and PI-IRL) |",
+             "|---|---|" + "---|" * len(columns) + "---|"]
+    for row in result["rows"]:
+        cells = [f"{format_interval(row['cells'][c]['interval'])} (n={row['cells'][c]['interval'].n})"
+                 if c in row["cells"] else "-" for c in columns]
+        task = (f"{row['task']} ({METRIC_TEXT.get(row['metric'], row['metric'])}; expert demos "
+                f"{row['reference']:.3g})")
+        lines.append(f"| {task} | {row['init']} | " + " | ".join(cells) + f" | {row['verdict']} |")
+    for row in result["rows"]:
+        if row["task"] == "peg7":
+            counts = ", ".join(f"{paper_fig2.LABEL[c]} {sum(v < paper_fig2.PEG_HOLE_DEPTH for v in cell['per_run'])}"
+                               f" of {len(cell['per_run'])}" for c, cell in row["cells"].items())
+            lines.append(f"\npeg7, {row['init']} init: runs (seed × test condition) whose peg ended below the "
+                         f"{paper_fig2.PEG_HOLE_DEPTH} m hole depth: {counts}.")
+    return lines
+
+
+def table1_table(result: dict) -> list[str]:
+    columns = paper_table1.COLUMNS
+    lines = ["| task (cost) | " + " | ".join(paper_table1.LABEL[c] for c in columns)
+             + " | paper's ordering (GCL policy > GCL reopt > RelEnt; GCL policy > q_0) |",
+             "|---|" + "---|" * len(columns) + "---|"]
+    for row in result["rows"]:
+        cells = [f"{percent(row['cells'][c]['interval'])} "
+                 f"(n={row['cells'][c]['interval'].n})" if c in row["cells"] else "-" for c in columns]
+        lines.append(f"| {row['task']} ({row['cost']}) | " + " | ".join(cells) + f" | {row['verdict']} |")
+    samples = {paper_table1.LABEL[c]: "/".join(map(str, cell["samples"]))
+               for c, cell in (result["rows"][0]["cells"].items() if result["rows"] else ())}
+    rollouts = {paper_table1.LABEL[c]: "/".join(map(str, cell["rollouts_per_condition"]))
+                for c, cell in (result["rows"][0]["cells"].items() if result["rows"] else ())}
+    lines.append("\nIOC samples per run: " + ", ".join(f"{k} {v}" for k, v in samples.items())
+                 + ". Scored rollouts per condition and seed: " + ", ".join(f"{k} {v}" for k, v in rollouts.items())
+                 + " (π_θ and BC act by their mean: one deterministic rollout).")
+    return lines
+
+
+def exceptions(fig2: dict, table1: dict) -> list[str]:
+    """Rows where the paper's ordering does not hold, and where BC is ahead of GCL."""
+    lines = []
+    for row in fig2["rows"]:
+        if row["verdict"].startswith("does not hold"):
+            lines.append(f"- Fig. 2, {row['task']} from {row['init']} init: {row['verdict']}.")
+    for row in table1["rows"]:
+        if row["verdict"].startswith("does not hold"):
+            lines.append(f"- Table 1, {row['task']} ({row['cost']}): {row['verdict']}.")
+    for row in fig2["rows"]:
+        cells = row["cells"]
+        for ours in ("gcl", "global"):
+            if ours in cells and "bc" in cells and cells["bc"]["interval"].mean < cells[ours]["interval"].mean:
+                lines.append(f"- Fig. 2, {row['task']} from {row['init']} init: BC "
+                             f"({format_interval(cells['bc']['interval'])}) is ahead of {paper_fig2.LABEL[ours]} "
+                             f"({format_interval(cells[ours]['interval'])}).")
+    for row in table1["rows"]:
+        cells = row["cells"]
+        for ours in ("gcl_policy", "gcl_global"):
+            if ours in cells and "bc" in cells and cells["bc"]["interval"].mean > cells[ours]["interval"].mean:
+                lines.append(f"- Table 1, {row['task']} ({row['cost']}): BC "
+                             f"({percent(cells['bc']['interval'])}) is ahead of "
+                             f"{paper_table1.LABEL[ours]} "
+                             f"({percent(cells[ours]['interval'])}).")
+    return lines or ["- none: the paper's ordering holds in every row, and BC is behind GCL everywhere."]
+
+
+def run_costs(fig2: dict, table1: dict) -> str:
+    """Mean build time per run (train + eval, from the stage manifests, so cached runs count too)."""
+    parts = []
+    for name, result in (("Fig. 2", fig2), ("Table 1", table1)):
+        costs = ", ".join(f"{k} {sum(v) / len(v):.0f} s × {len(v)}" for k, v in result["build_seconds"].items() if v)
+        parts.append(f"{name}: {costs}")
+    return "; ".join(parts)
+
+
+def body(fig2: dict, table1: dict, fig2_args: argparse.Namespace, table1_args: argparse.Namespace) -> list[str]:
+    """The tables and the exceptions (what the README quotes)."""
+    return [
+        f"## Fig. 2: final metric on test conditions {fig2['conditions']} (lower is better)", "",
+        f"Expert demos on the training conditions: {fig2_args.episodes}; one IOC run per test condition; "
+        f"iterations × samples per iteration: {fig2_args.iterations} × {fig2_args.samples_per_iter}; "
+        f"seeds {fig2['seeds']}. "
+        "GCL, RelEnt and PI-IRL: the final controller of each run (the history's last record); GCL global: "
+        "the global policy of the GCL runs; BC: behaviour cloning of the same demos (no init: the same runs "
+        "in both init rows).", "",
+        *fig2_table(fig2), "",
+        f"## Table 1: success rate on test conditions {table1['conditions']} (higher is better)", "",
+        f"Demos: {table1_args.episodes}; one IOC run per test condition; iterations × samples per iteration: "
+        f"{table1_args.iterations} × {table1_args.samples_per_iter}; q_0 demo-fitted and noisy; ε "
+        f"{table1_args.kl_step}; scored rollouts per condition of a controller: {table1_args.rollouts}; GCL "
+        f"reopt: policy steps from q_0 under GCL's final cost: {table1_args.reopt_iterations}; seeds "
+        f"{table1['seeds']}.", "",
+        *table1_table(table1), "",
+        "## Where the paper's ordering does not hold", "",
+        *exceptions(fig2, table1),
+    ]
+
+
+def write_readme_block(lines: list[str], header: str) -> bool:
+    """Replace README.md's block between the markers; False when the markers are missing."""
+    text = README.read_text(encoding="utf-8")
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < start:
+        return False
+    block = "\n".join([BEGIN, header, "", *[line.replace("## ", "### ", 1) for line in lines], END])
+    with replacing(README) as tmp:
+        tmp.write_text(text[:start] + block + text[end + len(END):], encoding="utf-8")
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="smoke test (minutes): 2 seeds, nav2d and reach_visual only, 1-2 iterations")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
+    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results",
+                   help="stage cache and JSON results (default benchmarks/results, gitignored)")
+    args = p.parse_args(argv)
+    command = shlex.join([".venv/bin/python", "benchmarks/results.py", *(sys.argv[1:] if argv is None else argv)])
+    root = args.output.absolute()
+    root.mkdir(parents=True, exist_ok=True)
+    started, load, revision = time.perf_counter(), os.getloadavg()[0], commit()
+    date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    fig2_parser, table1_parser = argparse.ArgumentParser(), argparse.ArgumentParser()
+    paper_fig2.add_arguments(fig2_parser)
+    paper_table1.add_arguments(table1_parser)
+    fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
+    table1_args = table1_parser.parse_args(QUICK_TABLE1 if args.quick else [])
+    fig2 = paper_fig2.collect(fig2_args, root, args.workers)
+    paper_fig2.plot(fig2, root)
+    table1 = paper_table1.collect(table1_args, root, args.workers)
+    seconds = time.perf_counter() - started
+    for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1)):
+        write_json(root / name, {"command": command, "commit": revision, "date": date, **result})
+    mode = ("**QUICK mode: a smoke test of the pipeline, not a reproduction.** Fig. 2: nav2d from demo init "
+            "only, 2 seeds, 2 iterations; Table 1: reach_visual with the NN cost on one test condition, 2 seeds, "
+            "1 iteration of 2 samples, a 3-epoch autoencoder, 1 scored rollout per condition. The full run is "
+            "`.venv/bin/python benchmarks/results.py`."
+            if args.quick else "full: both benchmarks with their defaults")
+    header = [
+        "# Results: paper Fig. 2 and Table 1",
+        "",
+        "<!-- generated by benchmarks/results.py: never edit by hand, rerun the command -->",
+        "",
+        f"- command: `{command}`",
+        f"- commit: `{revision}`",
+        f"- date: {date}",
+        f"- machine: {os.cpu_count()} CPU cores ({platform.system()} {platform.machine()}, Python "
+        f"{platform.python_version()}), no GPU used; load average {load:.1f} at the start; {args.workers} grid "
+        f"worker(s); wall time {seconds:.0f} s",
+        f"- mode: {mode}",
+        "- cells: mean ± half-width of the 95 % Student-t confidence interval over the seeds (n = seeds; each "
+        "seed is its own demos, q_0, cost initialisation and samples, and its value is the mean over the test "
+        "conditions and rollouts); an interval is not clipped to the metric's range",
+        f"- mean build time per run (train + eval, stage manifests): {run_costs(fig2, table1)}",
+        "",
+    ]
+    lines = body(fig2, table1, fig2_args, table1_args)
+    RESULTS_MD.parent.mkdir(parents=True, exist_ok=True)
+    with replacing(RESULTS_MD) as tmp:
+        tmp.write_text("\n".join(header + lines) + "\n", encoding="utf-8")
+    print("\n".join(lines))
+    print(f"\nwrote {RESULTS_MD} in {seconds:.0f} s", file=sys.stderr)
+    if not args.quick:
+        quoted = f"Quoted from `docs/results.md` (commit `{revision}`, {date}; `{command}`):"
+        if write_readme_block(lines, quoted):
+            print(f"refreshed the results block of {README}", file=sys.stderr)
+        else:
+            print(f"{README}: no {BEGIN} … {END} block; the README was left as it is", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
