@@ -29,6 +29,7 @@ import torch
 from gcl import config
 from gcl.errors import UserError
 from gcl.policy.controller import LinearGaussianController
+from gcl.processes import adam
 from gcl.policy.gps_settings import GlobalPolicySettings
 
 
@@ -56,9 +57,8 @@ class GlobalPolicy:
         for layer in self.layers:
             _init_linear(layer, generator)
         self.params = [p for layer in self.layers for p in layer.parameters()]
-        # foreach=False: the single-tensor Adam path (no torch._dynamo import on the first step)
-        self.optimizer = torch.optim.Adam(self.params, lr=s.learning_rate, weight_decay=s.weight_decay,
-                                          foreach=False)
+        # gcl.processes.adam: torch's Adam without the torch._dynamo import its first step pays
+        self.optimizer = adam(self.params, lr=s.learning_rate, weight_decay=s.weight_decay)
         # input and output scaling, fixed at the first S-step (gps's policy_opt fixes its scale and bias
         # there too), so later steps keep optimising one function
         self.z_mean = np.zeros(self.dZ)
@@ -169,8 +169,14 @@ class GlobalPolicy:
         Pf = np.asarray(precision, dtype=np.float64).reshape(N * T, self.dU, self.dU)
         tf = np.tile(np.arange(T), N)
         if not self.fitted:
-            self.z_mean, self.z_scale = Zf.mean(axis=0), np.maximum(Zf.std(axis=0), 1e-6)
-            self.u_mean, self.u_scale = Uf.mean(axis=0), np.maximum(Uf.std(axis=0), 1e-6)
+            # a state dimension that q_0's samples barely vary (a velocity at rest) is scaled as if it
+            # spread over 1e-3 of the largest one, so later states do not blow up its input
+            spread = Zf.std(axis=0)
+            self.z_mean, self.z_scale = Zf.mean(axis=0), np.maximum(spread, 1e-3 * max(float(spread.max()), 1e-6))
+            # q_0's actions can be nearly constant: their spread is floored at a tenth of the action range
+            floor = 1e-6 if self.action_low is None or self.action_high is None else \
+                0.05 * (self.action_high - self.action_low)
+            self.u_mean, self.u_scale = Uf.mean(axis=0), np.maximum(Uf.std(axis=0), np.maximum(floor, 1e-6))
         # the residual is taken in output units, so the precision is rescaled to them; its overall
         # size is normalised (mean trace dU) so the learning rate means the same on every task
         Pn = Pf * self.u_scale[None, :, None] * self.u_scale[None, None, :]

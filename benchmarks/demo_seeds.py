@@ -1,0 +1,60 @@
+"""`make demo`'s config over several seeds: the spread of each variant's success, so the demo's
+verdict (q_0 fails, the learned policies succeed) is shown to hold beyond one seed and one machine.
+
+Each seed is the whole pipeline (its own demos, features, cost, controllers, global policy and eval
+draws), through the same content-addressed stage cache as `gcl-pipeline run`.
+
+    .venv/bin/python benchmarks/demo_seeds.py [--seeds 0,1,2,3,4] [--config gcl/configs/demo.toml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tomllib
+from datetime import date
+from pathlib import Path
+
+from stats import format_interval, t_interval
+
+from gcl.files import read_json, write_json
+from gcl.pipelines import stages
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="0,1,2,3,4")
+    p.add_argument("--config", type=Path, default=Path(__file__).resolve().parent.parent / "gcl/configs/demo.toml")
+    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "demo_seeds")
+    args = p.parse_args(argv)
+    tables = tomllib.loads(args.config.read_text())
+    per_variant: dict[str, list[float]] = {}
+    runs = []
+    for seed in [int(s) for s in args.seeds.split(",")]:
+        out = args.output.absolute() / f"seed{seed}"
+        stages.run({**tables, "seed": seed}, out)
+        report = read_json(out / "eval" / "report.json")
+        row = {"seed": seed, **{r["variant"]: r["success_rate"] for r in report["records"]}}
+        runs.append(row)
+        print(json.dumps(row), flush=True)
+        for r in report["records"]:
+            per_variant.setdefault(r["variant"], []).append(float(r["success_rate"]))
+    split = tables.get("eval", {}).get("conditions", "train")
+    print(f"\n{args.config.name}: success on its eval conditions ({split}), {len(runs)} seeds, mean and 95 % CI")
+    cells = {}
+    for variant, values in per_variant.items():
+        cell = t_interval(values)
+        cells[variant] = cell.to_json() | {"values": values}
+        print(f"  {variant:8s} {format_interval(cell, digits=2, scale=100, unit=' %')}   (seeds: "
+              + ", ".join(f"{100 * v:.0f}" for v in values) + ")")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    write_json(args.output.absolute() / "demo_seeds.json",
+               {"command": " ".join([sys.executable, *sys.argv]), "commit": commit, "date": str(date.today()),
+                "config": str(args.config), "runs": runs, "cells": cells})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
