@@ -83,9 +83,11 @@ def checkpointer(work_dir: Path) -> Callback:
     """A callback that saves the algorithm's exact state as the newest checkpoint in ``work_dir``."""
 
     def save(alg: GuidedCostLearning, record: dict[str, Any]) -> None:
+        # the history first: a checkpoint on disk always has its iterations in history.json (a resume
+        # recomputes an iteration the history is ahead by, bit for bit)
+        run_dir.write_history(work_dir, alg.history)
         arrays, meta = alg.state()
         ckpt.save_checkpoint(work_dir, alg.iteration, arrays, meta | {"settings": resume_key(alg.settings)})
-        run_dir.write_history(work_dir, alg.history)
 
     return save
 

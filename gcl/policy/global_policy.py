@@ -173,7 +173,7 @@ class GlobalPolicy:
             # spread over 1e-3 of the largest one, so later states do not blow up its input
             spread = Zf.std(axis=0)
             self.z_mean, self.z_scale = Zf.mean(axis=0), np.maximum(spread, 1e-3 * max(float(spread.max()), 1e-6))
-            # q_0's actions can be nearly constant: their spread is floored at a tenth of the action range
+            # q_0's actions can be nearly constant: their spread is floored at 5 % of the action range
             floor = 1e-6 if self.action_low is None or self.action_high is None else \
                 0.05 * (self.action_high - self.action_low)
             self.u_mean, self.u_scale = Uf.mean(axis=0), np.maximum(Uf.std(axis=0), np.maximum(floor, 1e-6))

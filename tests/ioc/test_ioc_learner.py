@@ -111,7 +111,7 @@ def test_bad_input_names_episode_and_field() -> None:
     fresh = CostLearner(build_cost("affine", DX, DU, s, seed=0), *_trajectories(0, 4), s, seed=0, progress=False)
     with pytest.raises(UserError, match="no background samples"):
         fresh.update(1)
-    with pytest.raises(SettingError, match="^method: 'maxent' is not one of gcl, relent, piirl$"):
+    with pytest.raises(SettingError, match="^method: 'maxent' is not one of gcl, relent, piirl, bc$"):
         IOCSettings(method="maxent")
 
 

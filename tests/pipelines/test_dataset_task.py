@@ -113,7 +113,7 @@ def test_train_and_eval_on_the_demos_own_simulator(lift, tmp_path) -> None:
     shutil.rmtree(copy)  # eval needs the run only
     ev = stages.evaluate({"run": run, "conditions": "test", "rollouts": 1}, tmp_path / "eval")
     report = json.loads((ev.path / "report.json").read_text())
-    assert [r["variant"] for r in report["records"]] == ["initial", "policy"]
+    assert [r["variant"] for r in report["records"]] == ["initial", "policy", "global"]
     for record in report["records"]:
         assert len(record["per_condition"]) == 1 and record["true_cost"] == -record["reward"]
         assert "final_distance" not in record
@@ -173,7 +173,7 @@ def test_a_robosuite_native_file_with_foreign_model_paths_trains(tmp_path) -> No
         assert np.array_equal(task_state, f["data"]["demo_1"]["states"][0])
     ev = stages.evaluate({"run": run, "rollouts": 1}, tmp_path / "eval").path
     records = json.loads((ev / "report.json").read_text())["records"]
-    assert [len(r["per_condition"]) for r in records] == [2, 2] and all("reward" in r for r in records)
+    assert [len(r["per_condition"]) for r in records] == [2, 2, 2] and all("reward" in r for r in records)
 
 
 def test_a_lerobot_copy_keeps_the_simulator(lift, tmp_path) -> None:
