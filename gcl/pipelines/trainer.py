@@ -154,7 +154,12 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
 
         return train_bc(settings, work_dir, task, demo_set, features)
     # with local workers this process samples too: it holds a simulator (and the encoder) already
-    with open_executor(settings.workers, settings.ray_address, sample_batches(settings, conds), share=True) as ex, \
+    workers = settings.workers
+    if settings.task is None and workers is None and settings.ray_address is None:
+        # a task built from robosuite demos carries gripper and controller state from one episode to
+        # the next on its model, so by default its rollouts run in this process, in one fixed order
+        workers = 1
+    with open_executor(workers, settings.ray_address, sample_batches(settings, conds), share=True) as ex, \
             using(ex):
         # the workers build their simulators and encoders while this process sets up the learner
         if conds:
