@@ -18,7 +18,7 @@ from gcl import files
 from gcl.envs import Condition, Task, rollout
 from gcl.envs.base import VIDEO_SIZE
 from gcl.errors import UserError
-from gcl.pipelines.rollouts import LiveFeatures, Samples, Trajectory
+from gcl.pipelines.rollouts import LiveFeatures, Samples, Trajectory, stack_trajectories
 
 POLICY_WEIGHTS = "global_policy.safetensors"
 POLICY_JSON = "global_policy.json"
@@ -44,9 +44,7 @@ def load_global_policy(run_dir: Path) -> Any | None:
         return None
     from gcl.policy.global_policy import GlobalPolicy
 
-    meta = files.read_json(run_dir / POLICY_JSON)
-    policy = GlobalPolicy.restore(files.read_arrays(run_dir / POLICY_WEIGHTS), meta)
-    return policy
+    return GlobalPolicy.restore(files.read_arrays(run_dir / POLICY_WEIGHTS), files.read_json(run_dir / POLICY_JSON))
 
 
 class RobotPolicy:
@@ -137,8 +135,5 @@ def sample_policy(task: Task, condition: Condition, policy: RobotPolicy, n: int,
                   rng: np.random.Generator | None = None) -> Samples:
     """``n`` rollouts of the global policy on ``condition`` sampled with ``rng``; without ``rng``, its
     mean: one rollout, since a task's reset is deterministic (``Task.make_env``)."""
-    out = [policy_trajectory(task, condition, policy, rng) for _ in range(n if rng is not None else 1)]
-    scored = all(o.rewards is not None for o in out)
-    return Samples(Z=np.stack([o.Z for o in out]), U=np.stack([o.U for o in out]), X=np.stack([o.X for o in out]),
-                   rewards=np.stack([o.rewards for o in out]) if scored else None,
-                   successes=np.array([bool(o.succeeded) for o in out]) if scored else None)
+    return stack_trajectories([policy_trajectory(task, condition, policy, rng)
+                               for _ in range(n if rng is not None else 1)])

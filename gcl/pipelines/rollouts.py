@@ -124,10 +124,12 @@ def sample_condition(task: Task, condition: Condition, controller: LinearGaussia
                      stochastic: bool = True) -> Samples:
     """Draw ``n`` trajectories from q(τ) = p(x_1) Π_t p(x_{t+1}|x_t,u_t) q(u_t|z_t) on ``condition``,
     one after another in this process, all from the one stream ``rng``."""
-    return _stacked([sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)])
+    return stack_trajectories([sample_trajectory(task, condition, controller, rng, vision, stochastic) for _ in range(n)])
 
 
-def _stacked(out: list[Trajectory]) -> Samples:
+def stack_trajectories(out: list[Trajectory]) -> Samples:
+    """One :class:`Samples` of several rollouts of one condition (rewards and successes when every
+    rollout was scored by its env)."""
     scored = all(o.rewards is not None for o in out)
     return Samples(Z=np.stack([o.Z for o in out]), U=np.stack([o.U for o in out]), X=np.stack([o.X for o in out]),
                    rewards=np.stack([o.rewards for o in out]) if scored else None,
@@ -160,7 +162,7 @@ def sample_batch(task: Task, requests: Sequence[SampleRequest], vision: LiveFeat
     done = ex.map(rollout_job, jobs, setup=ex.setup_for(task, vision))
     out, start = [], 0
     for r in requests:
-        out.append(_stacked(done[start:start + len(r.seeds)]))
+        out.append(stack_trajectories(done[start:start + len(r.seeds)]))
         start += len(r.seeds)
     return out
 

@@ -145,8 +145,8 @@ class GlobalPolicy:
         if (T, dZ) != (self.T, self.dZ) or len(samples_of) != N:
             raise UserError(f"global policy: samples: expected (N, {self.T}, {self.dZ}) with one controller "
                             f"index each, got {Z.shape} and {len(samples_of)}")
-        targets = np.stack([controllers[c].k[None] + np.einsum("tux,tx->tu", controllers[c].K, Z[i])[None]
-                            for i, c in enumerate(samples_of)])[:, 0]          # (N, T, dU)
+        targets = np.stack([controllers[c].k + np.einsum("tux,tx->tu", controllers[c].K, Z[i])
+                            for i, c in enumerate(samples_of)])  # (N, T, dU)
         precision = np.stack([controllers[c].inv_cov for c in samples_of])  # (N, T, dU, dU)
         return self.regress(Z, targets, precision)
 
