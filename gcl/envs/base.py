@@ -109,6 +109,12 @@ class Task(abc.ABC):
         """Parameters of one condition drawn from the task's distribution of conditions (the region its
         fixed conditions come from: starts, targets, hole positions, object poses)."""
 
+    def admits(self, condition: Condition) -> bool:
+        """Whether a draw belongs to the distribution (default: every draw does). A task whose expert
+        cannot solve some draws (reacher3: a start pose touching an obstacle) leaves them out, so every
+        drawn condition, trained or scored, is one the expert demonstrates."""
+        return True
+
     def conditions(self, split: str, count: int | None = None) -> list[Condition]:
         """The conditions of ``split``: ``train`` and ``test`` are the fixed ones (``count`` beyond the
         fixed training conditions appends draws of the task's own, fixed stream); ``val`` is
@@ -129,6 +135,7 @@ class Task(abc.ABC):
     def _drawn(self, stream: str, count: int, seed: int, start: int = 0) -> list[Condition]:
         """Draws ``start..start+count-1`` of a stream; the sequence depends only on the task, stream
         and seed, so condition i is the same whatever ``count`` asks for."""
+        split = "train" if stream == "train" else stream
         cache = self.__dict__.setdefault("_draws", {})
         key = (stream, seed)
         have = cache.setdefault(key, [])
@@ -144,8 +151,9 @@ class Task(abc.ABC):
             if _params_key(params) in taken:
                 continue
             taken.add(_params_key(params))
+            if not self.admits(Condition(self.name, split, start + len(have), dict(params))):
+                continue
             have.append(params)
-        split = "train" if stream == "train" else stream
         return [Condition(self.name, split, start + i, dict(have[start + i])) for i in range(count)]
 
     @abc.abstractmethod

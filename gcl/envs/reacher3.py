@@ -57,7 +57,8 @@ class Reacher3Task(MujocoTask):
 
     def draw_condition(self, rng: np.random.Generator) -> dict:
         """An initial configuration in the box the fixed ones span, and a target moved up to
-        ``GOAL_JITTER`` from the fixed goal (the fixed conditions all use the fixed goal)."""
+        ``GOAL_JITTER`` from the fixed goal (the fixed conditions all use the fixed goal); a start
+        touching an obstacle is left out (:meth:`admits`)."""
         goal = np.asarray(self.goal) + rng.uniform(-GOAL_JITTER, GOAL_JITTER, 2)
         return {"q0": uniform_box(rng, Q0_LOW, Q0_HIGH), "goal": tuple(round(float(g), 4) for g in goal)}
 
@@ -99,22 +100,31 @@ class Reacher3Task(MujocoTask):
         self._check_condition(condition)
         return self.cached_plan(condition, self._plan)
 
-    def _path_clear(self, model: mujoco.MjModel, data: mujoco.MjData, path: list[np.ndarray]) -> bool:
+    def admits(self, condition: Condition) -> bool:
+        """A draw is kept when its start pose clears the obstacles by the planner's margin: from a
+        pose closer than that the expert has no path (every other draw it plans)."""
+        model, data = self._clearance_model(condition)
+        return self._pose_clear(model, data, self.initial_qpos(condition))
+
+    def _clearance_model(self, condition: Condition) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = self.load_model(condition)
+        model.geom_margin[:] = 0.03  # report near-contacts as contacts for the clearance test
+        return model, mujoco.MjData(model)
+
+    def _pose_clear(self, model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray) -> bool:
         obstacles = {model.geom(f"obstacle{i}").id for i in range(2)}
-        for a, b in zip(path[:-1], path[1:]):
-            for s in np.linspace(0.0, 1.0, 25):
-                data.qpos[:3] = min_jerk(a, b, s)[0]
-                mujoco.mj_forward(model, data)
-                for c in data.contact[: data.ncon]:
-                    if (c.geom1 in obstacles or c.geom2 in obstacles) and c.dist < 0.02:
-                        return False
-        return True
+        data.qpos[:3] = q
+        mujoco.mj_forward(model, data)
+        return not any((c.geom1 in obstacles or c.geom2 in obstacles) and c.dist < 0.02
+                       for c in data.contact[: data.ncon])
+
+    def _path_clear(self, model: mujoco.MjModel, data: mujoco.MjData, path: list[np.ndarray]) -> bool:
+        return all(self._pose_clear(model, data, min_jerk(a, b, s)[0])
+                   for a, b in zip(path[:-1], path[1:]) for s in np.linspace(0.0, 1.0, 25))
 
     def _plan(self, condition: Condition) -> list[np.ndarray]:
         q0 = self.initial_qpos(condition)
-        model = self.load_model(condition)
-        model.geom_margin[:] = 0.03  # report near-contacts as contacts for the clearance test
-        data = mujoco.MjData(model)
+        model, data = self._clearance_model(condition)
         candidates = []
         for phi in np.linspace(-np.pi, np.pi, 73):
             for q in ik_planar(self.goal_of(condition), phi):

@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from gcl.envs import get_task, rollout
+from gcl.envs import Condition, get_task, rollout
+from gcl.errors import UserError
 
 CHEAP = ("nav2d", "reacher3", "peg7")
 
@@ -60,3 +61,18 @@ def test_a_random_reacher3_target_moves_the_goal_the_state_measures_from() -> No
         assert np.allclose(env.model.site_pos[env.model.site("goal").id, :2], goal)
     finally:
         env.close()
+
+
+def test_reacher3_draws_leave_out_starts_the_expert_cannot_leave() -> None:
+    task = get_task("reacher3")
+    rng = np.random.default_rng(0)
+    raw = [task.draw_condition(rng) for _ in range(40)]
+    blocked = [p for p in raw if not task.admits(Condition("reacher3", "random", 0, p))]
+    assert blocked, "the raw distribution has starts touching an obstacle"
+    with pytest.raises(UserError, match="no collision-free path"):
+        task.plan(Condition("reacher3", "random", 0, blocked[0]))
+    drawn = task.conditions("train", count=12)[4:] + task.random_conditions(12, seed=5)
+    assert all(task.admits(c) for c in drawn)
+    # the first draws past the fixed training conditions are ones the expert demonstrates
+    X = rollout(task, task.condition("train", 7), task.expert(task.condition("train", 7), rng, noise=0.0)).X
+    assert task.final_distance(X[None], task.condition("train", 7))[0] < 0.05
