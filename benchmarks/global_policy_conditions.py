@@ -4,10 +4,12 @@ ones, then its fixed draws), one set of expert demos over C conditions, then GCL
 policy (MDGPS) and, beside it, the same run without the global step; both are scored by ``eval
 --conditions random`` on the same draws: the global policy (variant ``global``) against the
 nearest-controller transfer (variant ``policy``). Also reported, from the same runs: the wall time per
-iteration with and without the global step (same machine, same moment: a ratio).
+iteration with and without the global step (same machine, same moment: a ratio). The state tasks
+train with their own defaults (gcl/configs/tasks/<task>.toml); reach_visual with the demo's features
+and train settings (gcl/configs/demo.toml).
 
     .venv/bin/python benchmarks/global_policy_conditions.py [--tasks nav2d,reacher3,reach_visual]
-        [--counts 1,2,4,8] [--seeds 0] [--iterations 10] [--random 20] [--eval-seed 1000]
+        [--counts 1,2,4,8] [--seeds 0] [--iterations I] [--random 20] [--eval-seed 1000]
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import json
 import subprocess
 import sys
 import time
+import tomllib
 from datetime import date
 from pathlib import Path
 
@@ -30,6 +33,11 @@ from gcl.files import read_json, write_json
 from gcl.pipelines import stages
 
 VISION = {"reach_visual"}
+# a vision task runs with the demo's features and train settings (gcl/configs/demo.toml), but its own
+# training conditions
+_DEMO = tomllib.loads((Path(__file__).resolve().parent.parent / "gcl/configs/demo.toml").read_text())
+DEMO_FEATURES = _DEMO["features"]
+DEMO_TRAIN = {k: v for k, v in _DEMO["train"].items() if k not in ("task", "conditions")}
 
 
 def _success(report: dict, variant: str) -> float | None:
@@ -44,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tasks", default="nav2d,reacher3,reach_visual")
     p.add_argument("--counts", default="1,2,4,8")
     p.add_argument("--seeds", default="0")
-    p.add_argument("--iterations", type=int, default=10)
+    p.add_argument("--iterations", type=int, default=None,
+                   help="GCL iterations (default: the task's own, gcl/configs/tasks/<task>.toml, else 10)")
     p.add_argument("--demos-per-condition", type=int, default=2)
     p.add_argument("--random", type=int, default=20, help="random conditions scored")
     p.add_argument("--eval-seed", type=int, default=1000)
@@ -66,12 +75,13 @@ def main(argv: list[str] | None = None) -> int:
                 features = None
                 if task in VISION:
                     features = cached_stage(stages.plan_features(
-                        {"dataset": demos, "seed": seed, "autoencoder": {"points": 16},
-                         "training": {"epochs": 30}}), root)
+                        {**DEMO_FEATURES, "dataset": demos, "seed": seed}), root)
                 row = {"task": task, "conditions": count, "seed": seed}
                 for gps in (True, False):
-                    settings = {"task": task, "iterations": args.iterations, "seed": seed, "global_policy": gps,
-                                "conditions": list(range(count)), "demos": demos}
+                    settings = {**(DEMO_TRAIN if task in VISION else {}), "task": task, "seed": seed,
+                                "global_policy": gps, "conditions": list(range(count)), "demos": demos}
+                    if args.iterations is not None:
+                        settings["iterations"] = args.iterations
                     if features is not None:
                         settings["features"] = features
                     t0 = time.perf_counter()

@@ -1,0 +1,106 @@
+"""Tune on the val split: one setting's candidates, GCL (and BC beside it) over several seeds.
+
+Each seed is the whole protocol: expert demos generated with that seed, a train run per candidate
+(and one BC run on the same demos), and ``eval --conditions val --count N``: fixed draws of the
+task's condition distribution that no reported benchmark scores (those use test or random draws).
+Prints one JSON line per (candidate, seed) and a table of each variant's success, mean and 95 %
+t interval over the seeds; writes the rows to ``--output``/val_sweep.json with the command, commit
+and date. docs/tuning.md cites the command behind each decision it records.
+
+    .venv/bin/python benchmarks/val_sweep.py --task reacher3 --seeds 0,1,2,3,4 \
+        --candidates '{"traj_opt": {"kl_step": 1.0}}' '{"traj_opt": {"kl_step": 0.3}}' [--bc] \
+        [--episodes 8] [--count 20] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+from bench_common import build_seconds, cached_stage, run_grid
+from stats import format_interval, t_interval
+
+from gcl import config
+from gcl.files import read_json, write_json
+
+
+def run_job(job: dict) -> dict:
+    """One (candidate, seed): its demos, its train run and the val scores of every variant."""
+    from gcl.pipelines import stages
+
+    t0 = time.perf_counter()
+    root = Path(job["root"])
+    demos = cached_stage(stages.plan_ingest({"generate": job["task"], "episodes": job["episodes"],
+                                             "seed": job["seed"]}), root)
+    settings = config.merge(job["candidate"], {"task": job["task"], "seed": job["seed"], "demos": demos,
+                                               "workers": 1})
+    run = cached_stage(stages.plan_train(settings), root)
+    ev = cached_stage(stages.plan_eval({"run": run, "conditions": "val", "count": job["count"],
+                                        "seed": job["seed"], "rollouts": job["rollouts"], "workers": 1}), root)
+    report = read_json(ev / "report.json")
+    return {"success": {r["variant"]: float(r["success_rate"]) for r in report["records"]},
+            "final_distance": {r["variant"]: float(r["final_distance"]) for r in report["records"]},
+            "true_cost": {r["variant"]: float(r["true_cost"]) for r in report["records"] if "true_cost" in r},
+            "train_seconds": build_seconds(run), "iterations": read_json(run / "run.json")["iterations"],
+            "seconds": time.perf_counter() - t0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", required=True)
+    p.add_argument("--candidates", nargs="+", default=["{}"], metavar="JSON",
+                   help="train settings of each candidate, as a JSON table ({} = the defaults)")
+    p.add_argument("--bc", action="store_true", help="also train BC (ioc.method bc) on the same demos")
+    p.add_argument("--seeds", default="0,1,2,3,4")
+    p.add_argument("--episodes", type=int, default=8, help="expert demos per seed")
+    p.add_argument("--count", type=int, default=20, help="val conditions scored")
+    p.add_argument("--rollouts", type=int, default=3, help="rollouts per val condition and variant")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "val_sweep")
+    args = p.parse_args(argv)
+    try:
+        candidates = [json.loads(c) for c in args.candidates]
+    except json.JSONDecodeError as e:
+        p.error(f"--candidates: not a JSON table: {e}")
+    if not all(isinstance(c, dict) for c in candidates):
+        p.error("--candidates: each must be a JSON table, e.g. '{\"iterations\": 20}'")
+    if args.bc:
+        candidates.append({"ioc": {"method": "bc"}})
+    seeds = [int(s) for s in args.seeds.split(",")]
+    root = args.output.absolute()
+    jobs = [{"task": args.task, "candidate": c, "seed": s, "episodes": args.episodes, "count": args.count,
+             "rollouts": args.rollouts, "root": str(root), "label": f"{json.dumps(c)} seed {s}"}
+            for c in candidates for s in seeds]
+    results = run_grid(run_job, jobs, args.workers)
+    rows = []
+    for job, result in zip(jobs, results, strict=True):
+        row = {"candidate": job["candidate"], "seed": job["seed"], **result}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    write_json(root / "val_sweep.json", {"command": " ".join([sys.executable, *sys.argv]), "commit": commit,
+                                         "date": str(date.today()), "settings": {k: str(v) for k, v in vars(args).items()},
+                                         "rows": rows})
+    print(f"\n{args.task}: success on {args.count} val conditions, mean and 95 % CI over seeds {args.seeds}")
+    variants = sorted({v for r in rows for v in r["success"]})
+    print("| candidate | " + " | ".join(variants) + " | per seed (global, else policy) |")
+    print("|---|" + "---|" * (len(variants) + 1))
+    for c in candidates:
+        sel = [r for r in rows if r["candidate"] == c]
+        cells = []
+        for v in variants:
+            values = [r["success"][v] for r in sel if v in r["success"]]
+            cells.append(format_interval(t_interval(values), scale=100, unit=" %", decimals=0) if values else "—")
+        main_variant = "global" if all("global" in r["success"] for r in sel) else "policy"
+        per_seed = ", ".join(f"{100 * r['success'][main_variant]:.0f}" for r in sel)
+        print(f"| `{json.dumps(c)}` | " + " | ".join(cells) + f" | {per_seed} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
