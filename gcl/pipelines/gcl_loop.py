@@ -102,8 +102,10 @@ class GuidedCostLearning:
     def __init__(self, task: Task, settings: TrainSettings, conditions: list[Condition],
                  features: LiveFeatures | None, policies: list[ConditionPolicy], learners: list[Any],
                  rng: np.random.Generator, iteration: int = 0, history: list[dict[str, Any]] | None = None,
-                 samples_used: int = 0, global_policy: Any = None) -> None:
+                 samples_used: int = 0, global_policy: Any = None,
+                 demos: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.task, self.settings, self.conditions, self.features = task, settings, conditions, features
+        self.demos = demos  # (Z, U) of every demo, for the S-step's demo term (gps.demo_weight)
         self.policies, self.learners, self.rng = policies, learners, rng
         self.global_policy = global_policy
         self.iteration, self.history, self.samples_used = iteration, list(history or []), samples_used
@@ -134,13 +136,14 @@ class GuidedCostLearning:
 
             global_policy = GlobalPolicy(demos.dZ, demos.dU, policies[0].controller.horizon, settings.gps,
                                          seed=settings.seed, action_low=task.action_low, action_high=task.action_high)
-        return cls(task, settings, conditions, features, policies, learners, rng, global_policy=global_policy)
+        return cls(task, settings, conditions, features, policies, learners, rng, global_policy=global_policy,
+                   demos=(demos.Z, demos.U))
 
     def s_step(self, drawn: list[Any]) -> dict[str, float]:
         """MDGPS S-step: π_θ regressed onto every condition's current controller at its samples."""
         Z = np.concatenate([s.Z for s in drawn])
         owners = [i for i, s in enumerate(drawn) for _ in range(len(s))]
-        return self.global_policy.fit(Z, [pol.controller for pol in self.policies], owners)
+        return self.global_policy.fit(Z, [pol.controller for pol in self.policies], owners, demos=self.demos)
 
     def learner_of(self, i: int) -> tuple[Any, int]:
         """The cost learner of policy ``i`` and the condition label its samples go under."""
@@ -239,7 +242,7 @@ class GuidedCostLearning:
     @classmethod
     def restore(cls, task: Task, settings: TrainSettings, conditions: list[Condition],
                 features: LiveFeatures | None, arrays: dict[str, np.ndarray],
-                meta: dict[str, Any]) -> "GuidedCostLearning":
+                meta: dict[str, Any], demos: DemoSet | None = None) -> "GuidedCostLearning":
         """Inverse of :meth:`state`."""
         from gcl.ioc import CostLearner
 
@@ -256,4 +259,5 @@ class GuidedCostLearning:
         torch.set_rng_state(torch.from_numpy(np.array(arrays["torch_rng"], dtype=np.uint8)))
         return cls(task, settings, conditions, features, policies, learners, _rng_from_json(meta["rng"]),
                    iteration=int(meta["iteration"]), history=list(meta["history"]),
-                   samples_used=int(meta["samples_used"]), global_policy=global_policy)
+                   samples_used=int(meta["samples_used"]), global_policy=global_policy,
+                   demos=None if demos is None else (demos.Z, demos.U))

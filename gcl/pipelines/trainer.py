@@ -97,11 +97,11 @@ def _resumed(work_dir: Path, alg_args: tuple) -> GuidedCostLearning | None:
     if found is None:
         return None
     done, arrays, meta = found
-    task, settings, conditions, features = alg_args
+    task, settings, conditions, features, demos = alg_args
     why = _mismatch(done, meta, settings)
     if why is not None:
         raise UserError(f"{work_dir}: {why}; start a fresh run instead of resuming")
-    return GuidedCostLearning.restore(task, settings, conditions, features, arrays, meta)
+    return GuidedCostLearning.restore(task, settings, conditions, features, arrays, meta, demos=demos)
 
 
 def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool = False,
@@ -175,7 +175,7 @@ def sample_batches(settings: TrainSettings, conditions: Sequence[Any]) -> int:
 
 def _iterate(settings: TrainSettings, work_dir: Path, resume: bool, callbacks: Sequence[Callback], task: Any,
              live: Any, demo_set: Any, features: Path | None, conds: list[Any]) -> dict:
-    alg = _resumed(work_dir, (task, settings, conds, live)) if resume else None
+    alg = _resumed(work_dir, (task, settings, conds, live, demo_set)) if resume else None
     if alg is None:
         ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
         alg = GuidedCostLearning.start(task, settings, demo_set, conds, live)

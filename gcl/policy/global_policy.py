@@ -13,6 +13,11 @@ by all states, the inverse of the mean precision of the controllers it is fitted
   Σ_t⁻¹ (the KL of the policy's mean to q's, up to constants):
   ℓ(θ) = 1/N Σ_{i,t} (μ_θ(o_{i,t}) − μ_q(z_{i,t}))ᵀ Σ_{q,t}⁻¹ (μ_θ(o_{i,t}) − μ_q(z_{i,t})).
 
+With ``demo_weight`` λ > 0 the S-step also regresses μ_θ onto the demos' actions at their states, each
+pair weighted by λ times the samples' mean precision Λ̄, a behaviour-cloning term beside the MDGPS one:
+ℓ(θ) + λ/N · Σ_{d,t} (μ_θ(o_{d,t}) − u_{d,t})ᵀ Λ̄ (μ_θ(o_{d,t}) − u_{d,t}), the sum over every pair, samples'
+and demos', divided by their total count N.
+
 The S-step uses only the samples the controllers were improved from: π_θ costs no rollouts of its own.
 Everything is deterministic given the seed: weights from a seeded torch generator, minibatches from
 a numpy generator seeded by (seed, update count).
@@ -134,11 +139,12 @@ class GlobalPolicy:
         return LinearGaussianController(K, k, np.broadcast_to(self.cov, (T, self.dU, self.dU)).copy())
 
     def fit(self, Z: np.ndarray, controllers: list[LinearGaussianController],
-            samples_of: list[int]) -> dict[str, float]:
+            samples_of: list[int], demos: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, float]:
         """The S-step: regress μ_θ onto each controller's mean at its samples, precision-weighted.
 
         ``Z`` (N, T, dZ) holds every sample; ``samples_of[i]`` is the index into ``controllers`` of the
-        controller whose action distribution sample i's states are regressed on. Returns the loss
+        controller whose action distribution sample i's states are regressed on. ``demos`` (Z_d, U_d):
+        the demos' states and actions, regressed on too when ``demo_weight`` > 0. Returns the loss
         before and after."""
         Z = np.asarray(Z, dtype=np.float64)
         N, T, dZ = Z.shape
@@ -148,7 +154,18 @@ class GlobalPolicy:
         targets = np.stack([controllers[c].k + np.einsum("tux,tx->tu", controllers[c].K, Z[i])
                             for i, c in enumerate(samples_of)])  # (N, T, dU)
         precision = np.stack([controllers[c].inv_cov for c in samples_of])  # (N, T, dU, dU)
-        return self.regress(Z, targets, precision)
+        mean_precision = precision.reshape(-1, self.dU, self.dU).mean(axis=0)
+        weight = float(self.settings.demo_weight)
+        if demos is not None and weight > 0:
+            Zd, Ud = (np.asarray(a, dtype=np.float64) for a in demos)
+            if Zd.ndim != 3 or Zd.shape[1:] != (self.T, self.dZ) or Ud.shape != Zd.shape[:2] + (self.dU,):
+                raise UserError(f"global policy: demos: expected Z (N, {self.T}, {self.dZ}) and U (N, {self.T}, "
+                                f"{self.dU}), got {Zd.shape} and {Ud.shape}")
+            Z = np.concatenate([Z, Zd])
+            targets = np.concatenate([targets, Ud])
+            precision = np.concatenate([precision, np.broadcast_to(weight * mean_precision, Ud.shape[:2] +
+                                                                   (self.dU, self.dU))])
+        return self.regress(Z, targets, precision, policy_precision=mean_precision)
 
     def fit_actions(self, Z: np.ndarray, U: np.ndarray) -> dict[str, float]:
         """Behaviour cloning with the same network and optimiser: μ_θ regressed onto actions U (N, T, dU)
@@ -159,9 +176,11 @@ class GlobalPolicy:
                             f"{self.dU}), got {Z.shape} and {U.shape}")
         return self.regress(Z, U, np.broadcast_to(np.eye(self.dU), Z.shape[:2] + (self.dU, self.dU)))
 
-    def regress(self, Z: np.ndarray, targets: np.ndarray, precision: np.ndarray) -> dict[str, float]:
+    def regress(self, Z: np.ndarray, targets: np.ndarray, precision: np.ndarray,
+                policy_precision: np.ndarray | None = None) -> dict[str, float]:
         """``steps`` Adam steps on ℓ(θ) = mean (μ_θ(z,t) − u*)ᵀ Λ (μ_θ(z,t) − u*) over every (sample, t);
-        Σ_π becomes the inverse mean Λ. Returns the full-batch loss before and after."""
+        Σ_π becomes the inverse of ``policy_precision`` (default: the mean Λ). Returns the full-batch
+        loss before and after."""
         N, T, dZ = Z.shape
         Zf, Uf = Z.reshape(N * T, dZ), np.asarray(targets, dtype=np.float64).reshape(N * T, self.dU)
         if self.action_low is not None and self.action_high is not None:
@@ -203,7 +222,7 @@ class GlobalPolicy:
         with torch.no_grad():
             after = float(loss_of(slice(None)))
         # Σ_π = (mean controller precision)⁻¹ over the samples' steps (gps: 1 / mean precision)
-        self.cov = np.linalg.inv(Pf.mean(axis=0))
+        self.cov = np.linalg.inv(Pf.mean(axis=0) if policy_precision is None else policy_precision)
         self.cov = 0.5 * (self.cov + self.cov.T)
         self.updates += 1
         return {"loss_before": before, "loss": after}

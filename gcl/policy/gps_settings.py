@@ -20,6 +20,9 @@ class GlobalPolicySettings:
     batch_size: int = setting(128, low=1, high=1_000_000, help="(state, time) pairs per Adam step")
     learning_rate: float = setting(3e-3, above=0, help="Adam learning rate of the S-step")
     weight_decay: float = setting(1e-5, low=0, help="L2 weight decay of the S-step")
+    demo_weight: float = setting(0.0, low=0, help="weight λ of the demos' own (state, action) pairs in the S-step, "
+                                 "each weighted λ times the samples' mean precision (0: MDGPS alone); keeps π_θ on "
+                                 "what the expert did where the learned cost pulls the controllers off it")
 
     def __post_init__(self) -> None:
         check(self)

@@ -87,6 +87,29 @@ def test_the_c_step_keeps_the_kl_to_the_global_policy_within_epsilon() -> None:
     assert float(kl_divergence(free.controller, reference, mu_f, sigma_f).sum()) > target * 1.5
 
 
+def test_the_demo_term_pulls_the_policy_toward_the_demos_actions() -> None:
+    """With demo_weight λ the S-step also regresses on the demos: where the demos' actions differ from
+    the controller's, π_θ's mean at the demo states moves toward the demos with λ; λ = 0 ignores them.
+    Σ_π stays the controllers' (the demos carry no precision of their own)."""
+    lq = LinearQuadratic(T=30, x0_std=0.5)
+    ctrl, Z, _ = _lqr_samples(lq)
+    Zd = Z[:4] + 0.05
+    Ud = np.einsum("tux,ntx->ntu", ctrl.K, Zd) + 1.0  # the expert pushes 1 harder than the controller
+    gaps = {}
+    for weight in (0.0, 1.0, 10.0):
+        policy = GlobalPolicy(lq.dX, lq.dU, lq.T, GlobalPolicySettings(steps=300, demo_weight=weight), seed=0)
+        for _ in range(2):
+            policy.fit(Z, [ctrl], [0] * len(Z), demos=(Zd, Ud))
+        t = np.tile(np.arange(lq.T), len(Zd))
+        gaps[weight] = float(np.abs(policy.mean(Zd.reshape(-1, lq.dX), t) - Ud.reshape(-1, lq.dU)).mean())
+        assert np.allclose(policy.cov, np.linalg.inv(ctrl.inv_cov.mean(axis=0)))
+    assert gaps[0.0] > 0.8  # the controller's actions, 1 off the demos'
+    assert gaps[0.0] > gaps[1.0] > gaps[10.0]
+    assert gaps[10.0] < 0.3
+    with pytest.raises(UserError, match="demos: expected"):
+        policy.fit(Z, [ctrl], [0] * len(Z), demos=(Zd[:, :-1], Ud))
+
+
 def test_state_restores_exactly_and_continues_identically() -> None:
     lq = LinearQuadratic()
     ctrl, Z, _ = _lqr_samples(lq)
