@@ -17,7 +17,7 @@ from gcl.envs import Condition, Task
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.rollouts import LiveFeatures, Samples, initial_state, nearest_condition
 from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, InitSettings, LinearGaussianController,
-                        TrajectoryOptimizer, TrajOptSettings, fit_dynamics, init_demo_controller,
+                        NoPositiveDefiniteStep, TrajectoryOptimizer, TrajOptSettings, fit_dynamics, init_demo_controller,
                         init_random_controller, initial_state_distribution)
 
 
@@ -98,14 +98,22 @@ def update_controller(policy: ConditionPolicy, cost: Any, samples: Samples,
     ``step_expansion``: the cost q_k was optimised under, expanded about ``samples`` (taken before
     the IOC update of line 5), to judge q_k's step for the ε adaptation; None: ``cost``.
     ``reference``: the KL constraint's q̄ (MDGPS: the global policy linearised about ``samples``);
-    None: q_k.
+    None: q_k. Where no η gives a positive-definite step toward ``reference`` (a steep π̄_θ), the step
+    is bounded toward q_k instead; ``kl_bound`` in the result says which ("global" or "previous").
     """
     policy.prior.update(samples.Z, samples.U)
     dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
     x0_mean, x0_cov = initial_state_distribution(samples.Z)
     expansion = cost.expand(samples.Z, samples.U)
-    result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion,
-                                     reference=reference)
+    bound = "previous" if reference is None else "global"
+    try:
+        result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion,
+                                         reference=reference)
+    except NoPositiveDefiniteStep:
+        if reference is None:
+            raise
+        bound = "previous"
+        result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion)
     policy.controller = result.controller
     return {"kl": float(result.kl), "kl_target": float(result.kl_target), "eta": float(result.eta),
-            "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost)}
+            "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost), "kl_bound": bound}

@@ -9,12 +9,12 @@ from gcl.policy.expansion import CostExpansion
 from gcl.policy.gmm import GaussianMixture, fit_gmm
 from gcl.policy.gps_settings import GlobalPolicySettings
 from gcl.policy.lqr import LQRCost, forward, kl_divergence
-from gcl.policy.optimizer import (TrajectoryOptimizer, TrajOptSettings, UpdateResult, expected_cost,
-                                  step_multiplier_change)
+from gcl.policy.optimizer import (NoPositiveDefiniteStep, TrajectoryOptimizer, TrajOptSettings, UpdateResult,
+                                  expected_cost, step_multiplier_change)
 
 __all__ = [
     "CostExpansion", "DynamicsPrior", "DynamicsPriorSettings", "GaussianMixture", "GlobalPolicySettings", "InitSettings", "LinearDynamics",
-    "LinearGaussianController", "LQRCost", "TrajOptSettings", "TrajectoryOptimizer", "UpdateResult",
+    "LinearGaussianController", "LQRCost", "NoPositiveDefiniteStep", "TrajOptSettings", "TrajectoryOptimizer", "UpdateResult",
     "expected_cost", "fit_dynamics", "fit_gmm", "forward", "init_demo_controller", "init_random_controller",
     "initial_state_distribution", "kl_divergence", "step_multiplier_change",
 ]

@@ -107,6 +107,11 @@ def expected_cost(controller: LinearGaussianController, dynamics: LinearDynamics
     return float(cost.expected(mu, sigma).sum())
 
 
+class NoPositiveDefiniteStep(UserError):
+    """No η up to ``max_eta`` gives a positive-definite backward pass: the trajectory update has no
+    solution for this cost, dynamics and KL reference."""
+
+
 class TrajectoryOptimizer:
     """Per-condition step state (η, step_mult, the last update's inputs) and the trajectory update."""
 
@@ -140,8 +145,8 @@ class TrajectoryOptimizer:
                 if limit is not None and eta >= limit:
                     return None, failed, failed
                 if eta > s.max_eta:
-                    raise UserError(f"trajectory update: Q_uu: no positive-definite solution even for "
-                                    f"eta={eta:.3g}") from None
+                    raise NoPositiveDefiniteStep(f"trajectory update: Q_uu: no positive-definite solution even "
+                                                 f"for eta={eta:.3g}") from None
 
     # ---- step-size adaptation -------------------------------------------------------------------
 

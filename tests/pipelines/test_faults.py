@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gcl.pipelines import stages
@@ -87,3 +88,46 @@ def test_eval_workers_exit_when_their_parent_is_killed(tmp_path) -> None:
         os.kill(w, signal.SIGKILL)
     assert not left, f"workers {left} outlived their killed parent"
     shutil.rmtree(tmp_path / "eval", ignore_errors=True)
+
+
+def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k() -> None:
+    """MDGPS: where no η gives a PD backward pass toward π̄_θ, the condition's step is bounded toward
+    its own q_k instead, once (the dynamics prior sees the samples once), and the result says so."""
+    from gcl.envs import get_task
+    from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
+    from gcl.pipelines.rollouts import SampleRequest, rollout_seeds, sample_batch
+    from gcl.pipelines.config import TrainSettings
+    from gcl.policy import CostExpansion, NoPositiveDefiniteStep
+
+    task = get_task("nav2d")
+    cond = task.conditions("train")[0]
+    settings = TrainSettings(task="nav2d")
+    q0 = random_initial_controller(task, cond, settings.init, None)
+    samples = sample_batch(task, [SampleRequest(cond, q0, rollout_seeds(5, 0, 0, 0))], None)[0]
+
+    class Quadratic:  # c = ½‖z‖² + ½·0.1‖u‖², expanded about the samples' mean
+        def expand(self, Z: np.ndarray, U: np.ndarray) -> CostExpansion:
+            T, dX, dU = Z.shape[1], Z.shape[2], U.shape[2]
+            x, u = Z.mean(axis=0), U.mean(axis=0)
+            return CostExpansion(x, u, 0.5 * (x * x).sum(1) + 0.05 * (u * u).sum(1), x.copy(), 0.1 * u,
+                                 np.broadcast_to(np.eye(dX), (T, dX, dX)).copy(),
+                                 np.broadcast_to(0.1 * np.eye(dU), (T, dU, dU)).copy(), np.zeros((T, dU, dX)))
+
+    pol = new_condition_policy(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
+    real_update, references = pol.optimizer.update, []
+
+    def update(*args, reference=None):
+        references.append(reference)
+        if reference is not None:
+            raise NoPositiveDefiniteStep("trajectory update: Q_uu: no positive-definite solution")
+        return real_update(*args, reference=reference)
+
+    pol.optimizer.update = update
+    step = update_controller(pol, Quadratic(), samples, reference=q0)
+    assert step["kl_bound"] == "previous" and len(references) == 2 and references[1] is None
+    assert pol.prior.n_updates == 1 and pol.controller is not q0
+    plain = new_condition_policy(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
+    assert update_controller(plain, Quadratic(), samples, reference=q0)["kl_bound"] == "global"
+    pol.optimizer.update = lambda *a, reference=None: (_ for _ in ()).throw(NoPositiveDefiniteStep("no PD step"))
+    with pytest.raises(NoPositiveDefiniteStep):  # with no reference there is nothing to fall back to
+        update_controller(pol, Quadratic(), samples)
