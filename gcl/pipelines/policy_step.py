@@ -14,11 +14,12 @@ from typing import Any
 import numpy as np
 
 from gcl.envs import Condition, Task
+from gcl.files import log
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines.rollouts import LiveFeatures, Samples, initial_state, nearest_condition
 from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, InitSettings, LinearGaussianController,
-                        NoPositiveDefiniteStep, TrajectoryOptimizer, TrajOptSettings, fit_dynamics, init_demo_controller,
-                        init_random_controller, initial_state_distribution)
+                        LQRCost, NoPositiveDefiniteStep, TrajectoryOptimizer, TrajOptSettings, expected_cost,
+                        fit_dynamics, init_demo_controller, init_random_controller, initial_state_distribution)
 
 
 @dataclass
@@ -99,21 +100,29 @@ def update_controller(policy: ConditionPolicy, cost: Any, samples: Samples,
     the IOC update of line 5), to judge q_k's step for the ε adaptation; None: ``cost``.
     ``reference``: the KL constraint's q̄ (MDGPS: the global policy linearised about ``samples``);
     None: q_k. Where no η gives a positive-definite step toward ``reference`` (a steep π̄_θ), the step
-    is bounded toward q_k instead; ``kl_bound`` in the result says which ("global" or "previous").
+    is bounded toward q_k instead; where none toward q_k either, q_k is kept for this iteration.
+    ``kl_bound`` in the result says which: "global", "previous" or "none".
     """
     policy.prior.update(samples.Z, samples.U)
     dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
     x0_mean, x0_cov = initial_state_distribution(samples.Z)
     expansion = cost.expand(samples.Z, samples.U)
-    bound = "previous" if reference is None else "global"
-    try:
-        result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion,
-                                         reference=reference)
-    except NoPositiveDefiniteStep:
-        if reference is None:
-            raise
-        bound = "previous"
-        result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion)
+    result, bound = None, "none"
+    for q_bar, name in ((reference, "global"), (None, "previous")) if reference is not None else ((None, "previous"),):
+        try:
+            result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion,
+                                             reference=q_bar)
+            bound = name
+            break
+        except NoPositiveDefiniteStep:
+            continue
+    if result is None:
+        # the optimiser commits nothing on failure: its η and step multiplier stay those of its last step
+        predicted = expected_cost(policy.controller, dynamics, x0_mean, x0_cov, LQRCost.from_expansion(expansion))
+        log(f"trajectory update: condition {policy.condition.name}: no positive-definite step for any η; "
+            f"its controller is kept for this iteration")
+        return {"kl": 0.0, "kl_target": 0.0, "eta": float(policy.optimizer.eta),
+                "step_mult": float(policy.optimizer.step_mult), "predicted_cost": float(predicted), "kl_bound": bound}
     policy.controller = result.controller
     return {"kl": float(result.kl), "kl_target": float(result.kl_target), "eta": float(result.eta),
             "step_mult": float(result.step_mult), "predicted_cost": float(result.predicted_cost), "kl_bound": bound}

@@ -92,7 +92,8 @@ def test_eval_workers_exit_when_their_parent_is_killed(tmp_path) -> None:
 
 def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k() -> None:
     """MDGPS: where no η gives a PD backward pass toward π̄_θ, the condition's step is bounded toward
-    its own q_k instead, once (the dynamics prior sees the samples once), and the result says so."""
+    its own q_k instead, once (the dynamics prior sees the samples once), and the result says so;
+    where no step toward q_k has one either, q_k is kept."""
     from gcl.envs import get_task
     from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
     from gcl.pipelines.rollouts import SampleRequest, rollout_seeds, sample_batch
@@ -128,6 +129,10 @@ def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k(
     assert pol.prior.n_updates == 1 and pol.controller is not q0
     plain = new_condition_policy(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
     assert update_controller(plain, Quadratic(), samples, reference=q0)["kl_bound"] == "global"
+    # no PD step toward either: the controller is kept for this iteration, and the run goes on
     pol.optimizer.update = lambda *a, reference=None: (_ for _ in ()).throw(NoPositiveDefiniteStep("no PD step"))
-    with pytest.raises(NoPositiveDefiniteStep):  # with no reference there is nothing to fall back to
-        update_controller(pol, Quadratic(), samples)
+    before, eta = pol.controller, pol.optimizer.eta
+    for ref in (q0, None):
+        step = update_controller(pol, Quadratic(), samples, reference=ref)
+        assert step["kl_bound"] == "none" and step["kl"] == 0.0 and np.isfinite(step["predicted_cost"])
+        assert pol.controller is before and pol.optimizer.eta == eta
