@@ -5,15 +5,50 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import subprocess
 import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from datetime import date
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from gcl.pipelines.stages import Plan
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def commit() -> str:
+    """``git rev-parse --short HEAD``, with ``-dirty`` when the working tree has changes."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        return head + ("-dirty" if git("status", "--porcelain") else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+
+
+def provenance() -> dict[str, str]:
+    """What a benchmark's JSON output opens with: the command that ran it, the commit and the date."""
+    return {"command": " ".join([sys.executable, *sys.argv]), "commit": commit(), "date": str(date.today())}
+
+
+def write_report(root: Path, name: str, args: object, result: dict, seconds: float, workers: int) -> None:
+    """``root/name``: a paper benchmark's settings, result, wall time and load average (JSON), and one
+    line on stderr saying so."""
+    import os
+
+    from gcl.files import write_json
+
+    write_json(root / name, {"settings": vars(args) | {"output": str(root)}, **result,
+                             "seconds": seconds, "load_average": os.getloadavg()})
+    print(f"\nwrote {root / name} in {seconds:.0f} s ({workers} workers, load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)", file=sys.stderr)
 
 
 def cached_stage(plan: Plan, root: Path) -> Path:

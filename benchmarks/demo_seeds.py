@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import tomllib
-from datetime import date
 from pathlib import Path
 
+from bench_common import provenance
 from stats import format_interval, t_interval
 
 from gcl.files import read_json, write_json
@@ -49,10 +47,8 @@ def main(argv: list[str] | None = None) -> int:
         cells[variant] = cell.to_json() | {"values": values}
         print(f"  {variant:8s} {format_interval(cell, digits=2, scale=100, unit=' %')}   (seeds: "
               + ", ".join(f"{100 * v:.0f}" for v in values) + ")")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     write_json(args.output.absolute() / "demo_seeds.json",
-               {"command": " ".join([sys.executable, *sys.argv]), "commit": commit, "date": str(date.today()),
-                "config": str(args.config), "runs": runs, "cells": cells})
+               {**provenance(), "config": str(args.config), "runs": runs, "cells": cells})
     return 0
 
 

@@ -16,19 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import time
 import tomllib
-from datetime import date
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from bench_common import cached_stage
+from bench_common import cached_stage, provenance
 
-from gcl import config
 from gcl.files import read_json, write_json
 from gcl.pipelines import stages
 
@@ -104,9 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                         row["global"] = _success(report, "global")
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    out = {"command": " ".join([sys.executable, *sys.argv]), "commit": commit, "date": str(date.today()),
-           "settings": {k: str(v) for k, v in vars(args).items()}, "rows": rows}
+    out = {**provenance(), "settings": {k: str(v) for k, v in vars(args).items()}, "rows": rows}
     write_json(root / "global_policy_conditions.json", out)
     print(f"\nsuccess on {args.random} random conditions (eval seed {args.eval_seed}), mean over seeds {args.seeds}")
     print("| task | training conditions | global policy | nearest-controller transfer (same run) | "

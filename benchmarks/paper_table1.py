@@ -40,9 +40,9 @@ import gcl  # noqa: F401  (process defaults before mujoco)
 import numpy as np
 
 from gcl import config
-from gcl.files import read_json, write_json
+from gcl.files import read_json
 
-from bench_common import build_seconds, cached_stage, run_grid, train_overrides  # noqa: E402  (the script's folder)
+from bench_common import build_seconds, cached_stage, run_grid, train_overrides, write_report  # noqa: E402  (the script's folder)
 from stats import Interval, format_interval, separated, t_interval  # noqa: E402
 
 VISION_TASKS = ("reach_visual",)
@@ -237,10 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     result = collect(args, root, args.workers)
     print_table(result)
     seconds = time.perf_counter() - started
-    write_json(root / "paper_table1.json", {"settings": vars(args) | {"output": str(root)}, **result,
-                                            "seconds": seconds, "load_average": os.getloadavg()})
-    print(f"\nwrote {root / 'paper_table1.json'} in {seconds:.0f} s ({args.workers} workers, load average "
-          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)", file=sys.stderr)
+    write_report(root, "paper_table1.json", args, result, seconds, args.workers)
     return 0
 
 

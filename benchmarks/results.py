@@ -20,7 +20,6 @@ import argparse
 import os
 import platform
 import shlex
-import subprocess
 import sys
 import time
 from datetime import datetime, timezone
@@ -33,9 +32,9 @@ from gcl.files import replacing, write_json
 
 import paper_fig2  # noqa: E402  (benchmarks/ is the script's folder)
 import paper_table1  # noqa: E402
+from bench_common import REPO, commit  # noqa: E402
 from stats import format_interval  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
 RESULTS_MD = REPO / "docs" / "results.md"
 README = REPO / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -50,18 +49,6 @@ METRIC_TEXT = {"true_cost": "true cost", "final_distance": "final distance, m"}
 def percent(cell: Any) -> str:
     """A success rate's cell in whole percent."""
     return format_interval(cell, scale=100, unit=" %", decimals=0)
-
-
-def commit() -> str:
-    """``git rev-parse --short HEAD``, with ``-dirty`` when the working tree has changes."""
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
-
-    try:
-        head = git("rev-parse", "--short", "HEAD")
-        return head + ("-dirty" if git("status", "--porcelain") else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
 
 
 def fig2_table(result: dict) -> list[str]:

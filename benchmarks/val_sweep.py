@@ -16,13 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import time
-from datetime import date
 from pathlib import Path
 
-from bench_common import build_seconds, cached_stage, run_grid
+from bench_common import build_seconds, cached_stage, provenance, run_grid
 from stats import format_interval, t_interval
 
 from gcl import config
@@ -82,9 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         row = {"candidate": job["candidate"], "seed": job["seed"], **result}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    write_json(root / "val_sweep.json", {"command": " ".join([sys.executable, *sys.argv]), "commit": commit,
-                                         "date": str(date.today()), "settings": {k: str(v) for k, v in vars(args).items()},
+    write_json(root / "val_sweep.json", {**provenance(), "settings": {k: str(v) for k, v in vars(args).items()},
                                          "rows": rows})
     print(f"\n{args.task}: success on {args.count} val conditions, mean and 95 % CI over seeds {args.seeds}")
     variants = sorted({v for r in rows for v in r["success"]})

@@ -50,6 +50,8 @@ class Reacher3Task(MujocoTask):
         super().__init__()
         self.goal = self.base_model.site("goal").pos[:2].copy()
         self._tip = self.base_model.site("tip").id
+        # geom ids are the XML's, the same in every condition's model
+        self._obstacles = frozenset(self.base_model.geom(f"obstacle{i}").id for i in range(2))
 
     def fixed_conditions(self, split: str) -> list[Condition]:
         q0s = _TRAIN_Q0 if split == "train" else _TEST_Q0
@@ -112,10 +114,9 @@ class Reacher3Task(MujocoTask):
         return model, mujoco.MjData(model)
 
     def _pose_clear(self, model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray) -> bool:
-        obstacles = {model.geom(f"obstacle{i}").id for i in range(2)}
         data.qpos[:3] = q
         mujoco.mj_forward(model, data)
-        return not any((c.geom1 in obstacles or c.geom2 in obstacles) and c.dist < 0.02
+        return not any((c.geom1 in self._obstacles or c.geom2 in self._obstacles) and c.dist < 0.02
                        for c in data.contact[: data.ncon])
 
     def _path_clear(self, model: mujoco.MjModel, data: mujoco.MjData, path: list[np.ndarray]) -> bool:

@@ -107,15 +107,16 @@ def update_controller(policy: ConditionPolicy, cost: Any, samples: Samples,
     dynamics = fit_dynamics(samples.Z, samples.U, policy.prior)
     x0_mean, x0_cov = initial_state_distribution(samples.Z)
     expansion = cost.expand(samples.Z, samples.U)
+    bounds = ([(reference, "global")] if reference is not None else []) + [(None, "previous")]
     result, bound = None, "none"
-    for q_bar, name in ((reference, "global"), (None, "previous")) if reference is not None else ((None, "previous"),):
+    for q_bar, name in bounds:
         try:
             result = policy.optimizer.update(policy.controller, dynamics, x0_mean, x0_cov, expansion, step_expansion,
                                              reference=q_bar)
-            bound = name
-            break
         except NoPositiveDefiniteStep:
             continue
+        bound = name
+        break
     if result is None:
         # the optimiser commits nothing on failure: its η and step multiplier stay those of its last step
         predicted = expected_cost(policy.controller, dynamics, x0_mean, x0_cov, LQRCost.from_expansion(expansion))
