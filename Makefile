@@ -22,7 +22,8 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
-	$(PY) -m gcl.cli.main run --config gcl/configs/demo.toml --output $(DEMO_OUT)
+	$(PY) -m gcl.cli.main run --config gcl/configs/demo.toml --output $(DEMO_OUT)/reacher3
+	$(PY) -m gcl.cli.main run --config gcl/configs/demo_vision.toml --output $(DEMO_OUT)/reach_visual
 
 clean-venv:
 	rm -rf $(VENV)

@@ -34,11 +34,14 @@ def main(argv: list[str] | None = None) -> int:
         out = args.output.absolute() / f"seed{seed}"
         stages.run({**tables, "seed": seed}, out)
         report = read_json(out / "eval" / "report.json")
-        row = {"seed": seed, **{r["variant"]: r["success_rate"] for r in report["records"]}}
+        several = "," in report["split"]
+        rates = {(f"{r['split']}/{r['variant']}" if several else r["variant"]): float(r["success_rate"])
+                 for r in report["records"]}
+        row = {"seed": seed, **rates}
         runs.append(row)
         print(json.dumps(row), flush=True)
-        for r in report["records"]:
-            per_variant.setdefault(r["variant"], []).append(float(r["success_rate"]))
+        for key, rate in rates.items():
+            per_variant.setdefault(key, []).append(rate)
     split = tables.get("eval", {}).get("conditions", "train")
     print(f"\n{args.config.name}: success on its eval conditions ({split}), {len(runs)} seeds, mean and 95 % CI")
     cells = {}
@@ -47,8 +50,18 @@ def main(argv: list[str] | None = None) -> int:
         cells[variant] = cell.to_json() | {"values": values}
         print(f"  {variant:8s} {format_interval(cell, digits=2, scale=100, unit=' %')}   (seeds: "
               + ", ".join(f"{100 * v:.0f}" for v in values) + ")")
+    # the demo's claim, seed by seed: each learned policy's success minus q_0's on the same conditions
+    margins = {}
+    for key in per_variant:
+        prefix, _, variant = key.rpartition("/")
+        initial = per_variant.get(f"{prefix}/initial" if prefix else "initial")
+        if variant == "initial" or initial is None:
+            continue
+        margins[key] = [b - a for a, b in zip(initial, per_variant[key], strict=True)]
+        print(f"  {key} − q_0: " + ", ".join(f"{100 * m:+.0f}" for m in margins[key])
+              + f" points (smallest {100 * min(margins[key]):+.0f})")
     write_json(args.output.absolute() / "demo_seeds.json",
-               {**provenance(), "config": str(args.config), "runs": runs, "cells": cells})
+               {**provenance(), "config": str(args.config), "runs": runs, "cells": cells, "margins": margins})
     return 0
 
 

@@ -6,7 +6,7 @@ policy (MDGPS) and, beside it, the same run without the global step; both are sc
 nearest-controller transfer (variant ``policy``). Also reported, from the same runs: the wall time per
 iteration with and without the global step (same machine, same moment: a ratio). The state tasks
 train with their own defaults (gcl/configs/tasks/<task>.toml); reach_visual with the demo's features
-and train settings (gcl/configs/demo.toml).
+and train settings (gcl/configs/demo_vision.toml).
 
     .venv/bin/python benchmarks/global_policy_conditions.py [--tasks nav2d,reacher3,reach_visual]
         [--counts 1,2,4,8] [--seeds 0] [--iterations I] [--random 20] [--eval-seed 1000]
@@ -29,9 +29,9 @@ from gcl.files import read_json, write_json
 from gcl.pipelines import stages
 
 VISION = {"reach_visual"}
-# a vision task runs with the demo's features and train settings (gcl/configs/demo.toml), but its own
+# a vision task runs with the demo's features and train settings (gcl/configs/demo_vision.toml), but its own
 # training conditions
-_DEMO = tomllib.loads((Path(__file__).resolve().parent.parent / "gcl/configs/demo.toml").read_text())
+_DEMO = tomllib.loads((Path(__file__).resolve().parent.parent / "gcl/configs/demo_vision.toml").read_text())
 DEMO_FEATURES = _DEMO["features"]
 DEMO_TRAIN = {k: v for k, v in _DEMO["train"].items() if k not in ("task", "conditions")}
 

@@ -8,7 +8,7 @@ disk can reach |corr| near 1.
 
     .venv/bin/python benchmarks/reach_visual_features.py --episodes 8 --epochs 10 --decoder-scale 0.5
 
-The demo's features settings (gcl/configs/demo.toml: 16 points, 30 epochs, the rest default) under
+The demo's features settings (gcl/configs/demo_vision.toml: 16 points, 30 epochs, the rest default) under
 torch's default thread count:
 
     .venv/bin/python benchmarks/reach_visual_features.py --episodes 4 --points 16 --epochs 30 --threads 2

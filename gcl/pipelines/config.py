@@ -93,13 +93,27 @@ class TrainSettings:
 EVAL_SPLITS = ("train", "val", "test", "random")
 
 
+def parse_eval_splits(value: Any) -> str:
+    """One split name or several (``train,random``, or a TOML list): the comma-joined names."""
+    names = [str(v).strip() for v in value] if isinstance(value, (list, tuple)) else str(value).split(",")
+    names = [n.strip() for n in names]
+    for name in names:
+        if name not in EVAL_SPLITS:
+            raise ValueError(f"{name!r} is not one of {', '.join(EVAL_SPLITS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{','.join(names)!r} names a split twice")
+    return ",".join(names)
+
+
 @dataclass(frozen=True)
 class EvalSettings:
     """Settings of ``gcl-pipeline eval``."""
 
-    conditions: str = setting("train", choices=EVAL_SPLITS, help="which conditions to score: the trained ones, "
-                              "the fixed val or test ones, or --count draws from the task's distribution "
-                              "(random, seeded by --seed, never a fixed condition)")
+    conditions: str = setting("train", parse=parse_eval_splits, metavar="SPLIT[,SPLIT]",
+                              help="which conditions to score: the trained ones (train), the fixed val or "
+                              "test ones, or --count draws from the task's distribution (random, seeded by "
+                              "--seed, never a fixed condition); several, comma-separated, are scored "
+                              "alike and reported split by split (e.g. train,random)")
     count: int = setting(20, low=1, high=100_000, help="with --conditions random or val: how many conditions "
                          "(val: the first COUNT of the task's fixed val draws)")
     rollouts: int = setting(5, low=1, high=100_000, help="rollouts per condition and variant")

@@ -12,6 +12,8 @@ Variants scored on the chosen conditions, with the ground-truth cost the learner
 
 ``--conditions random`` draws ``count`` conditions from the task's distribution with ``seed``
 (:meth:`gcl.envs.Task.random_conditions`), none of them a fixed train, val or test condition.
+``--conditions train,random`` scores several splits in one report, a record per split and variant;
+each condition's rollouts have their own random stream, so a split's records are those it gets alone.
 """
 
 from __future__ import annotations
@@ -157,24 +159,29 @@ def _variants(settings: EvalSettings, run: TrainedRun) -> list[str]:
             + (["global"] if run.global_policy is not None else []))
 
 
-def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[Condition]:
-    """The conditions ``settings.conditions`` names: the trained ones, a fixed split, or random draws."""
+def _split_conditions(run: TrainedRun, settings: EvalSettings, split: str) -> list[Condition]:
+    """The conditions one split name stands for: the trained ones, a fixed split, or random draws."""
     task = run.task
-    if settings.conditions == "train":
+    if split == "train":
         return [task.condition(run.split, c) for c in run.trained]
-    if settings.conditions == "random":
+    if split == "random":
         return task.random_conditions(settings.count, settings.seed)
-    if settings.conditions == "val":  # the first --count fixed val draws (tuning: docs/tuning.md)
+    if split == "val":  # the first --count fixed val draws (tuning: docs/tuning.md)
         return task.conditions("val", count=settings.count)
-    return task.conditions(settings.conditions)
+    return task.conditions(split)
 
 
-def _evaluate_condition(settings: EvalSettings, run_dir: str, split: str, index: int, source: int,
+def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[tuple[str, Condition]]:
+    """(split name, condition) for every condition of every split ``settings.conditions`` names."""
+    return [(split, c) for split in settings.conditions.split(",") for c in _split_conditions(run, settings, split)]
+
+
+def _evaluate_condition(settings: EvalSettings, run_dir: str, position: int, source: int,
                         video_dir: str | None) -> tuple[dict[str, dict[str, Any]], str | None]:
-    """Every variant's record on one condition, and its video's path (one rollout of the policy: the
-    global one when the run has it)."""
+    """Every variant's record on the ``position``-th condition of :func:`eval_conditions`, and its
+    video's path (one rollout of the policy: the global one when the run has it)."""
     run = _cached_run(run_dir)
-    cond = {c.index: c for c in eval_conditions(run, settings)}[index]
+    cond = eval_conditions(run, settings)[position][1]
     ioc_samples = int(run.meta.get("samples_used", 0))
     records = {}
     for vi, variant in enumerate(_variants(settings, run)):
@@ -219,13 +226,13 @@ def _cached_run(run_dir: str) -> TrainedRun:
     return _RUNS[run_dir]
 
 
-def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[str, int, int]],
+def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[int, int | None]],
                       video_dir: Path | None, workers: int, bar: tqdm) -> list[tuple[dict[str, dict], str | None]]:
-    """:func:`_evaluate_condition` of every (split, index, source) job, in job order, on the
+    """:func:`_evaluate_condition` of every (position, source) job, in job order, on the
     executor of ``settings.workers`` (else ``workers``) and ``settings.ray_address``: this process
     for one worker, else spawned processes or Ray actors (a worker costs a few seconds to start)."""
-    args = [(settings, str(run_dir), split, index, source, None if video_dir is None else str(video_dir))
-            for split, index, source in jobs]
+    args = [(settings, str(run_dir), position, source, None if video_dir is None else str(video_dir))
+            for position, source in jobs]
     n = len(_variants(settings, _cached_run(str(run_dir))))
     if settings.ray_address:
         count = settings.workers  # None: the cluster's CPUs, at most one per condition
@@ -243,14 +250,16 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     output.mkdir(parents=True, exist_ok=True)
     task = run.task
     trained = [task.condition(run.split, c) for c in sorted(run.final)]
-    conds = eval_conditions(run, settings)
+    named = eval_conditions(run, settings)
+    conds = [c for _, c in named]
+    splits = settings.conditions.split(",")
     starts = {c.index: initial_state(task, c, run.features) for c in trained}  # none for a BC run
     variants = _variants(settings, run)
     ioc_samples = int(run.meta.get("samples_used", 0))
     video_dir = output / "videos" if settings.video else None
     if video_dir is not None:
         video_dir.mkdir(exist_ok=True)
-    jobs = [(c.split, c.index, _nearest_trained(run, c, starts)) for c in conds]
+    jobs = [(k, _nearest_trained(run, c, starts)) for k, c in enumerate(conds)]
     workers = min(os.cpu_count() or 1, len(conds)) if workers is None else int(workers)
     bar = tqdm(total=len(conds) * len(variants), desc=f"eval {task.name}", file=sys.stderr, unit="ctrl",
                disable=None)
@@ -259,19 +268,21 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     finally:
         bar.close()
         _RUNS.clear()  # the loaded run (encoder, costs) is not kept past this evaluation
-    per = {v: [records[v] for records, _ in results] for v in variants}
+    per = {(split, v): [records[v] for (named_split, _), (records, _) in zip(named, results, strict=True)
+                        if named_split == split] for split in splits for v in variants}
     videos = {cond.name: str(Path(video).relative_to(output))
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
     records = [{"task": task.name, "method": run.method, "cost": run.settings.cost,
-                "init": run.settings.init.source, "variant": v, "split": settings.conditions,
-                **mean_scores(per[v]), "samples": 0 if v == "initial" else ioc_samples,
-                "optimisation_samples": int(max((r["optimisation_samples"] for r in per[v]), default=0)),
+                "init": run.settings.init.source, "variant": v, "split": split,
+                **mean_scores(per[split, v]), "samples": 0 if v == "initial" else ioc_samples,
+                "optimisation_samples": int(max((r["optimisation_samples"] for r in per[split, v]), default=0)),
                 "action": "mean of π_θ, one rollout per condition" if v == "global" or run.method == "bc" else
                 f"sampled from the controller, {settings.rollouts} rollouts per condition",
-                "per_condition": per[v]} for v in variants]
+                "per_condition": per[split, v]} for split in splits for v in variants]
     label = f"{run.method} ({run.settings.init.source} init)"
     curves = {}
-    initial = mean_scores(per.get("initial", []))
+    # the curves are of the training conditions: q_0's line is drawn when they are scored
+    initial = mean_scores(per.get(("train" if "train" in splits else splits[0], "initial"), []))
     for metric, ylabel in _METRIC_LABELS.items():
         if metric not in initial or not all(metric in h for h in run.history):
             continue
@@ -280,7 +291,7 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
         path = output / f"curve_{metric}.png"
         plot_learning_curves({label: learning_curves(run.history, metric)}, path, ylabel,
                              f"{task.name}: training conditions",
-                             reference=initial[metric] if settings.conditions == "train" else None,
+                             reference=initial[metric] if "train" in splits else None,
                              reference_label="initial controller")
         curves[metric] = path.name
     report = {"task": task.name, "run": str(Path(run_dir)), "split": settings.conditions,
@@ -294,5 +305,10 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
              + f", samples {r['samples']}" for r in records]
     # paths relative to ``output``: the stage cache renames the folder into place afterwards
     return {"report": REPORT, "lines": lines, "videos": sorted(videos.values()),
-            "success_rate": {r["variant"]: r["success_rate"] for r in records},
-            "true_cost": {r["variant"]: r["true_cost"] for r in records}}
+            "success_rate": {_record_key(r, splits): r["success_rate"] for r in records},
+            "true_cost": {_record_key(r, splits): r["true_cost"] for r in records}}
+
+
+def _record_key(record: dict, splits: list[str]) -> str:
+    """A summary's key: the variant, or ``split/variant`` when several splits are scored."""
+    return record["variant"] if len(splits) == 1 else f"{record['split']}/{record['variant']}"

@@ -72,6 +72,25 @@ def test_eval_on_random_conditions_scores_the_global_policy_deterministically(gp
     assert [r["params"] for r in _record(c, "global")["per_condition"]] != drawn
 
 
+def test_eval_of_several_splits_reports_each_as_it_is_alone(gps_run: Path, tmp_path: Path) -> None:
+    both = EvalSettings(conditions="train,random", count=3, rollouts=2, seed=4)
+    summary = evaluate(both, gps_run, tmp_path / "both", workers=2)
+    report = json.loads((tmp_path / "both" / "report.json").read_text())
+    assert report["split"] == "train,random"
+    assert [(r["split"], r["variant"]) for r in report["records"]] == [
+        (s, v) for s in ("train", "random") for v in ("initial", "policy", "global")]
+    assert set(summary["success_rate"]) == {f"{s}/{v}" for s in ("train", "random") for v in ("initial", "policy", "global")}
+    for split in ("train", "random"):
+        evaluate(EvalSettings(conditions=split, count=3, rollouts=2, seed=4), gps_run, tmp_path / split, workers=1)
+        alone = json.loads((tmp_path / split / "report.json").read_text())["records"]
+        assert [r for r in report["records"] if r["split"] == split] == alone
+    assert stage_settings("eval", {"conditions": ["train", "random"]}).conditions == "train,random"
+    with pytest.raises(UserError, match="eval.conditions: 'random,random' names a split twice"):
+        stage_settings("eval", {"conditions": "random,random"})
+    with pytest.raises(UserError, match="eval.conditions: 'tset' is not one of"):
+        stage_settings("eval", {"conditions": "train,tset"})
+
+
 def test_a_run_without_the_global_policy_has_no_global_variant(tmp_path: Path, gps_run: Path) -> None:
     demos = gps_run.parent / "demos"
     work = tmp_path / "lg"
