@@ -68,6 +68,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
+    p.add_argument("--temperature", type=float, default=0.05,
+                   help="spatial-softmax temperature (the demo's: a kept point tracks the target on every seed)")
     p.add_argument("--rollouts", type=int, default=20, help="evaluation rollouts per condition")
     p.add_argument("--reopt-iterations", type=int, default=12, help="policy steps of GCL reopt (as many as training)")
     p.add_argument("--init-variance", type=float, default=None,
@@ -90,7 +92,8 @@ def inputs_job(job: dict) -> dict:
     out = {"demos": str(demos), "features": None, "build_seconds": build_seconds(demos)}
     if job["vision"]:
         features = cached_stage(stages.plan_features(
-            {"dataset": demos, "autoencoder": {"points": job["points"]}, "training": {"epochs": job["epochs"]},
+            {"dataset": demos, "autoencoder": {"points": job["points"], "temperature": job["temperature"]},
+             "training": {"epochs": job["epochs"]},
              "seed": job["seed"]}), root)
         out |= {"features": str(features), "build_seconds": out["build_seconds"] + build_seconds(features)}
     return out | {"seconds": time.perf_counter() - t0}
@@ -140,6 +143,7 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     overrides = train_overrides(args.train_set)
     base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size}
     prep = [base | {"task": t, "seed": s, "vision": t in VISION_TASKS, "points": args.points, "epochs": args.epochs,
+                    "temperature": args.temperature,
                     "label": f"inputs {t} seed {s}"} for t in tasks for s in seeds]
     print(f"table1: {len(prep)} demo sets (and features) on {workers} worker(s)", file=sys.stderr)
     inputs = {(j["task"], j["seed"]): r for j, r in zip(prep, run_grid(inputs_job, prep, workers), strict=True)}
