@@ -57,6 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
+    p.add_argument("--split", default="test", choices=("test", "val"),
+                   help="the conditions each IOC run learns on: test (what is reported) or val (tuning, docs/tuning.md)")
     p.add_argument("--episodes", type=int, default=8, help="expert demos (over the 4 training conditions)")
     p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated; each cell is their mean and 95 %% CI")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -108,13 +110,14 @@ def run_job(job: dict) -> dict:
         settings = config.merge(job["overrides"], common | {"ioc": {"method": "bc"}})
     else:
         settings = config.merge(job["overrides"], common | {
-            "ioc": {"method": method}, "init": {"source": job["init"]}, "split": "test", "conditions": conditions,
+            "ioc": {"method": method}, "init": {"source": job["init"]}, "split": job["split"], "conditions": conditions,
             "samples_per_iter": job["samples_per_iter"], "ioc_steps": job["ioc_steps"]})
     run = cached_stage(stages.plan_train(settings), root)
     out: dict = {"train_seconds": build_seconds(run)}
     if method == "bc":
-        ev = cached_stage(stages.plan_eval({"run": run, "conditions": "test", "rollouts": 1, "seed": job["seed"],
-                                            "workers": 1}), root)
+        ev = cached_stage(stages.plan_eval({"run": run, "conditions": job["split"], "rollouts": 1,
+                                            **({"count": max(conditions) + 1} if job["split"] == "val" else {}),
+                                            "seed": job["seed"], "workers": 1}), root)
         out["per_condition"] = _per_condition(read_json(ev / "report.json"), "policy", metric, conditions)
         out["eval_seconds"] = build_seconds(ev)
     else:
@@ -161,7 +164,7 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
                         "task": t, "seed": s, "method": m, "init": init, "demos": demos[(t, s)]["demos"],
                         "metric": METRIC.get(t, "final_distance"), "conditions": conditions,
                         "iterations": args.iterations, "samples_per_iter": args.samples_per_iter,
-                        "ioc_steps": args.ioc_steps, "overrides": overrides,
+                        "ioc_steps": args.ioc_steps, "overrides": overrides, "split": args.split,
                         "label": f"{t} {m}" + (f" {init} init" if m != "bc" else "") + f" seed {s}"})
     print(f"fig2: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
     done = run_grid(run_job, jobs, workers)
@@ -192,7 +195,7 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     build = {"ingest": [r["build_seconds"] for r in demos.values()],
              **{m: [r["train_seconds"] + r.get("eval_seconds", 0.0) for j, r in zip(jobs, done, strict=True)
                     if j["method"] == m] for m in methods}}
-    return {"conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
+    return {"split": args.split, "conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
             "jobs": [{k: v for k, v in j.items() if k not in ("root", "overrides")} | {"result": r}
                      for j, r in zip(jobs, done, strict=True)]}
 
@@ -235,7 +238,7 @@ def plot(result: dict, root: Path) -> list[Path]:
                                                           for i in range(n)]
         png = root / f"paper_fig2_{task}.png"
         plot_learning_curves(curves, png, metric.replace("_", " "),
-                             f"{task}: test conditions, mean of seeds {','.join(map(str, result['seeds']))}",
+                             f"{task}: {result['split']} conditions, mean of seeds {','.join(map(str, result['seeds']))}",
                              reference=reference, reference_label="expert demos (train conditions)")
         paths.append(png)
     return paths
@@ -244,7 +247,7 @@ def plot(result: dict, root: Path) -> list[Path]:
 def print_table(result: dict) -> None:
     from stats import format_interval
 
-    print(f"\nFig. 2: final metric on test conditions {result['conditions']}, mean ± 95 % CI over seeds "
+    print(f"\nFig. 2: final metric on {result['split']} conditions {result['conditions']}, mean ± 95 % CI over seeds "
           f"{result['seeds']} (lower is better)")
     print(f"{'task':9s} {'init':7s} " + " ".join(f"{LABEL[c]:>16s}" for c in COLUMNS) + "  paper's ordering")
     for row in result["rows"]:

@@ -90,9 +90,11 @@ def table1_table(result: dict) -> list[str]:
     return lines
 
 
-def exceptions(fig2: dict, table1: dict) -> list[str]:
+def exceptions(fig2: dict | None, table1: dict | None) -> list[str]:
     """Rows where the paper's ordering does not hold, and where BC is ahead of GCL."""
     lines = []
+    fig2 = fig2 or {"rows": []}
+    table1 = table1 or {"rows": []}
     for row in fig2["rows"]:
         if row["verdict"].startswith("does not hold"):
             lines.append(f"- Fig. 2, {row['task']} from {row['init']} init: {row['verdict']}.")
@@ -121,13 +123,28 @@ def run_costs(fig2: dict, table1: dict) -> str:
     """Mean build time per run (train + eval, from the stage manifests, so cached runs count too)."""
     parts = []
     for name, result in (("Fig. 2", fig2), ("Table 1", table1)):
+        if result is None:
+            continue
         costs = ", ".join(f"{k} {sum(v) / len(v):.0f} s × {len(v)}" for k, v in result["build_seconds"].items() if v)
         parts.append(f"{name}: {costs}")
     return "; ".join(parts)
 
 
-def body(fig2: dict, table1: dict, fig2_args: argparse.Namespace, table1_args: argparse.Namespace) -> list[str]:
-    """The tables and the exceptions (what the README quotes)."""
+def body(fig2: dict | None, table1: dict | None, fig2_args: argparse.Namespace,
+         table1_args: argparse.Namespace) -> list[str]:
+    """The tables and the exceptions (what the README quotes); a figure not run says so."""
+    return [
+        *(fig2_section(fig2, fig2_args) if fig2 is not None else
+          ["## Fig. 2", "", "**Not run in this file** (`--only table1`).", ""]),
+        *(table1_section(table1, table1_args) if table1 is not None else
+          ["## Table 1", "", "**Not run in this file** (`--only fig2`); `.venv/bin/python benchmarks/results.py` "
+           "runs both.", ""]),
+        "## Where the paper's ordering does not hold", "",
+        *exceptions(fig2, table1),
+    ]
+
+
+def fig2_section(fig2: dict, fig2_args: argparse.Namespace) -> list[str]:
     return [
         f"## Fig. 2: final metric on test conditions {fig2['conditions']} (lower is better)", "",
         f"Expert demos on the training conditions: {fig2_args.episodes}; one IOC run per test condition; "
@@ -137,6 +154,11 @@ def body(fig2: dict, table1: dict, fig2_args: argparse.Namespace, table1_args: a
         "the global policy of the GCL runs; BC: behaviour cloning of the same demos (no init: the same runs "
         "in both init rows).", "",
         *fig2_table(fig2), "",
+    ]
+
+
+def table1_section(table1: dict, table1_args: argparse.Namespace) -> list[str]:
+    return [
         f"## Table 1: success rate on test conditions {table1['conditions']} (higher is better)", "",
         f"Demos: {table1_args.episodes}; one IOC run per test condition; iterations × samples per iteration: "
         f"{table1_args.iterations} × {table1_args.samples_per_iter}; q_0 demo-fitted and noisy; ε "
@@ -144,8 +166,6 @@ def body(fig2: dict, table1: dict, fig2_args: argparse.Namespace, table1_args: a
         f"reopt: policy steps from q_0 under GCL's final cost: {table1_args.reopt_iterations}; seeds "
         f"{table1['seeds']}.", "",
         *table1_table(table1), "",
-        "## Where the paper's ordering does not hold", "",
-        *exceptions(fig2, table1),
     ]
 
 
@@ -167,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results",
                    help="stage cache and JSON results (default benchmarks/results, gitignored)")
+    p.add_argument("--only", choices=("fig2", "table1"), default=None,
+                   help="run one figure; docs/results.md then says the other was not run")
     args = p.parse_args(argv)
     command = shlex.join([".venv/bin/python", "benchmarks/results.py", *(sys.argv[1:] if argv is None else argv)])
     root = args.output.absolute()
@@ -178,17 +200,22 @@ def main(argv: list[str] | None = None) -> int:
     paper_table1.add_arguments(table1_parser)
     fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
     table1_args = table1_parser.parse_args(QUICK_TABLE1 if args.quick else [])
-    fig2 = paper_fig2.collect(fig2_args, root, args.workers)
-    paper_fig2.plot(fig2, root)
-    table1 = paper_table1.collect(table1_args, root, args.workers)
+    fig2 = table1 = None
+    if args.only != "table1":
+        fig2 = paper_fig2.collect(fig2_args, root, args.workers)
+        paper_fig2.plot(fig2, root)
+    if args.only != "fig2":
+        table1 = paper_table1.collect(table1_args, root, args.workers)
     seconds = time.perf_counter() - started
     for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1)):
-        write_json(root / name, {"command": command, "commit": revision, "date": date, **result})
+        if result is not None:
+            write_json(root / name, {"command": command, "commit": revision, "date": date, **result})
     mode = ("**QUICK mode: a smoke test of the pipeline, not a reproduction.** Fig. 2: nav2d from demo init "
             "only, 2 seeds, 2 iterations; Table 1: reach_visual with the NN cost on one test condition, 2 seeds, "
             "1 iteration of 2 samples, a 3-epoch autoencoder, 1 scored rollout per condition. The full run is "
             "`.venv/bin/python benchmarks/results.py`."
-            if args.quick else "full: both benchmarks with their defaults")
+            if args.quick else "full: both benchmarks with their defaults" if args.only is None else
+            f"full protocol, **{'Fig. 2' if args.only == 'fig2' else 'Table 1'} only** (`--only {args.only}`)")
     header = [
         "# Results: paper Fig. 2 and Table 1",
         "",
