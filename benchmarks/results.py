@@ -189,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="stage cache and JSON results (default benchmarks/results, gitignored)")
     p.add_argument("--only", choices=("fig2", "table1"), default=None,
                    help="run one figure; docs/results.md then says the other was not run")
+    p.add_argument("--table1-seeds", default=None, metavar="S,S,...",
+                   help="Table 1 on these seeds only (its default: 0-4); the header says so")
     args = p.parse_args(argv)
     command = shlex.join([".venv/bin/python", "benchmarks/results.py", *(sys.argv[1:] if argv is None else argv)])
     root = args.output.absolute()
@@ -199,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     paper_fig2.add_arguments(fig2_parser)
     paper_table1.add_arguments(table1_parser)
     fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
-    table1_args = table1_parser.parse_args(QUICK_TABLE1 if args.quick else [])
+    table1_args = table1_parser.parse_args((QUICK_TABLE1 if args.quick else [])
+                                           + (["--seeds", args.table1_seeds] if args.table1_seeds else []))
     fig2 = table1 = None
     if args.only != "table1":
         fig2 = paper_fig2.collect(fig2_args, root, args.workers)
@@ -216,6 +219,8 @@ def main(argv: list[str] | None = None) -> int:
             "`.venv/bin/python benchmarks/results.py`."
             if args.quick else "full: both benchmarks with their defaults" if args.only is None else
             f"full protocol, **{'Fig. 2' if args.only == 'fig2' else 'Table 1'} only** (`--only {args.only}`)")
+    if args.table1_seeds and args.only != "fig2":
+        mode += f"; **Table 1 on seeds {args.table1_seeds} only** (`--table1-seeds`), fewer than its default 5"
     header = [
         "# Results: paper Fig. 2 and Table 1",
         "",
