@@ -17,7 +17,7 @@ from pathlib import Path
 from bench_common import provenance
 from stats import format_interval, t_interval
 
-from gcl.files import read_json, write_json
+from gcl.files import write_json
 from gcl.pipelines import stages
 
 
@@ -32,11 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     runs = []
     for seed in [int(s) for s in args.seeds.split(",")]:
         out = args.output.absolute() / f"seed{seed}"
-        stages.run({**tables, "seed": seed}, out)
-        report = read_json(out / "eval" / "report.json")
-        several = "," in report["split"]
-        rates = {(f"{r['split']}/{r['variant']}" if several else r["variant"]): float(r["success_rate"])
-                 for r in report["records"]}
+        # the eval stage's summary: success per variant, keyed split/variant when several splits are scored
+        rates = stages.run({**tables, "seed": seed}, out)["eval"].summary["success_rate"]
         row = {"seed": seed, **rates}
         runs.append(row)
         print(json.dumps(row), flush=True)
