@@ -20,6 +20,7 @@ on ``--workers`` processes through the stage cache under ``--output``/cache. Wri
     .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
         [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12]
         [--kl-step 0.3] [--init-variance 0.03] [--seeds 0,1,2,3,4] [--workers 2] [--train-set ...]
+        [--split test|val] [--methods relent,gcl,bc] [--no-reopt]
 
 ``--init-variance`` sets the exploration variance of q_0 (a fraction of the squared half action
 range) for every task. By default each task gets a noisier q_0 than its own default (``NOISY_Q0``),
@@ -63,7 +64,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kl-step", type=float, default=0.3, help="ε per time step (the demo's: stay near the demo-fitted q_0)")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
-    p.add_argument("--conditions", default="0,1", help="test conditions")
+    p.add_argument("--conditions", default="0,1", help="test conditions (or val ones, with --split val)")
+    p.add_argument("--split", default="test", choices=("test", "val"),
+                   help="the conditions each IOC run learns on: test (what is reported) or val (tuning, docs/tuning.md)")
+    p.add_argument("--methods", default="relent,gcl,bc", help="a subset for a tuning run, e.g. gcl")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
@@ -72,6 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="spatial-softmax temperature (the demo's: a kept point tracks the target on every seed)")
     p.add_argument("--rollouts", type=int, default=20, help="evaluation rollouts per condition")
     p.add_argument("--reopt-iterations", type=int, default=12, help="policy steps of GCL reopt (as many as training)")
+    p.add_argument("--no-reopt", action="store_true", help="skip GCL reopt (a tuning run that scores the GCL policy)")
     p.add_argument("--init-variance", type=float, default=None,
                    help="of q_0, for every task (default: per task, " + ", ".join(f"{t} {v}" for t, v in NOISY_Q0.items())
                    + "; others: the task's own)")
@@ -110,16 +115,17 @@ def run_job(job: dict) -> dict:
                 "workers": 1} | ({"features": job["features"]} if job["features"] else {})
     if method == "bc":
         settings = config.merge(job["overrides"], settings | {"ioc": {"method": "bc"}})
-        evaluation = {"conditions": "test", "rollouts": 1}
+        evaluation = {"conditions": job["split"], "rollouts": 1,
+                      **({"count": max(conditions) + 1} if job["split"] == "val" else {})}
     else:
         settings = config.merge(settings | {
-            "split": "test", "conditions": conditions, "cost": job["cost"], "ioc": {"method": method},
+            "split": job["split"], "conditions": conditions, "cost": job["cost"], "ioc": {"method": method},
             "samples_per_iter": job["samples_per_iter"], "ioc_steps": job["ioc_steps"],
             # no variance given: the task's own (gcl/configs/tasks/<task>.toml)
             "init": {"source": "demo"} | ({} if job["variance"] is None else {"variance": job["variance"]}),
             "traj_opt": {"kl_step": job["kl_step"]}}, job["overrides"])
-        # "train": the run's own conditions, which are the test conditions
-        evaluation = {"conditions": "train", "rollouts": job["rollouts"], "reoptimize": method == "gcl",
+        # "train": the run's own conditions, which are the test (or val) conditions
+        evaluation = {"conditions": "train", "rollouts": job["rollouts"], "reoptimize": method == "gcl" and job["reopt"],
                       "reopt_iterations": job["reopt_iterations"]}
     run = cached_stage(stages.plan_train(settings), root)
     ev = cached_stage(stages.plan_eval({"run": run, "seed": job["seed"], "workers": 1} | evaluation), root)
@@ -140,6 +146,10 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     conditions = [int(c) for c in args.conditions.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
     tasks = args.tasks.split(",")
+    methods = args.methods.split(",")
+    unknown = sorted(set(methods) - {"relent", "gcl", "bc"})
+    if unknown:
+        raise SystemExit(f"--methods: unknown method(s) {', '.join(unknown)} (relent, gcl, bc)")
     overrides = train_overrides(args.train_set)
     base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size}
     prep = [base | {"task": t, "seed": s, "vision": t in VISION_TASKS, "points": args.points, "epochs": args.epochs,
@@ -152,13 +162,14 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
         costs = args.costs.split(",") if t in VISION_TASKS else ["nn"]
         for s in seeds:
             for cost in costs:
-                for m in ("relent", "gcl") + (("bc",) if cost == costs[0] else ()):
+                for m in [m for m in ("relent", "gcl") if m in methods] + (["bc"] if cost == costs[0] and "bc" in methods else []):
                     jobs.append(base | {
                         "task": t, "seed": s, "cost": cost, "method": m, "demos": inputs[(t, s)]["demos"],
                         "features": inputs[(t, s)]["features"], "conditions": conditions,
                         "iterations": args.iterations, "samples_per_iter": args.samples_per_iter,
                         "ioc_steps": args.ioc_steps, "kl_step": args.kl_step, "rollouts": args.rollouts,
-                        "reopt_iterations": args.reopt_iterations,
+                        "reopt_iterations": args.reopt_iterations, "split": args.split,
+                        "reopt": not args.no_reopt,
                         "variance": NOISY_Q0.get(t) if args.init_variance is None else args.init_variance,
                         "overrides": overrides, "label": f"{t} ({cost}) {m} seed {s}"})
     print(f"table1: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
@@ -187,7 +198,7 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     build = {"inputs": [r["build_seconds"] for r in inputs.values()],
              **{m: [r["train_seconds"] + r["eval_seconds"] for j, r in zip(jobs, done, strict=True) if j["method"] == m]
                 for m in ("relent", "gcl", "bc")}}
-    return {"conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
+    return {"split": args.split, "conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
             "jobs": [{k: v for k, v in j.items() if k not in ("root", "overrides")} | {"result": r}
                      for j, r in zip(jobs, done, strict=True)]}
 
@@ -219,7 +230,7 @@ def verdict(cells: dict[str, dict]) -> str:
 
 
 def print_table(result: dict) -> None:
-    print(f"\nTable 1: success on test conditions {result['conditions']}, mean ± 95 % CI over seeds "
+    print(f"\nTable 1: success on {result.get('split', 'test')} conditions {result['conditions']}, mean ± 95 % CI over seeds "
           f"{result['seeds']} (%)")
     print(f"{'task (cost)':20s} " + " ".join(f"{LABEL[c]:>13s}" for c in COLUMNS) + "  paper's ordering")
     for row in result["rows"]:

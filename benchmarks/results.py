@@ -1,4 +1,5 @@
-"""Run both paper reproductions (Fig. 2 and Table 1) and write docs/results.md from what they measure.
+"""Run both paper reproductions (Fig. 2 and Table 1) and GCL's global policy against BC on random
+conditions, and write docs/results.md from what they measure.
 
 docs/results.md is generated only by this command, never edited by hand: its header holds the exact
 command, the commit (``-dirty`` when the working tree has changes), the date and the machine; then
@@ -11,7 +12,8 @@ run also refreshes the block of README.md between ``<!-- results:begin -->`` and
 
 ``--quick`` is a smoke test of the whole pipeline (2 seeds; Fig. 2 on nav2d from demo init with 2
 iterations, Table 1 on reach_visual with the NN cost, one condition, one iteration of 2 samples and a
-3-epoch autoencoder): its header says so, and it leaves the README as it is.
+3-epoch autoencoder; the random-conditions comparison on nav2d with 2 GCL iterations and 2 draws): its
+header says so, and it leaves the README as it is.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ import gcl  # noqa: F401  (process defaults before mujoco)
 
 from gcl.files import replacing, write_json
 
-import paper_fig2  # noqa: E402  (benchmarks/ is the script's folder)
+import bc_vs_global  # noqa: E402  (benchmarks/ is the script's folder)
+import paper_fig2  # noqa: E402
 import paper_table1  # noqa: E402
 from bench_common import REPO, commit  # noqa: E402
 from stats import format_interval  # noqa: E402
@@ -43,6 +46,9 @@ QUICK_FIG2 = ["--tasks", "nav2d", "--inits", "demo", "--seeds", "0,1", "--iterat
 QUICK_TABLE1 = ["--tasks", "reach_visual", "--costs", "nn", "--seeds", "0,1", "--iterations", "1",
                 "--samples-per-iter", "2", "--ioc-steps", "20", "--epochs", "3", "--rollouts", "1",
                 "--reopt-iterations", "1", "--conditions", "0"]
+QUICK_RANDOM = ["--tasks", "nav2d", "--seeds", "0,1", "--iterations", "2", "--count", "2"]
+SECTIONS = ("fig2", "table1", "random")
+TITLES = {"fig2": "Fig. 2", "table1": "Table 1", "random": "GCL global against BC on random conditions"}
 METRIC_TEXT = {"true_cost": "true cost", "final_distance": "final distance, m"}
 
 
@@ -90,9 +96,10 @@ def table1_table(result: dict) -> list[str]:
     return lines
 
 
-def exceptions(fig2: dict | None, table1: dict | None) -> list[str]:
+def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = None) -> list[str]:
     """Rows where the paper's ordering does not hold, and where BC is ahead of GCL."""
     lines = []
+    random = random or {"rows": []}
     fig2 = fig2 or {"rows": []}
     table1 = table1 or {"rows": []}
     for row in fig2["rows"]:
@@ -116,13 +123,22 @@ def exceptions(fig2: dict | None, table1: dict | None) -> list[str]:
                              f"({percent(cells['bc']['interval'])}) is ahead of "
                              f"{paper_table1.LABEL[ours]} "
                              f"({percent(cells[ours]['interval'])}).")
+    for row in random["rows"]:
+        ours, bc = row["cells"]["global"], row["cells"]["bc"]
+        behind = [what for what, worse in (("success", bc["success"].mean > ours["success"].mean),
+                                           (row["metric"].replace("_", " "), bc["metric"].mean < ours["metric"].mean))
+                  if worse]
+        if behind:
+            lines.append(f"- Random conditions, {row['task']}: BC is ahead of GCL global in mean "
+                         f"{' and '.join(behind)}.")
     return lines or ["- none: the paper's ordering holds in every row, and BC is behind GCL everywhere."]
 
 
-def run_costs(fig2: dict, table1: dict) -> str:
-    """Mean build time per run (train + eval, from the stage manifests, so cached runs count too)."""
+def run_costs(fig2: dict | None, table1: dict | None, random: dict | None = None) -> str:
+    """Mean build time per run (train + eval, from the stage manifests, so cached runs count too;
+    for the random-conditions comparison, train only)."""
     parts = []
-    for name, result in (("Fig. 2", fig2), ("Table 1", table1)):
+    for name, result in (("Fig. 2", fig2), ("Table 1", table1), ("random conditions", random)):
         if result is None:
             continue
         costs = ", ".join(f"{k} {sum(v) / len(v):.0f} s × {len(v)}" for k, v in result["build_seconds"].items() if v)
@@ -130,17 +146,20 @@ def run_costs(fig2: dict, table1: dict) -> str:
     return "; ".join(parts)
 
 
+def not_run(title: str) -> list[str]:
+    return [f"## {title}", "", "**Not run in this file** (`--only`); `.venv/bin/python benchmarks/results.py` "
+            "runs every section.", ""]
+
+
 def body(fig2: dict | None, table1: dict | None, fig2_args: argparse.Namespace,
-         table1_args: argparse.Namespace) -> list[str]:
-    """The tables and the exceptions (what the README quotes); a figure not run says so."""
+         table1_args: argparse.Namespace, random: dict | None = None) -> list[str]:
+    """The tables and the exceptions (what the README quotes); a section not run says so."""
     return [
-        *(fig2_section(fig2, fig2_args) if fig2 is not None else
-          ["## Fig. 2", "", "**Not run in this file** (`--only table1`).", ""]),
-        *(table1_section(table1, table1_args) if table1 is not None else
-          ["## Table 1", "", "**Not run in this file** (`--only fig2`); `.venv/bin/python benchmarks/results.py` "
-           "runs both.", ""]),
-        "## Where the paper's ordering does not hold", "",
-        *exceptions(fig2, table1),
+        *(fig2_section(fig2, fig2_args) if fig2 is not None else not_run("Fig. 2")),
+        *(table1_section(table1, table1_args) if table1 is not None else not_run("Table 1")),
+        *(random_section(random) if random is not None else not_run("GCL global against BC on random conditions")),
+        "## Where the paper's ordering does not hold, or BC is ahead", "",
+        *exceptions(fig2, table1, random),
     ]
 
 
@@ -169,6 +188,18 @@ def table1_section(table1: dict, table1_args: argparse.Namespace) -> list[str]:
     ]
 
 
+def random_section(random: dict) -> list[str]:
+    return [
+        "## GCL global against BC on random conditions", "",
+        "Learning from the same demos, on conditions neither has seen. "
+        f"Per seed: 8 expert demos on the task's training conditions, GCL with the task's defaults (the global "
+        f"policy on) and BC on the same demos, both scored on the same {random['count']} random conditions "
+        f"(eval seed {random['eval_seed']} + seed), one rollout of the policy's mean each; seeds "
+        f"{random['seeds']}. Success, then the task's metric (lower is better).", "",
+        *bc_vs_global.table(random), "",
+    ]
+
+
 def write_readme_block(lines: list[str], header: str) -> bool:
     """Replace README.md's block between the markers; False when the markers are missing."""
     text = README.read_text(encoding="utf-8")
@@ -187,8 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
     p.add_argument("--output", type=Path, default=Path(__file__).parent / "results",
                    help="stage cache and JSON results (default benchmarks/results, gitignored)")
-    p.add_argument("--only", choices=("fig2", "table1"), default=None,
-                   help="run one figure; docs/results.md then says the other was not run")
+    p.add_argument("--only", choices=SECTIONS, default=None,
+                   help="run one section (random: GCL global against BC on random conditions); "
+                   "docs/results.md then says the others were not run")
     p.add_argument("--table1-seeds", default=None, metavar="S,S,...",
                    help="Table 1 on these seeds only (its default: 0-4); the header says so")
     args = p.parse_args(argv)
@@ -197,32 +229,37 @@ def main(argv: list[str] | None = None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     started, load, revision = time.perf_counter(), os.getloadavg()[0], commit()
     date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    fig2_parser, table1_parser = argparse.ArgumentParser(), argparse.ArgumentParser()
+    fig2_parser, table1_parser, random_parser = argparse.ArgumentParser(), argparse.ArgumentParser(), argparse.ArgumentParser()
     paper_fig2.add_arguments(fig2_parser)
     paper_table1.add_arguments(table1_parser)
+    bc_vs_global.add_arguments(random_parser)
+    random_args = random_parser.parse_args(QUICK_RANDOM if args.quick else [])
     fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
     table1_args = table1_parser.parse_args((QUICK_TABLE1 if args.quick else [])
                                            + (["--seeds", args.table1_seeds] if args.table1_seeds else []))
-    fig2 = table1 = None
-    if args.only != "table1":
+    fig2 = table1 = random = None
+    if args.only in (None, "fig2"):
         fig2 = paper_fig2.collect(fig2_args, root, args.workers)
         paper_fig2.plot(fig2, root)
-    if args.only != "fig2":
+    if args.only in (None, "table1"):
         table1 = paper_table1.collect(table1_args, root, args.workers)
+    if args.only in (None, "random"):
+        random = bc_vs_global.collect(random_args, root, args.workers)
     seconds = time.perf_counter() - started
-    for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1)):
+    for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1), ("bc_vs_global.json", random)):
         if result is not None:
             write_json(root / name, {"command": command, "commit": revision, "date": date, **result})
     mode = ("**QUICK mode: a smoke test of the pipeline, not a reproduction.** Fig. 2: nav2d from demo init "
             "only, 2 seeds, 2 iterations; Table 1: reach_visual with the NN cost on one test condition, 2 seeds, "
-            "1 iteration of 2 samples, a 3-epoch autoencoder, 1 scored rollout per condition. The full run is "
+            "1 iteration of 2 samples, a 3-epoch autoencoder, 1 scored rollout per condition; random conditions: "
+            "nav2d, 2 seeds, 2 GCL iterations, 2 draws. The full run is "
             "`.venv/bin/python benchmarks/results.py`."
-            if args.quick else "full: both benchmarks with their defaults" if args.only is None else
-            f"full protocol, **{'Fig. 2' if args.only == 'fig2' else 'Table 1'} only** (`--only {args.only}`)")
-    if args.table1_seeds and args.only != "fig2":
+            if args.quick else "full: every benchmark with its defaults" if args.only is None else
+            f"full protocol, **{TITLES[args.only]} only** (`--only {args.only}`)")
+    if args.table1_seeds and args.only in (None, "table1"):
         mode += f"; **Table 1 on seeds {args.table1_seeds} only** (`--table1-seeds`), fewer than its default 5"
     header = [
-        "# Results: paper Fig. 2 and Table 1",
+        "# Results: paper Fig. 2 and Table 1, and GCL global against BC on random conditions",
         "",
         "<!-- generated by benchmarks/results.py: never edit by hand, rerun the command -->",
         "",
@@ -235,11 +272,11 @@ def main(argv: list[str] | None = None) -> int:
         f"- mode: {mode}",
         "- cells: mean ± half-width of the 95 % Student-t confidence interval over the seeds (n = seeds; each "
         "seed is its own demos, q_0, cost initialisation and samples, and its value is the mean over the test "
-        "conditions and rollouts); an interval is not clipped to the metric's range",
-        f"- mean build time per run (train + eval, stage manifests): {run_costs(fig2, table1)}",
+        "conditions, or the random draws, and rollouts); an interval is not clipped to the metric's range",
+        f"- mean build time per run (train + eval, stage manifests): {run_costs(fig2, table1, random)}",
         "",
     ]
-    lines = body(fig2, table1, fig2_args, table1_args)
+    lines = body(fig2, table1, fig2_args, table1_args, random)
     RESULTS_MD.parent.mkdir(parents=True, exist_ok=True)
     with replacing(RESULTS_MD) as tmp:
         tmp.write_text("\n".join(header + lines) + "\n", encoding="utf-8")

@@ -37,8 +37,10 @@ def run_job(job: dict) -> dict:
     settings = config.merge(job["candidate"], {"task": job["task"], "seed": job["seed"], "demos": demos,
                                                "workers": 1})
     run = cached_stage(stages.plan_train(settings), root)
-    ev = cached_stage(stages.plan_eval({"run": run, "conditions": "val", "count": job["count"],
-                                        "seed": job["seed"], "rollouts": job["rollouts"], "workers": 1}), root)
+    # "val" unless a caller scores other draws (benchmarks/bc_vs_global.py: random ones, its own seed)
+    ev = cached_stage(stages.plan_eval({"run": run, "conditions": job.get("conditions", "val"), "count": job["count"],
+                                        "seed": job.get("eval_seed", job["seed"]), "rollouts": job["rollouts"],
+                                        "workers": 1}), root)
     report = read_json(ev / "report.json")
     return {"success": {r["variant"]: float(r["success_rate"]) for r in report["records"]},
             "final_distance": {r["variant"]: float(r["final_distance"]) for r in report["records"]},
