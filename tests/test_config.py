@@ -130,7 +130,7 @@ def test_task_defaults_sit_under_the_users_values() -> None:
     mine = stage_settings("train", {"task": "peg7", "ioc": {"lcr_weight": 0.5}})
     assert mine.ioc.lcr_weight == 0.5 and mine.ioc.mono_weight == 100.0
     assert stage_settings("train", {"task": "nav2d"}).ioc.w_u == task_defaults("nav2d")["ioc"]["w_u"] == 0.05
-    assert stage_settings("train", {"task": "lift"}).init.variance == 0.003
+    assert stage_settings("train", {"task": "lift"}).init.variance == 0.01
     assert stage_settings("train", {}) == TrainSettings()  # no task yet: the demos name it (pipelines.stages)
 
 

@@ -2,7 +2,8 @@
 
 A stage is a function of its resolved settings and its inputs. Its key is the sha256 of the stage
 name, the settings, the inputs' keys (an upstream artifact's manifest key) or content hashes (a user
-file or folder), and the package version. An artifact is a directory holding ``manifest.json``.
+file or folder), the package version and :func:`code_fingerprint`. An artifact is a directory holding
+``manifest.json``.
 
 Crash safety: the artifact is built in a hidden sibling ``.<name>.partial-<key16>`` and renamed into
 place only when complete, so a crash or Ctrl-C never leaves a half artifact at the target; a
@@ -125,14 +126,24 @@ def artifact_changed(root: Path, manifest: Mapping[str, Any]) -> str | None:
     return None
 
 
+# The TOML files under gcl/configs are data that reach a stage only through its resolved settings (a
+# task's learner defaults are merged into train's before its key is taken; a run config becomes the
+# stages' settings), so they stay out of the fingerprint: editing one task's file re-keys only the
+# stages that read it.
+SETTINGS_DATA = ("configs",)
+
+
 @functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    """sha256 of the package's own source files: a code change within one version is a new key too."""
+    """sha256 of the package's own source files (and model XML): a code change within one version is a
+    new key too. The settings data under :data:`SETTINGS_DATA` is keyed through the settings instead."""
     root = Path(gcl.__file__).parent
     digest = hashlib.sha256()
     for file in sorted(root.rglob("*")):
-        if file.is_file() and file.suffix in (".py", ".xml", ".toml") and "__pycache__" not in file.parts:
-            digest.update(file.relative_to(root).as_posix().encode() + b"\0")
+        rel = file.relative_to(root)
+        if (file.is_file() and file.suffix in (".py", ".xml", ".toml") and "__pycache__" not in file.parts
+                and rel.parts[0] not in SETTINGS_DATA):
+            digest.update(rel.as_posix().encode() + b"\0")
             _hash_file(file, digest)
     return digest.hexdigest()
 

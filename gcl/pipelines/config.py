@@ -95,8 +95,7 @@ EVAL_SPLITS = ("train", "val", "test", "random")
 
 def parse_eval_splits(value: Any) -> str:
     """One split name or several (``train,random``, or a TOML list): the comma-joined names."""
-    names = [str(v).strip() for v in value] if isinstance(value, (list, tuple)) else str(value).split(",")
-    names = [n.strip() for n in names]
+    names = [str(v).strip() for v in (value if isinstance(value, (list, tuple)) else str(value).split(","))]
     for name in names:
         if name not in EVAL_SPLITS:
             raise ValueError(f"{name!r} is not one of {', '.join(EVAL_SPLITS)}")

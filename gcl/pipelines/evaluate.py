@@ -268,8 +268,10 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     finally:
         bar.close()
         _RUNS.clear()  # the loaded run (encoder, costs) is not kept past this evaluation
-    per = {(split, v): [records[v] for (named_split, _), (records, _) in zip(named, results, strict=True)
-                        if named_split == split] for split in splits for v in variants}
+    per: dict[tuple[str, str], list[dict]] = {(split, v): [] for split in splits for v in variants}
+    for (split, _), (records, _) in zip(named, results, strict=True):
+        for v in variants:
+            per[split, v].append(records[v])
     videos = {cond.name: str(Path(video).relative_to(output))
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
     records = [{"task": task.name, "method": run.method, "cost": run.settings.cost,

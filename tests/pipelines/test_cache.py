@@ -167,3 +167,53 @@ def test_key_covers_the_package_code(monkeypatch: pytest.MonkeyPatch) -> None:
     key = spec.key()
     monkeypatch.setattr(cache, "code_fingerprint", lambda: "0" * 64)
     assert spec.key() != key
+
+
+def test_fingerprint_leaves_out_the_settings_data_but_not_the_code(tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    import gcl
+    from gcl.pipelines import cache
+
+    pkg = tmp_path / "gcl"
+    (pkg / "configs" / "tasks").mkdir(parents=True)
+    (pkg / "envs").mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "configs" / "tasks" / "t.toml").write_text("[train]\niterations = 1\n")
+    (pkg / "envs" / "m.xml").write_text("<mujoco/>")
+
+    def fingerprint() -> str:
+        cache.code_fingerprint.cache_clear()
+        return cache.code_fingerprint()
+
+    monkeypatch.setattr(gcl, "__file__", str(pkg / "__init__.py"))
+    try:
+        base = fingerprint()
+        (pkg / "configs" / "tasks" / "t.toml").write_text("[train]\niterations = 2\n")
+        assert fingerprint() == base
+        (pkg / "envs" / "m.xml").write_text("<mujoco model='moved'/>")
+        moved = fingerprint()
+        assert moved != base
+        (pkg / "__init__.py").write_text("X = 1\n")
+        assert fingerprint() != moved
+    finally:
+        monkeypatch.undo()
+        cache.code_fingerprint.cache_clear()
+
+
+def test_a_task_files_learner_default_reaches_the_train_key(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the task files are out of the code fingerprint, so the merged settings must carry them
+    from gcl.pipelines import config as pipeline_config
+    from gcl.pipelines import stages
+
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    (demos / "data.txt").write_text("x")
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    monkeypatch.setattr(pipeline_config, "TASK_DEFAULTS_DIR", tasks)
+    (tasks / "nav2d.toml").write_text("[train.ioc]\nw_u = 0.05\n")
+    key = stages.plan_train({"task": "nav2d", "demos": str(demos)}).spec.key()
+    (tasks / "nav2d.toml").write_text("[train.ioc]\nw_u = 0.07\n")
+    changed = stages.plan_train({"task": "nav2d", "demos": str(demos)}).spec
+    assert changed.settings["ioc"]["w_u"] == 0.07
+    assert changed.key() != key

@@ -22,7 +22,7 @@ def test_task_files_hold_the_learner_defaults() -> None:
         assert tomllib.load(fh)["train"]["ioc"]["lcr_weight"] == 0.0
     assert task_defaults("nav2d") == {"ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3}}
     assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}}
-    assert task_defaults("lift") == {"init": {"variance": 0.003}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
+    assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
     assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
     # every file names a built-in task or a robosuite env family of dataset tasks, and every task's file builds
     from gcl.envs.robosuite_dataset import DEFAULT_STATES
@@ -53,7 +53,7 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     # a user value for one key of a table keeps the task file's others
     assert overridden.ioc.lcr_weight == 0.0
     # q_0's variance: lift's own, the field default elsewhere, a user value over both
-    assert _train(task="lift").init.variance == 0.003 and nav.init.variance == 0.03
+    assert _train(task="lift").init.variance == 0.01 and nav.init.variance == 0.03
     assert _train(task="lift", init={"variance": 0.03}).init.variance == 0.03
     # peg7's cost sees the 6 target-relative dimensions only
     task = get_task("peg7")
