@@ -23,11 +23,10 @@ import time
 from pathlib import Path
 
 from bench_common import run_grid, write_report  # noqa: E402  (the script's folder)
+from paper_fig2 import METRIC  # noqa: E402  (the task's own metric beside the success rate; lower is better)
 from stats import format_interval, t_interval  # noqa: E402
 from val_sweep import run_job  # noqa: E402
 
-# the task's own metric beside the success rate (lower is better)
-METRIC = {"nav2d": "true_cost", "reacher3": "final_distance", "peg7": "final_distance"}
 # arm → (train settings on top of the task's defaults, eval variant scored)
 ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "policy")}
 LABEL = {"global": "GCL global", "bc": "BC"}
@@ -51,8 +50,8 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
         raise SystemExit(f"--tasks: no metric for {', '.join(unknown)} (one of {', '.join(METRIC)})")
     seeds = [int(s) for s in args.seeds.split(",")]
     extra = {} if args.iterations is None else {"iterations": args.iterations}
-    jobs = [{"task": t, "candidate": ARMS[arm][0] | (extra if arm == "global" else {}), "arm": arm, "seed": s, "episodes": args.episodes,
-             "count": args.count, "rollouts": args.rollouts, "conditions": "random",
+    jobs = [{"task": t, "candidate": ARMS[arm][0] | (extra if arm == "global" else {}), "arm": arm, "seed": s,
+             "episodes": args.episodes, "count": args.count, "rollouts": args.rollouts, "conditions": "random",
              "eval_seed": args.eval_seed + s, "root": str(root), "label": f"{t} {LABEL[arm]} seed {s}"}
             for t in tasks for s in seeds for arm in ARMS]
     print(f"bc_vs_global: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
