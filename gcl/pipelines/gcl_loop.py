@@ -19,7 +19,10 @@ With ``global_policy`` (mirror-descent guided policy search, §4.2 and §7; Mont
 step 4 is the C-step: the KL constraint is toward the global policy π_θ linearised about each
 condition's samples, and an S-step then regresses π_θ onto the improved controllers at those samples
 (:mod:`gcl.policy.global_policy`). On the first iteration π_θ is first fitted to q_0, as cbfinn/gps
-``algorithm_mdgps`` does. π_θ draws no samples of its own.
+``algorithm_mdgps`` does. π_θ draws no samples of its own. Guide conditions (``gps.conditions``)
+have controllers of their own that take part in the C- and S-steps under the shared c_θ, but no demos:
+their samples never reach the IOC, so the cost is learned as in Algorithm 1 while π_θ is fitted over
+more of the start distribution than the demos cover (MDGPS's many training conditions).
 
 The baselines of §6.1 (``relent``, ``piirl``) learn the cost from samples of the *fixed* initial
 controller q_0 (so their sample count is what IOC saw) and optimise a separate controller under the
@@ -67,6 +70,17 @@ def train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> lis
     return [available[c] for c in wanted]
 
 
+def guide_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
+    """MDGPS's guide conditions (``gps.conditions``): the first N draws of the task's training stream
+    past its fixed conditions and past every condition with demos or named in ``conditions``; none
+    without the global policy or on the test and val splits (one IOC problem per condition there)."""
+    n = int(settings.gps.conditions)
+    if n == 0 or not settings.global_policy or settings.split != "train":
+        return []
+    start = max(len(task.fixed_conditions("train")), max([*demos.conditions, *(settings.conditions or [])]) + 1)
+    return task.conditions("train", count=start + n)[start:]
+
+
 def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int, ...] | None:
     """Indices of z_t the cost sees (§6.2): the named task-state dimensions plus, with vision, every
     feature-point dimension after them. None: all of z_t."""
@@ -104,6 +118,8 @@ class GuidedCostLearning:
                  rng: np.random.Generator, iteration: int = 0, history: list[dict[str, Any]] | None = None,
                  samples_used: int = 0, global_policy: Any = None,
                  demos: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        # ``conditions``: those of the IOC problem(s); ``policies`` has one per condition, then one per guide
+        # condition (MDGPS only: no demos, no IOC samples)
         self.task, self.settings, self.conditions, self.features = task, settings, conditions, features
         self.demos = demos  # (Z, U) of every demo, for the S-step's demo term (gps.demo_weight)
         self.policies, self.learners, self.rng = policies, learners, rng
@@ -129,7 +145,7 @@ class GuidedCostLearning:
                     for _ in range(1 if shared else len(conditions))]
         policies = [new_condition_policy(cond, initial_controller(task, cond, settings.init, demos, features),
                                          settings.traj_opt, settings.dynamics_prior, settings.seed)
-                    for cond in conditions]
+                    for cond in [*conditions, *guide_conditions(task, settings, demos)]]
         global_policy = None
         if settings.global_policy:
             from gcl.policy.global_policy import GlobalPolicy
@@ -138,6 +154,16 @@ class GuidedCostLearning:
                                          seed=settings.seed, action_low=task.action_low, action_high=task.action_high)
         return cls(task, settings, conditions, features, policies, learners, rng, global_policy=global_policy,
                    demos=(demos.Z, demos.U))
+
+    @property
+    def condition_policies(self) -> list[ConditionPolicy]:
+        """The policies of the IOC conditions: those the run returns, scores and saves."""
+        return self.policies[: len(self.conditions)]
+
+    @property
+    def guide_policies(self) -> list[ConditionPolicy]:
+        """The guide conditions' policies (``gps.conditions``): the C- and S-steps only."""
+        return self.policies[len(self.conditions):]
 
     def s_step(self, drawn: list[Any]) -> dict[str, float]:
         """MDGPS S-step: π_θ regressed onto every condition's current controller at its samples."""
@@ -168,10 +194,10 @@ class GuidedCostLearning:
         baseline = settings.ioc.method != "gcl"
         requests = [request(pol, pol.controller, 0) for pol in self.policies]
         if baseline:  # §6.1 baselines: IOC only ever sees samples of the fixed initial controller q_0
-            requests += [request(pol, pol.initial, 1) for pol in self.policies]
+            requests += [request(pol, pol.initial, 1) for pol in self.condition_policies]
         batch = sample_batch(task, requests, self.features)
         drawn = batch[:len(self.policies)]
-        for i, pol in enumerate(self.policies):
+        for i, pol in enumerate(self.condition_policies):  # guide conditions' samples never reach the IOC
             learner, label = self.learner_of(i)
             if baseline:
                 fixed = batch[len(self.policies) + i]
@@ -185,14 +211,21 @@ class GuidedCostLearning:
         gps = self.global_policy
         if gps is not None and not gps.fitted:
             self.s_step(drawn)  # π_θ catches up with q_0 before the first C-step
+        guides = []
         for i, (pol, samples) in enumerate(zip(self.policies, drawn, strict=True)):  # line 6 (C-step)
             learner, label = self.learner_of(i)
             parts = ioc[0 if self.shared else i]
             reference = gps.linearize(samples.Z) if gps is not None else None
             step = update_controller(pol, learner.cost, samples, judged[i], reference=reference)
-            record["conditions"].append({"condition": pol.condition.index, **score(task, pol.condition, samples),
-                                         **step, "ioc_loss": float(parts.get(f"ioc.{label}", parts["ioc"])),
-                                         "ess": float(parts.get(f"ess.{label}", parts.get("ess", float("nan"))))})
+            entry = {"condition": pol.condition.index, **score(task, pol.condition, samples), **step}
+            if i >= len(self.conditions):
+                guides.append(entry)
+                continue
+            ess = parts.get(f"ess.{label}", parts.get("ess", float("nan")))
+            record["conditions"].append(entry | {"ioc_loss": float(parts.get(f"ioc.{label}", parts["ioc"])),
+                                                 "ess": float(ess)})
+        if guides:  # kept apart: the record's means are those of the IOC conditions
+            record["guide_conditions"] = guides
         if gps is not None:
             record["global_loss"] = self.s_step(drawn)["loss"]  # S-step on the improved controllers
         self.samples_used += M
@@ -207,15 +240,16 @@ class GuidedCostLearning:
         given to the learner), so the history ends with the controller the run returns; appended to
         the history as ``controller: "final"``."""
         M = self.settings.samples_per_iter
+        policies = self.condition_policies
         requests = [SampleRequest(pol.condition, pol.controller,
                                   rollout_seeds(M, self.settings.seed, self.iteration, pol.condition.index, stream=2))
-                    for pol in self.policies]
+                    for pol in policies]
         drawn = sample_batch(self.task, requests, self.features)
         record: dict[str, Any] = {"iteration": self.iteration, "samples": self.samples_used, "controller": "final",
                                   "controller_samples": self.samples_used, "evaluation_rollouts": M * len(drawn),
                                   "conditions": [{"condition": pol.condition.index,
                                                   **score(self.task, pol.condition, s)}
-                                                 for pol, s in zip(self.policies, drawn, strict=True)]}
+                                                 for pol, s in zip(policies, drawn, strict=True)]}
         record |= mean_scores(record["conditions"], METRICS)
         self.history.append(record)
         return record
@@ -246,8 +280,11 @@ class GuidedCostLearning:
         """Inverse of :meth:`state`."""
         from gcl.ioc import CostLearner
 
+        # the guide conditions' policies follow the conditions' (``gps.conditions``: training draws)
+        guides = [task.condition("train", int(m["condition"])) for m in meta["policies"][len(conditions):]]
+        conds = [*conditions, *guides]
         policies = [ConditionPolicy.restore(cond, ckpt.unprefixed(f"policy{i}", arrays), meta["policies"][i])
-                    for i, cond in enumerate(conditions)]
+                    for i, cond in enumerate(conds)]
         learners = [CostLearner.restore({k: torch.from_numpy(np.array(v))
                                          for k, v in ckpt.unprefixed(f"learner{i}", arrays).items()}, m)
                     for i, m in enumerate(meta["learners"])]

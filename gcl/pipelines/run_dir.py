@@ -105,18 +105,19 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
     """Write the finished run of ``alg`` into ``work_dir``; returns the stage summary."""
     work_dir, settings, task = Path(work_dir), alg.settings, alg.task
     arrays: dict[str, np.ndarray] = {}
-    for pol in alg.policies:
+    for pol in alg.condition_policies:
         arrays |= ckpt.prefixed(f"final/{pol.condition.index}", pol.controller.to_arrays())
         arrays |= ckpt.prefixed(f"initial/{pol.condition.index}", pol.initial.to_arrays())
     files.write_arrays(work_dir / CONTROLLERS, arrays)
     (work_dir / COSTS_DIR).mkdir(exist_ok=True)
-    for i, pol in enumerate(alg.policies):
+    for i, pol in enumerate(alg.condition_policies):
         save_cost(work_dir / COSTS_DIR, str(pol.condition.index), alg.learner_of(i)[0].cost)
     dataset_task = _write_inputs(work_dir, task, features)
     run = {
         "task": task.name, "dataset_task": f"{TASK_DIR}/{TASK_JSON}" if dataset_task else None,
         "settings": config.to_dict(settings),
         "conditions": [c.index for c in alg.conditions], "split": settings.split,
+        "guide_conditions": [pol.condition.index for pol in alg.guide_policies],
         "state_names": list(task.state_names), "action_names": list(task.action_names),
         "dZ": demos.dZ, "dU": demos.dU, "vision": features is not None, "demos": str(demos.root),
         "num_demos": int(demos.Z.shape[0]), "samples_used": alg.samples_used, "iterations": alg.iteration,

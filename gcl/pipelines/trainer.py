@@ -28,7 +28,7 @@ from gcl.pipelines.dataset_task import (MODELS_DIR, build_dataset_task, dataset_
                                         no_simulator_message)
 from gcl.pipelines.demos import load_demos, load_live_features, parse_state_map
 from gcl.pipelines.executor import open_executor, using
-from gcl.pipelines.gcl_loop import GuidedCostLearning, train_conditions
+from gcl.pipelines.gcl_loop import GuidedCostLearning, guide_conditions, train_conditions
 from gcl.pipelines.rollouts import warm_up
 
 Callback = Callable[[GuidedCostLearning, dict[str, Any]], None]
@@ -159,18 +159,18 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         # a task built from robosuite demos carries gripper and controller state from one episode to
         # the next on its model, so by default its rollouts run in this process, in one fixed order
         workers = 1
-    with open_executor(workers, settings.ray_address, sample_batches(settings, conds), share=True) as ex, \
-            using(ex):
+    batches = sample_batches(settings, conds, len(guide_conditions(task, settings, demo_set)))
+    with open_executor(workers, settings.ray_address, batches, share=True) as ex, using(ex):
         # the workers build their simulators and encoders while this process sets up the learner
         if conds:
             ex.prepare(ex.setup_for(task, live), warm=partial(warm_up, condition=conds[0]))
         return _iterate(settings, work_dir, resume, callbacks, task, live, demo_set, features, conds)
 
 
-def sample_batches(settings: TrainSettings, conditions: Sequence[Any]) -> int:
+def sample_batches(settings: TrainSettings, conditions: Sequence[Any], guides: int = 0) -> int:
     """Sample batches of one iteration: one per condition, two for the baselines (q_k and the fixed
-    q_0); by default there are no more workers than these."""
-    return len(conditions) * (1 if settings.ioc.method == "gcl" else 2)
+    q_0), and one per guide condition; by default there are no more workers than these."""
+    return len(conditions) * (1 if settings.ioc.method == "gcl" else 2) + guides
 
 
 def _iterate(settings: TrainSettings, work_dir: Path, resume: bool, callbacks: Sequence[Callback], task: Any,

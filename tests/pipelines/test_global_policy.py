@@ -12,6 +12,7 @@ import pytest
 from gcl import config
 from gcl.envs import get_task
 from gcl.errors import UserError
+from gcl.files import read_arrays
 from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
 from gcl.pipelines.generate import generate_demos
@@ -120,3 +121,51 @@ def test_behaviour_cloning_trains_the_same_network_on_the_demos_and_eval_scores_
     (rec,) = report["records"]
     assert rec["variant"] == "policy" and rec["method"] == "bc" and rec["samples"] == 0
     assert [r["source_condition"] for r in rec["per_condition"]] == [None, None]
+
+
+def test_guide_conditions_join_the_c_and_s_steps_but_never_the_ioc(gps_run: Path, tmp_path: Path) -> None:
+    """gps.conditions: draws of the training stream past the demo conditions, with controllers of their
+    own fitted by MDGPS under the shared cost; the run returns, scores and saves the demo conditions'."""
+    demos = gps_run.parent / "demos"
+    work = tmp_path / "guided"
+    raw = config.merge(RAW, {"iterations": 2, "gps": {"conditions": 2}})
+    summary = train(stage_settings("train", raw), demos, None, work)
+    task = get_task("nav2d")
+    fixed = task.fixed_conditions("train")
+    meta = json.loads((work / "run.json").read_text())
+    assert summary["conditions"] == meta["conditions"] == [0, 1]
+    assert meta["guide_conditions"] == [len(fixed), len(fixed) + 1]  # past the fixed ones, which demos may use
+    starts = {tuple(task.condition("train", c).params["start"]) for c in meta["guide_conditions"]}
+    assert not starts & {tuple(c.params["start"]) for c in fixed}
+    history = json.loads((work / "history.json").read_text())
+    for record in history[:-1]:
+        assert [c["condition"] for c in record["conditions"]] == [0, 1]
+        guides = record["guide_conditions"]
+        assert [g["condition"] for g in guides] == meta["guide_conditions"]
+        assert all(np.isfinite(g["kl"]) and "ioc_loss" not in g for g in guides)
+    assert history[-1]["controller"] == "final" and "guide_conditions" not in history[-1]
+    assert [c["condition"] for c in history[-1]["conditions"]] == [0, 1]
+    saved = read_arrays(work / "controllers.safetensors")
+    assert {k.split("/")[1] for k in saved} == {"0", "1"}
+    plain = tmp_path / "plain"
+    train(stage_settings("train", config.merge(raw, {"gps": {"conditions": 0}})), demos, None, plain)
+    # the demo conditions' first samples are the same, and so is the cost's first update: the guides'
+    # samples never reach the IOC
+    assert json.loads((plain / "history.json").read_text())[0]["ioc_loss"] == history[0]["ioc_loss"]
+    x = np.array([-1.0, 0.7, 0.0, 0.0])
+    assert not np.array_equal(load_policy(plain).act(0, x), load_policy(work).act(0, x))
+
+
+def test_guide_conditions_need_the_global_policy_and_the_train_split(gps_run: Path) -> None:
+    from gcl.pipelines.demos import load_demos
+    from gcl.pipelines.gcl_loop import guide_conditions
+
+    task = get_task("nav2d")
+    demos = load_demos(gps_run.parent / "demos", task, None, None)
+    guided = config.merge(RAW, {"gps": {"conditions": 3}})
+    assert [c.index for c in guide_conditions(task, stage_settings("train", guided), demos)] == [4, 5, 6]
+    # a condition named past the fixed ones moves the guides past it
+    named = stage_settings("train", config.merge(guided, {"conditions": [0, 6], "init": {"source": "random"}}))
+    assert [c.index for c in guide_conditions(task, named, demos)] == [7, 8, 9]
+    for other in ({"global_policy": False}, {"split": "test"}):
+        assert guide_conditions(task, stage_settings("train", config.merge(guided, other)), demos) == []

@@ -147,12 +147,14 @@ def _interrupting_sampler(monkeypatch: pytest.MonkeyPatch, after_calls: int) -> 
     monkeypatch.setattr(gcl_loop, "sample_batch", sample_then_die)
 
 
-@pytest.mark.parametrize("method, conditions, calls_per_iteration", [("gcl", [0, 1], 1), ("relent", [0], 1)])
+@pytest.mark.parametrize("method, conditions, guides, calls_per_iteration",
+                         [("gcl", [0, 1], 0, 1), ("relent", [0], 0, 1), ("gcl", [0], 2, 1)])
 def test_resume_after_a_kill_mid_iteration_is_bit_identical(
         nav_demos: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str, conditions: list[int],
-        calls_per_iteration: int) -> None:
-    """Two conditions share one cost (a log Z per condition); relent samples its fixed q_0 too."""
-    settings = small(ioc={"method": method}, conditions=conditions, iterations=3)
+        guides: int, calls_per_iteration: int) -> None:
+    """Two conditions share one cost (a log Z per condition); relent samples its fixed q_0 too; guide
+    conditions (gps.conditions) come back with their controllers."""
+    settings = small(ioc={"method": method}, conditions=conditions, iterations=3, gps={"conditions": guides})
     reference = tmp_path / "reference"
     train(settings, nav_demos, None, reference)
     work = tmp_path / "interrupted"
