@@ -198,7 +198,7 @@ def test_demos_of_a_builtin_task_bind_by_a_state_map(tmp_path) -> None:
     info_path.write_text(json.dumps(info))
     mapping = ["x=px", "y=py", "speed_x=vx", "speed_y=vy"]
     run = stages.train({"demos": tmp_path / "ds", "task": "nav2d", "state_map": mapping, "iterations": 1,
-                        "ioc_steps": 2, "conditions": [0]}, tmp_path / "run").path
+                        "ioc_steps": 2, "conditions": [0], "gps": {"conditions": 0}}, tmp_path / "run").path
     assert json.loads((run / "run.json").read_text())["task"] == "nav2d"
     from gcl.envs import get_task
     from gcl.pipelines.demos import load_demos, parse_state_map

@@ -67,8 +67,8 @@ def _alive(pid: int) -> bool:
 
 def test_eval_workers_exit_when_their_parent_is_killed(tmp_path) -> None:
     demos = stages.ingest({"generate": "nav2d", "episodes": 2}, tmp_path / "demos").path
-    run = stages.train({"demos": demos, "task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0, 1]},
-                       tmp_path / "run").path
+    run = stages.train({"demos": demos, "task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0, 1],
+                        "gps": {"conditions": 0}}, tmp_path / "run").path
     proc = subprocess.Popen(CLI + ["eval", str(run), "--rollouts", "20000", "--output", str(tmp_path / "eval")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[int] = []

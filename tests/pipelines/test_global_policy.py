@@ -20,7 +20,7 @@ from gcl.pipelines.robot_policy import load_policy
 from gcl.pipelines.trainer import train
 
 RAW = {"task": "nav2d", "conditions": [0, 1], "iterations": 3, "samples_per_iter": 4, "ioc_steps": 30, "seed": 1,
-       "gps": {"steps": 60}}
+       "gps": {"steps": 60, "conditions": 0, "hidden": [64, 64]}}
 
 
 @pytest.fixture(scope="module")

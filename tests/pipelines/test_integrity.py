@@ -12,7 +12,7 @@ import pytest
 from gcl.pipelines import stages
 from gcl.pipelines.cache import artifact_changed, content_hash, read_manifest
 
-TRAIN = {"task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0]}
+TRAIN = {"task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0], "gps": {"conditions": 0}}
 
 
 @pytest.fixture()

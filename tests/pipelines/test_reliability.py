@@ -27,7 +27,8 @@ from gcl.files import staging_leftovers, sweep_orphans
 from gcl.pipelines.cache import MANIFEST, StageSpec, content_hash, run_stage
 
 # flags of a short nav2d train run (about 1 s an iteration on 2 loaded cores)
-TRAIN = ["--task", "nav2d", "--conditions", "0", "--samples-per-iter", "5", "--ioc-steps", "60", "--seed", "3"]
+TRAIN = ["--task", "nav2d", "--gps.conditions", "0", "--gps.hidden", "64,64", "--gps.steps", "100",
+         "--conditions", "0", "--samples-per-iter", "5", "--ioc-steps", "60", "--seed", "3"]
 
 RUN_CONFIG = """
 seed = 0
@@ -40,6 +41,10 @@ conditions = [0]
 iterations = {iterations}
 samples_per_iter = 5
 ioc_steps = {ioc_steps}
+[train.gps]
+conditions = 0
+hidden = [64, 64]
+steps = 100
 [eval]
 rollouts = 1
 """

@@ -19,6 +19,8 @@ task = "nav2d"
 conditions = [0]
 iterations = 1
 ioc_steps = 5
+[train.gps]
+conditions = 0
 [train.ioc]
 method = "gcl"
 [eval]

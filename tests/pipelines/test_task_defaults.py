@@ -20,7 +20,8 @@ def _train(**raw):
 def test_task_files_hold_the_learner_defaults() -> None:
     with open(TASK_DEFAULTS_DIR / "peg7.toml", "rb") as fh:
         assert tomllib.load(fh)["train"]["ioc"]["lcr_weight"] == 0.0
-    assert task_defaults("nav2d") == {"ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3}}
+    assert task_defaults("nav2d") == {"ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
+                                      "gps": {"conditions": 32, "hidden": [128, 128], "steps": 300}}
     assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}}
     assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
     assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
@@ -52,6 +53,10 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     assert (overridden.ioc.mono_weight, overridden.ioc.mono_margin) == (0.0, 1.0)
     # a user value for one key of a table keeps the task file's others
     assert overridden.ioc.lcr_weight == 0.0
+    # nav2d's global policy: guide conditions and a wider S-step; the field defaults elsewhere
+    assert (nav.gps.conditions, nav.gps.hidden, nav.gps.steps) == (32, (128, 128), 300)
+    assert (peg.gps.conditions, peg.gps.hidden, peg.gps.steps) == (0, (64, 64), 100)
+    assert _train(task="nav2d", gps={"conditions": 0}).gps.hidden == (128, 128)
     # q_0's variance: lift's own, the field default elsewhere, a user value over both
     assert _train(task="lift").init.variance == 0.01 and nav.init.variance == 0.03
     assert _train(task="lift", init={"variance": 0.03}).init.variance == 0.03

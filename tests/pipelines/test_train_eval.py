@@ -20,9 +20,10 @@ from gcl.pipelines.evaluate import evaluate
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
 
-# one training condition of nav2d, 5 samples per iteration (paper §6.1), a short run
+# one training condition of nav2d, 5 samples per iteration (paper §6.1), a short run, and a small
+# global policy (nav2d's own, with 32 guide conditions, is sized for results, not tests)
 SMALL_RAW = {"task": "nav2d", "conditions": [0], "init": {"source": "random"}, "iterations": 4,
-             "samples_per_iter": 5, "ioc_steps": 100, "seed": 3}
+             "samples_per_iter": 5, "ioc_steps": 100, "seed": 3, "gps": {"conditions": 0, "hidden": [64, 64], "steps": 100}}
 
 
 def small(**over) -> TrainSettings:

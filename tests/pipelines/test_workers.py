@@ -30,7 +30,7 @@ from gcl.processes import WorkerDied
 ROOT = Path(__file__).resolve().parents[2]
 # nav2d, two conditions sharing one cost, two iterations
 TINY = {"task": "nav2d", "conditions": [0, 1], "init": {"source": "random"}, "iterations": 2,
-        "samples_per_iter": 3, "ioc_steps": 10, "seed": 5}
+        "samples_per_iter": 3, "ioc_steps": 10, "seed": 5, "gps": {"conditions": 0, "hidden": [64, 64], "steps": 100}}
 
 
 def tiny(**over) -> object:
