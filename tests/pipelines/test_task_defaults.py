@@ -20,7 +20,7 @@ def _train(**raw):
 def test_task_files_hold_the_learner_defaults() -> None:
     with open(TASK_DEFAULTS_DIR / "peg7.toml", "rb") as fh:
         assert tomllib.load(fh)["train"]["ioc"]["lcr_weight"] == 0.0
-    assert task_defaults("nav2d") == {"ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
+    assert task_defaults("nav2d") == {"iterations": 30, "ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
                                       "gps": {"conditions": 32, "hidden": [128, 128], "steps": 300}}
     assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}}
     assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
@@ -48,6 +48,7 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     # the step size and iteration count tuned on val per task; a user's setting still wins
     reacher = _train(task="reacher3")
     assert (reacher.iterations, reacher.traj_opt.kl_step, nav.traj_opt.kl_step, peg.traj_opt.kl_step) == (30, 0.3, 0.3, 1.0)
+    assert (nav.iterations, peg.iterations) == (30, 10)
     assert _train(task="reacher3", iterations=5).iterations == 5
     overridden = _train(task="peg7", ioc={"mono_weight": 0.0, "mono_margin": 1.0})
     assert (overridden.ioc.mono_weight, overridden.ioc.mono_margin) == (0.0, 1.0)
