@@ -22,7 +22,7 @@ def test_task_files_hold_the_learner_defaults() -> None:
         assert tomllib.load(fh)["train"]["ioc"]["lcr_weight"] == 0.0
     assert task_defaults("nav2d") == {"iterations": 30, "ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
                                       "gps": {"conditions": 32, "hidden": [128, 128], "steps": 300}}
-    assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}, "gps": {"conditions": 4}}
+    assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}, "gps": {"conditions": 6}}
     assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
     assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
     # every file names a built-in task or a robosuite env family of dataset tasks, and every task's file builds
@@ -57,7 +57,7 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     # nav2d's global policy: guide conditions and a wider S-step; reacher3's: guide conditions; the field defaults elsewhere
     assert (nav.gps.conditions, nav.gps.hidden, nav.gps.steps) == (32, (128, 128), 300)
     assert (peg.gps.conditions, peg.gps.hidden, peg.gps.steps) == (0, (64, 64), 100)
-    assert (reacher.gps.conditions, reacher.gps.hidden) == (4, (64, 64))
+    assert (reacher.gps.conditions, reacher.gps.hidden) == (6, (64, 64))
     assert _train(task="nav2d", gps={"conditions": 0}).gps.hidden == (128, 128)
     # q_0's variance: lift's own, the field default elsewhere, a user value over both
     assert _train(task="lift").init.variance == 0.01 and nav.init.variance == 0.03
