@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from gcl.errors import UserError
+from gcl.errors import UserError, check_terminated
 
 
 def log(message: str) -> None:
@@ -55,6 +55,7 @@ def replacing(path: Path | str) -> Iterator[Path]:
     tmp = Path(name)
     try:
         yield tmp
+        check_terminated()
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -274,6 +275,7 @@ def staged_directory(root: Path | str, *, in_place: bool = False) -> Iterator[Pa
         yield target
         if not target.is_dir():
             raise RuntimeError(f"staging for {root} produced no directory")
+        check_terminated()
         target.rename(root)
     finally:
         shutil.rmtree(area, ignore_errors=True)

@@ -15,12 +15,12 @@ import signal
 import sys
 import tomllib
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from gcl import __version__, config
-from gcl.errors import UserError
+from gcl.errors import Terminated, UserError, check_terminated, clear_terminated, terminate
 from gcl.pipelines.config import METHODS, STAGE_INPUTS, STAGE_SETTINGS, check_settings
 
 PROG = "gcl-pipeline"
@@ -195,14 +195,19 @@ def _print_run_summary(results: dict[str, Any]) -> None:
         print(f"video: {ev.path / video}")
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread: it takes Ctrl-C's path (cleanup, one line), exit 143."""
-
-
 def _on_sigterm(signum: int, frame: Any) -> None:
     # Once only: a second SIGTERM must not interrupt the cleanup that the first one started.
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise Terminated()
+    terminate()
+
+
+def _dropping_terminated(hook: Callable[[Any], None]) -> Callable[[Any], None]:
+    """``hook`` for every unraisable exception but a SIGTERM's: one that lands in a ``__del__`` is
+    raised again at the next commit point (:func:`gcl.errors.check_terminated`), not a traceback."""
+    def drop(unraisable: Any) -> None:
+        if not isinstance(unraisable.exc_value, Terminated):
+            hook(unraisable)
+    return drop
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -210,20 +215,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.online:
         os.environ["HF_HUB_OFFLINE"] = "0"
+    hook = sys.unraisablehook
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread: leave signals to the caller
         previous = None
+    else:
+        sys.unraisablehook = dropping = _dropping_terminated(hook)
     try:
         return _run(args)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+            if sys.unraisablehook is dropping:  # not once an error line quietened it
+                sys.unraisablehook = hook
+            clear_terminated()
 
 
 def _run(args: argparse.Namespace) -> int:
     try:
-        return _dispatch(args)
+        code = _dispatch(args)
+        check_terminated()  # a SIGTERM that Python dropped (in a __del__) after the last commit point
+        return code
     except UserError as exc:
         if args.verbose:
             traceback.print_exc()

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import gcl
-from gcl.errors import UserError
+from gcl.errors import UserError, check_terminated
 from gcl.files import (jsonable, log, read_json, remove_path, staging_leftovers, staging_owner, staging_path,
                        sweep_leftovers, target_lock, write_json)
 
@@ -342,6 +342,7 @@ def run_stage(
             summary = build(work)
             if not work.is_dir():
                 raise RuntimeError(f"stage {spec.name!r} did not create its output directory")
+            check_terminated()
         except BaseException:
             if not resumable:
                 shutil.rmtree(work, ignore_errors=True)

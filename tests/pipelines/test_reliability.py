@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
-from gcl.errors import UserError
-from gcl.files import staging_leftovers, sweep_orphans
+from gcl.errors import Terminated, UserError, clear_terminated, terminate
+from gcl.files import staged_directory, staging_leftovers, sweep_orphans, write_json
 from gcl.pipelines.cache import MANIFEST, StageSpec, content_hash, run_stage
 
 # flags of a short nav2d train run (about 1 s an iteration on 2 loaded cores)
@@ -243,6 +243,63 @@ def test_sigterm_during_ingest_is_handled_like_ctrl_c(tmp_path: Path) -> None:
     assert proc.returncode == 143
     assert "terminated; nothing half-written was left in place" in _last_line(err)
     assert not out.exists() and not _partials(tmp_path)
+
+
+class _DropsTerminated:
+    """Raises a SIGTERM's exception from ``__del__``, where Python drops it (an "unraisable"): the way
+    a SIGTERM that lands while the garbage collector runs a dataset writer's finaliser is lost."""
+
+    def __del__(self) -> None:
+        terminate()
+
+
+@pytest.fixture
+def quiet_unraisable():
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    yield
+    sys.unraisablehook = hook
+    clear_terminated()
+
+
+def test_a_sigterm_python_drops_in_a_del_still_stops_every_commit(tmp_path: Path, quiet_unraisable) -> None:
+    with pytest.raises(Terminated):
+        with staged_directory(tmp_path / "out") as target:
+            target.mkdir()
+            (target / "part.txt").write_text("x")
+            _DropsTerminated()  # freed at once: its exception is dropped, the block goes on
+            (target / "more.txt").write_text("y")
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(Terminated):
+        write_json(tmp_path / "report.json", {"a": 1})
+    assert list(tmp_path.iterdir()) == []
+
+    def build(work: Path) -> dict:
+        work.mkdir()
+        _DropsTerminated()
+        return {}
+
+    with pytest.raises(Terminated):
+        run_stage(StageSpec("demo", {"a": 1}), tmp_path / "art", build)
+    assert [p.name for p in tmp_path.iterdir()] == [".art.lock"]  # the cache's lock file, no artifact
+    clear_terminated()
+    write_json(tmp_path / "report.json", {"a": 1})  # forgotten: commits go through again
+    assert (tmp_path / "report.json").is_file()
+
+
+def test_the_cli_exits_143_for_a_sigterm_that_python_dropped(tmp_path: Path, quiet_unraisable,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    from gcl.cli import main as cli
+
+    def dispatch(args):
+        _DropsTerminated()  # after the last commit point of the command
+        return 0
+
+    monkeypatch.setattr(cli, "_dispatch", dispatch)
+    assert cli.main(["eval", str(tmp_path)]) == 143
+    from gcl.errors import check_terminated
+
+    check_terminated()  # main forgets it on return
 
 
 def _last_line(err: str) -> str:
