@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
-from gcl.errors import Terminated, UserError, clear_terminated, terminate
+from gcl.errors import Terminated, UserError, check_terminated, clear_terminated, terminate
 from gcl.files import staged_directory, staging_leftovers, sweep_orphans, write_json
 from gcl.pipelines.cache import MANIFEST, StageSpec, content_hash, run_stage
 
@@ -297,8 +297,6 @@ def test_the_cli_exits_143_for_a_sigterm_that_python_dropped(tmp_path: Path, qui
 
     monkeypatch.setattr(cli, "_dispatch", dispatch)
     assert cli.main(["eval", str(tmp_path)]) == 143
-    from gcl.errors import check_terminated
-
     check_terminated()  # main forgets it on return
 
 
