@@ -9,8 +9,6 @@ never pays torch's import.
 
 from __future__ import annotations
 
-import functools
-import inspect
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -193,40 +191,3 @@ def wait_any(workers: Iterable[WorkerProcess], timeout: float | None = None) -> 
     by_connection = {w.connection: w for w in workers}
     return [by_connection[c] for c in multiprocessing.connection.wait(list(by_connection), timeout)]
 
-
-def adam(params: Any, **options: Any) -> Any:
-    """``torch.optim.Adam(params, **options)`` without the ``torch._dynamo`` import (about 1.5 s of CPU)
-    that its construction and first step pay; the same arithmetic, step for step.
-
-    Torch wraps ``Optimizer.add_param_group``, ``zero_grad``, ``state_dict`` and ``load_state_dict``
-    in ``torch._disable_dynamo``, and ``Adam.step`` in a graph break: both import dynamo on the first
-    call only to keep ``torch.compile`` out of optimiser code. Nothing here compiles, so the
-    optimiser runs those functions eagerly; once dynamo is loaded anyway, torch's own paths run.
-    """
-    import torch
-
-    if "torch._dynamo" not in sys.modules:
-        for name in ("add_param_group", "zero_grad", "state_dict", "load_state_dict"):
-            inner = getattr(getattr(torch.optim.Optimizer, name), "__wrapped__", None)
-            if inner is not None and getattr(inner, "__dynamo_disable", None) is None:
-                # the wrapper's cache of its resolved function: the function itself, run eagerly
-                setattr(inner, "__dynamo_disable", inner)
-    return _eager_adam()(params, **options)
-
-
-@functools.lru_cache(maxsize=1)
-def _eager_adam() -> type:
-    import torch
-
-    step = inspect.unwrap(torch.optim.Adam.step)  # the update itself, under torch's wrappers
-
-    class EagerAdam(torch.optim.Adam):
-        """Adam whose step runs its update in torch's grad mode for it, with no graph break."""
-
-        def step(self, closure: Any = None) -> Any:
-            if "torch._dynamo" in sys.modules:
-                return super().step(closure)
-            with torch.set_grad_enabled(self.defaults["differentiable"]):
-                return step(self, closure)
-
-    return EagerAdam

@@ -26,8 +26,8 @@ from gcl.ioc.objective import ObjectiveTerms, ioc_objective, log_fusion_weights
 from gcl.ioc.regularisers import g_lcr, g_mono
 from gcl.ioc.sample_store import SampleStore, stores_from_arrays, stores_to_arrays
 from gcl.ioc.settings import IOCSettings
+from gcl.optim import Adam
 from gcl.policy import LinearGaussianController
-from gcl.processes import adam
 
 _STATE_VERSION = 3
 
@@ -74,7 +74,7 @@ class CostLearner:
         self.cost, self.stores, self.settings, self.rng = cost, stores, settings, rng
         self.progress = progress
         self.steps_done = steps_done
-        self.optimizer = adam(cost.parameters(), lr=settings.learning_rate)
+        self.optimizer = Adam(cost.parameters(), lr=settings.learning_rate)
         self._demo_X = {c: torch.from_numpy(st.demo_X) for c, st in stores.items()}
         self._demo_U = {c: torch.from_numpy(st.demo_U) for c, st in stores.items()}
         self._samp_X: dict[int, torch.Tensor] = {}

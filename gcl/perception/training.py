@@ -12,11 +12,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from gcl.optim import Adam
 from gcl.perception.frames import prepare_frames, reconstruction_target, to_input
 from gcl.perception.losses import g_slow, reconstruction_error
 from gcl.perception.model import SpatialAutoencoder
 from gcl.perception.settings import AutoencoderSettings, AutoencoderTraining
-from gcl.processes import adam
 
 
 @dataclass
@@ -185,7 +185,7 @@ def train_autoencoder(
     history = TrainingHistory(validation_frames=len(held_out))
     with single_thread(), deterministic(seed):
         model = SpatialAutoencoder(settings)
-        optimizer = adam(model.parameters(), lr=train.lr)
+        optimizer = Adam(model.parameters(), lr=train.lr)
         model.train()
         bar = tqdm(range(train.epochs), desc="features: training", unit="epoch", disable=not progress)
         for _ in bar:

@@ -33,8 +33,8 @@ import torch
 
 from gcl import config
 from gcl.errors import UserError
+from gcl.optim import Adam
 from gcl.policy.controller import LinearGaussianController
-from gcl.processes import adam
 from gcl.policy.gps_settings import GlobalPolicySettings
 
 
@@ -62,8 +62,7 @@ class GlobalPolicy:
         for layer in self.layers:
             _init_linear(layer, generator)
         self.params = [p for layer in self.layers for p in layer.parameters()]
-        # gcl.processes.adam: torch's Adam without the torch._dynamo import its first step pays
-        self.optimizer = adam(self.params, lr=s.learning_rate, weight_decay=s.weight_decay)
+        self.optimizer = Adam(self.params, lr=s.learning_rate, weight_decay=s.weight_decay)
         # input and output scaling, fixed at the first S-step (gps's policy_opt fixes its scale and bias
         # there too), so later steps keep optimising one function
         self.z_mean = np.zeros(self.dZ)
