@@ -14,12 +14,12 @@ demos (``train --ioc.method bc``, as many Adam steps as the global policy gets),
 --conditions test``. BC has no initial controller: its runs are the same in both init rows.
 
 Every cell is the mean over ``--seeds`` (each its own demos, q_0, cost initialisation and samples)
-with a 95 % Student-t interval over the seeds (benchmarks/stats.py). The seeds × methods × inits
+with a 95 % Student-t interval over the seeds (benchmarks/common/stats.py). The seeds × methods × inits
 grid runs on ``--workers`` processes through the stage cache under ``--output``/cache, so a rerun
 reuses what it can and the numbers do not depend on the worker count. Writes
 ``--output``/paper_fig2.json and one PNG of mean learning curves per task.
 
-    .venv/bin/python benchmarks/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 17]
+    .venv/bin/python benchmarks/paper/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 17]
         [--conditions 0,1,2,3] [--methods gcl,relent,piirl,bc] [--inits demo,random] [--episodes 8]
         [--seeds 0,1,2,3,4] [--workers 2] [--train-set ioc.w_u=0.03 ...]
 """
@@ -39,8 +39,9 @@ import numpy as np
 from gcl import config
 from gcl.files import read_json
 
-from bench_common import build_seconds, cached_stage, run_grid, train_overrides, write_report  # noqa: E402  (the script's folder)
-from stats import Interval, separated, t_interval  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import build_seconds, cached_stage, run_grid, train_overrides, write_report  # noqa: E402
+from benchmarks.common.stats import Interval, separated, t_interval  # noqa: E402
 
 METRIC = {"nav2d": "true_cost", "reacher3": "final_distance", "peg7": "final_distance"}
 IOC_METHODS = ("gcl", "relent", "piirl")
@@ -245,7 +246,7 @@ def plot(result: dict, root: Path) -> list[Path]:
 
 
 def print_table(result: dict) -> None:
-    from stats import format_interval
+    from benchmarks.common.stats import format_interval
 
     print(f"\nFig. 2: final metric on {result['split']} conditions {result['conditions']}, mean ± 95 % CI over seeds "
           f"{result['seeds']} (lower is better)")
@@ -263,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(p)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results")
     args = p.parse_args(argv)
     root = args.output.absolute()
     root.mkdir(parents=True, exist_ok=True)

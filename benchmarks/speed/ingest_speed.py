@@ -7,7 +7,7 @@ Then it times ``load_dataset(...).load_frames(camera)`` against lerobot's
 ``LeRobotDataset(..., video_backend="pyav")[i]``. Figures go to stdout and
 benchmarks/results/ingest_speed.json (gitignored).
 
-    .venv/bin/python benchmarks/ingest_speed.py [--sources robomimic,rosbag,lerobot,generate,robosuite]
+    .venv/bin/python benchmarks/speed/ingest_speed.py [--sources robomimic,rosbag,lerobot,generate,robosuite]
         [--episodes 4] [--frames 100] [--size 84] [--workers 2]
 """
 
@@ -28,7 +28,7 @@ os.environ.setdefault("HF_LEROBOT_HOME", os.path.join(_HF, "lerobot"))
 import gcl  # noqa: E402,F401  (OSMesa, offline hub)
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "datasets"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "datasets"))
 import conftest as fixtures  # noqa: E402  (the tests' small real writers)
 
 from gcl.datasets import IngestSettings, ingest, load_dataset  # noqa: E402
@@ -149,7 +149,7 @@ def main() -> None:
                 results["decode"].append({"source": row["source"], **bench_decode(out)})
     results["load_average_end"] = os.getloadavg()
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
-    dest = Path(__file__).resolve().parent / "results" / "ingest_speed.json"
+    dest = Path(__file__).resolve().parents[1] / "results" / "ingest_speed.json"
     dest.parent.mkdir(exist_ok=True)
     dest.write_text(json.dumps(results, indent=1))
 

@@ -10,7 +10,7 @@
 
 Writes benchmarks/results/bench_workers.json (gitignored).
 
-    .venv/bin/python benchmarks/bench_workers.py [--workers 1,2] [--iterations 3] [--samples 5] [--no-ray]
+    .venv/bin/python benchmarks/speed/bench_workers.py [--workers 1,2] [--iterations 3] [--samples 5] [--no-ray]
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import gcl  # noqa: F401  (OSMesa, one BLAS thread)
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 DATA = RESULTS / "bench_workers_data"
 
 

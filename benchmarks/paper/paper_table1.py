@@ -13,11 +13,11 @@ deterministic rollout per condition). Sample counts are for IOC, omitting those 
 learned cost (as in the paper's table). BC has no cost: its runs are the same in every cost row.
 
 Every cell is the success rate averaged over the conditions and rollouts of one seed, then the mean
-over ``--seeds`` with a 95 % Student-t interval over the seeds (benchmarks/stats.py). The grid runs
+over ``--seeds`` with a 95 % Student-t interval over the seeds (benchmarks/common/stats.py). The grid runs
 on ``--workers`` processes through the stage cache under ``--output``/cache. Writes
 ``--output``/paper_table1.json.
 
-    .venv/bin/python benchmarks/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
+    .venv/bin/python benchmarks/paper/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
         [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12]
         [--kl-step 0.3] [--init-variance 0.03] [--seeds 0,1,2,3,4] [--workers 2] [--train-set ...]
         [--split test|val] [--methods relent,gcl,bc] [--no-reopt]
@@ -43,8 +43,9 @@ import numpy as np
 from gcl import config
 from gcl.files import read_json
 
-from bench_common import build_seconds, cached_stage, run_grid, train_overrides, write_report  # noqa: E402  (the script's folder)
-from stats import Interval, format_interval, separated, t_interval  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import build_seconds, cached_stage, run_grid, train_overrides, write_report  # noqa: E402
+from benchmarks.common.stats import Interval, format_interval, separated, t_interval  # noqa: E402
 
 VISION_TASKS = ("reach_visual",)
 # q_0's exploration variance per task (a fraction of the squared half action range); docs/tuning.md
@@ -244,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(p)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results")
     args = p.parse_args(argv)
     root = args.output.absolute()
     root.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@ Problems (T = 25), each from three starting η (the warm start of the last updat
   dblint     the 2-D double integrator of the policy tests, luu = −20 I: η* = 20, ε = 2T
   random     a random stable 6-D system, dU = 3, luu with eigenvalues in [−4, 1] and a random lux
              (as a learned cost's expansion can be), ε = T
-Usage: python benchmarks/eta_search.py [--seed 0] [--repeats 5]
+Usage: python benchmarks/speed/eta_search.py [--seed 0] [--repeats 5]
 """
 
 from __future__ import annotations

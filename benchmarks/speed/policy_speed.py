@@ -3,7 +3,7 @@
 For state dims 4, 20, 40 (dU = dX/2) and T = 50, 100, with 5 samples per iteration from a random stable
 linear system under a quadratic cost. The prior's buffer is filled first (4 iterations), then each
 timed iteration samples, updates the prior (warm-started EM), fits the dynamics and updates the
-controller. Prints the median and the split. Usage: python benchmarks/policy_speed.py [--repeats 5]
+controller. Prints the median and the split. Usage: python benchmarks/speed/policy_speed.py [--repeats 5]
 """
 
 from __future__ import annotations

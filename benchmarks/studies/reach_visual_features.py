@@ -6,12 +6,12 @@ x (y) coordinate at t = 0 and the target disk's pixel x (y) in the first frame (
 red pixels). At t = 0 the arm has the same pose in every condition, so only a point that tracks the
 disk can reach |corr| near 1.
 
-    .venv/bin/python benchmarks/reach_visual_features.py --episodes 8 --epochs 10 --decoder-scale 0.5
+    .venv/bin/python benchmarks/studies/reach_visual_features.py --episodes 8 --epochs 10 --decoder-scale 0.5
 
 The demo's features settings (gcl/configs/demo_vision.toml: 16 points, 30 epochs, the rest default) under
 torch's default thread count:
 
-    .venv/bin/python benchmarks/reach_visual_features.py --episodes 4 --points 16 --epochs 30 --threads 2
+    .venv/bin/python benchmarks/studies/reach_visual_features.py --episodes 4 --points 16 --epochs 30 --threads 2
 
 ``--threads`` sets torch's intra-op thread count around the whole stage (0: leave torch's default).
 

@@ -6,7 +6,7 @@ call (uint8 frame in, presence-gated points and velocities out) without and with
 The three per-frame timings alternate call by call, so load on the machine hits them alike; each
 figure is the lowest of five block medians.
 
-    .venv/bin/python benchmarks/features_speed.py [--threads 1] [--sizes 64 128] [--frames 128]
+    .venv/bin/python benchmarks/speed/features_speed.py [--threads 1] [--sizes 64 128] [--frames 128]
 
 ``--threads`` sets torch's intra-op thread count. Training always runs on one thread
 (gcl.perception.training.single_thread: its result must not depend on the thread count), so the

@@ -4,18 +4,20 @@ verdict (q_0 fails, the learned policies succeed) is shown to hold beyond one se
 Each seed is the whole pipeline (its own demos, features, cost, controllers, global policy and eval
 draws), through the same content-addressed stage cache as `gcl-pipeline run`.
 
-    .venv/bin/python benchmarks/demo_seeds.py [--seeds 0,1,2,3,4] [--config gcl/configs/demo.toml]
+    .venv/bin/python benchmarks/studies/demo_seeds.py [--seeds 0,1,2,3,4] [--config gcl/configs/demo.toml]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tomllib
 from pathlib import Path
 
-from bench_common import provenance
-from stats import format_interval, t_interval
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import provenance  # noqa: E402
+from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
 
 from gcl.files import write_json
 from gcl.pipelines import stages
@@ -24,8 +26,8 @@ from gcl.pipelines import stages
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="0,1,2,3,4")
-    p.add_argument("--config", type=Path, default=Path(__file__).resolve().parent.parent / "gcl/configs/demo.toml")
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "demo_seeds")
+    p.add_argument("--config", type=Path, default=Path(__file__).resolve().parents[2] / "gcl/configs/demo.toml")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "demo_seeds")
     args = p.parse_args(argv)
     tables = tomllib.loads(args.config.read_text())
     per_variant: dict[str, list[float]] = {}

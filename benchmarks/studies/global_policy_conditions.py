@@ -8,7 +8,7 @@ iteration with and without the global step (same machine, same moment: a ratio).
 train with their own defaults (gcl/configs/tasks/<task>.toml); reach_visual with the demo's features
 and train settings (gcl/configs/demo_vision.toml).
 
-    .venv/bin/python benchmarks/global_policy_conditions.py [--tasks nav2d,reacher3,reach_visual]
+    .venv/bin/python benchmarks/studies/global_policy_conditions.py [--tasks nav2d,reacher3,reach_visual]
         [--counts 1,2,4,8] [--seeds 0] [--iterations I] [--random 20] [--eval-seed 1000]
 """
 
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -23,7 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench_common import cached_stage, provenance
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import cached_stage, provenance  # noqa: E402
 
 from gcl.files import read_json, write_json
 from gcl.pipelines import stages
@@ -31,7 +33,7 @@ from gcl.pipelines import stages
 VISION = {"reach_visual"}
 # a vision task runs with the demo's features and train settings (gcl/configs/demo_vision.toml), but its own
 # training conditions
-_DEMO = tomllib.loads((Path(__file__).resolve().parent.parent / "gcl/configs/demo_vision.toml").read_text())
+_DEMO = tomllib.loads((Path(__file__).resolve().parents[2] / "gcl/configs/demo_vision.toml").read_text())
 DEMO_FEATURES = _DEMO["features"]
 DEMO_TRAIN = {k: v for k, v in _DEMO["train"].items() if k not in ("task", "conditions")}
 
@@ -53,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--demos-per-condition", type=int, default=2)
     p.add_argument("--random", type=int, default=20, help="random conditions scored")
     p.add_argument("--eval-seed", type=int, default=1000)
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     root = args.output.absolute()

@@ -5,7 +5,7 @@ goes through the stages exactly as a user runs them; the script prints each stag
 per test condition (the demos of the file's ``valid`` mask), the success of the initial controller
 and of the GCL policy, and writes ``--output``/dataset_lift.json.
 
-    .venv/bin/python benchmarks/dataset_lift.py [--demos 12] [--valid 2] [--seed 0] [--iterations 10]
+    .venv/bin/python benchmarks/studies/dataset_lift.py [--demos 12] [--valid 2] [--seed 0] [--iterations 10]
         [--rollouts 10] [--train-set traj_opt.kl_step=0.3 ...] [--output benchmarks/results/dataset_lift]
 """
 
@@ -24,9 +24,10 @@ from gcl import config
 from gcl.files import read_json, write_json
 from gcl.pipelines import stages
 
-from bench_common import cached_stage, train_overrides  # noqa: E402  (benchmarks/ is the script's folder)
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import cached_stage, train_overrides  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rollouts", type=int, default=10, help="eval rollouts per test condition and variant")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values; TABLE.NAME for a nested one)")
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "dataset_lift")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "dataset_lift")
     args = p.parse_args(argv)
     root = args.output.absolute()
     root.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from gcl.pipelines.stages import Plan
 
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def commit() -> str:

@@ -4,7 +4,7 @@ Prints Algorithm 2 cost-update steps per second for the ~3k-parameter (2D naviga
 ~16k-parameter (peg insertion) neural costs of Eq. 2, and the time of one ``Cost.expand`` along
 T = 100; then the 2D-navigation cost learnt from ``--conditions`` conditions at once (one shared cost,
 a demo and a sample batch per condition each step). Usage:
-``python benchmarks/ioc_speed.py [--steps 200] [--repeats 3] [--conditions 4]``.
+``python benchmarks/speed/ioc_speed.py [--steps 200] [--repeats 3] [--conditions 4]``.
 """
 
 from __future__ import annotations

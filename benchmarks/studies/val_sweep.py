@@ -7,7 +7,7 @@ Prints one JSON line per (candidate, seed) and a table of each variant's success
 t interval over the seeds; writes the rows to ``--output``/val_sweep.json with the command, commit
 and date. docs/tuning.md cites the command behind each decision it records.
 
-    .venv/bin/python benchmarks/val_sweep.py --task reacher3 --seeds 0,1,2,3,4 \
+    .venv/bin/python benchmarks/studies/val_sweep.py --task reacher3 --seeds 0,1,2,3,4 \
         --candidates '{"traj_opt": {"kl_step": 1.0}}' '{"traj_opt": {"kl_step": 0.3}}' [--bc] \
         [--episodes 8] [--count 20] [--workers 2]
 """
@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
-from bench_common import build_seconds, cached_stage, provenance, run_grid
-from stats import format_interval, t_interval
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import build_seconds, cached_stage, provenance, run_grid  # noqa: E402
+from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
 
 from gcl import config
 from gcl.files import read_json, write_json
@@ -37,7 +39,7 @@ def run_job(job: dict) -> dict:
     settings = config.merge(job["candidate"], {"task": job["task"], "seed": job["seed"], "demos": demos,
                                                "workers": 1})
     run = cached_stage(stages.plan_train(settings), root)
-    # "val" unless a caller scores other draws (benchmarks/bc_vs_global.py: random ones, its own seed)
+    # "val" unless a caller scores other draws (benchmarks/paper/bc_vs_global.py: random ones, its own seed)
     ev = cached_stage(stages.plan_eval({"run": run, "conditions": job.get("conditions", "val"), "count": job["count"],
                                         "seed": job.get("eval_seed", job["seed"]), "rollouts": job["rollouts"],
                                         "workers": 1}), root)
@@ -60,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--count", type=int, default=20, help="val conditions scored")
     p.add_argument("--rollouts", type=int, default=3, help="rollouts per val condition and variant")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "val_sweep")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "val_sweep")
     args = p.parse_args(argv)
     try:
         candidates = [json.loads(c) for c in args.candidates]

@@ -8,9 +8,9 @@ meets new conditions). Random draws are reported, never tuned on: this script ch
 Prints one line per (task, seed) with the success and the task's metric (lower is better) of the
 global policy (variant ``global``) and of BC (variant ``policy``), the mean and 95 % t interval over
 the seeds, and in how many seeds the global policy's success is at least BC's; writes
-``--output``/bc_vs_global.json. ``benchmarks/results.py`` puts the same table in docs/results.md.
+``--output``/bc_vs_global.json. ``benchmarks/paper/results.py`` puts the same table in docs/results.md.
 
-    .venv/bin/python benchmarks/bc_vs_global.py [--tasks nav2d,reacher3] [--seeds 0,1,2,3,4]
+    .venv/bin/python benchmarks/paper/bc_vs_global.py [--tasks nav2d,reacher3] [--seeds 0,1,2,3,4]
         [--count 20] [--rollouts 1] [--eval-seed 4242] [--episodes 8] [--workers 2]
 """
 
@@ -22,10 +22,11 @@ import sys
 import time
 from pathlib import Path
 
-from bench_common import run_grid, write_report  # noqa: E402  (the script's folder)
-from paper_fig2 import METRIC  # noqa: E402  (the task's own metric beside the success rate; lower is better)
-from stats import format_interval, t_interval  # noqa: E402
-from val_sweep import run_job  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import run_grid, write_report  # noqa: E402
+from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
+from benchmarks.paper.paper_fig2 import METRIC  # noqa: E402  (the task's own metric beside the success rate; lower is better)
+from benchmarks.studies.val_sweep import run_job  # noqa: E402
 
 # arm → (train settings on top of the task's defaults, eval variant scored)
 ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "policy")}
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(p)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
-    p.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "bc_vs_global")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "bc_vs_global")
     args = p.parse_args(argv)
     root = args.output.absolute()
     root.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,7 @@ with the fast settings ``gcl.render`` uses (robosuite tasks: with visual meshes,
 simple drawing of collision geoms that they use by default). Also the batched nav2d dynamics rate.
 Writes the figures to benchmarks/results/env_speed.json (gitignored).
 
-    .venv/bin/python benchmarks/env_speed.py [--tasks nav2d,reach_visual] [--steps 200] [--frames 30]
+    .venv/bin/python benchmarks/speed/env_speed.py [--tasks nav2d,reach_visual] [--steps 200] [--frames 30]
                                              [--experts]
 
 ``--experts`` also rolls the expert out (seed 0, demo noise) on all 8 conditions of each task and
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--experts", action="store_true", help="also measure the experts on all conditions")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "env_speed.json"))
+    parser.add_argument("--out", default=str(Path(__file__).parents[1] / "results" / "env_speed.json"))
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     results: dict = {"load_before": os.getloadavg(), "tasks": {}}
