@@ -246,27 +246,18 @@ def sweep_orphans(target: Path | str, *, kinds: tuple[str, ...] = STAGING_KINDS)
 
 
 @contextmanager
-def staged_directory(root: Path | str, *, in_place: bool = False) -> Iterator[Path]:
+def staged_directory(root: Path | str) -> Iterator[Path]:
     """Yield a not-yet-existing folder to create and fill; it becomes ``root`` complete or not at all.
 
     The folder is built in a hidden ``.<root>.partial-<random>`` sibling, whose own ``fcntl`` lock
     is held meanwhile, and renamed to ``root`` on success; what earlier, dead runs left beside
-    ``root`` is swept first (:func:`sweep_orphans`). With ``in_place`` the caller already builds in
-    a folder of its own that it renames afterwards (the stage cache's partial directory, under the
-    cache's lock), so ``root`` itself is yielded. On any exception what was written is removed and
-    ``root`` does not exist.
+    ``root`` is swept first (:func:`sweep_orphans`). On any exception what was written is removed
+    and ``root`` does not exist.
     """
     root = Path(root)
     if root.exists():
         raise UserError(f"{root}: output exists already")
     root.parent.mkdir(parents=True, exist_ok=True)
-    if in_place:
-        try:
-            yield root
-        except BaseException:
-            shutil.rmtree(root, ignore_errors=True)
-            raise
-        return
     sweep_orphans(root)
     area = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
     fd = _lock_folder(area, blocking=True)

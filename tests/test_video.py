@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcl.datasets.lerobot_io import load_dataset
+from gcl.datasets.reader import load_dataset
 
 WRITER = r"""
 import sys
 import numpy as np
-from gcl.datasets.lerobot_io import Episode, write_dataset
+from gcl.datasets.schema import Episode
+from gcl.datasets.writer import DatasetSpec, write_dataset
 
 root, streaming = sys.argv[1], sys.argv[2] == "1"
 rng = np.random.default_rng(0)
@@ -32,7 +33,7 @@ for e, T in enumerate((24, 20, 22)):
     frames = np.stack([blob, 0.5 * blob, 60 + 40 * np.sin(xx / 7.0 + t / 3)], -1)
     frames = np.clip(frames + rng.normal(0, 6, frames.shape), 0, 255).astype(np.uint8)
     episodes.append(Episode(rng.normal(size=(T, 3)), rng.normal(size=(T, 2)), {"front": frames}, f"task {e}"))
-write_dataset(root, episodes, 20, "task", "local/repro", ["s0", "s1", "s2"], ["u0", "u1"], ["front"],
+write_dataset(root, episodes, DatasetSpec("local/repro", 20, "task", ["s0", "s1", "s2"], ["u0", "u1"], ["front"]),
               streaming=streaming)
 """
 

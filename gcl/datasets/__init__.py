@@ -8,14 +8,15 @@ from __future__ import annotations
 from gcl.lazy import lazy_names
 
 _WHERE = {
-    "DemoDataset": "gcl.datasets.lerobot_io",
-    "Episode": "gcl.datasets.lerobot_io",
+    "DatasetSpec": "gcl.datasets.writer",
+    "DemoDataset": "gcl.datasets.reader",
+    "Episode": "gcl.datasets.schema",
     "IngestSettings": "gcl.datasets.options",
     "SourceData": "gcl.datasets.sources.base",
     "detect_format": "gcl.datasets.ingestion",
     "ingest": "gcl.datasets.ingestion",
-    "load_dataset": "gcl.datasets.lerobot_io",
-    "write_dataset": "gcl.datasets.lerobot_io",
+    "load_dataset": "gcl.datasets.reader",
+    "write_dataset": "gcl.datasets.writer",
 }
 
 __all__ = sorted(_WHERE)

@@ -7,10 +7,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from gcl.datasets.lerobot_io import write_dataset
 from gcl.datasets.options import IngestSettings
 from gcl.datasets.sources.base import SourceData
 from gcl.datasets.sources.lerobot_source import REPO_ID
+from gcl.datasets.writer import DatasetSpec, write_dataset
 from gcl.errors import UserError
 from gcl.files import log
 
@@ -84,10 +84,12 @@ def open_source(input: Path | str | None, options: IngestSettings) -> SourceData
     return open_lerobot(input, options)
 
 
-def ingest(input: Path | str | SourceData | None, output: Path, options: IngestSettings, *,
-           in_place: bool = False) -> dict[str, Any]:
+def ingest(input: Path | str | SourceData | None, output: Path, options: IngestSettings) -> dict[str, Any]:
     """Convert ``input`` (a file, folder or repo id, or an opened :class:`SourceData`) into a LeRobot
-    v3.0 dataset at ``output`` (created; must not exist; see ``staged_directory`` for ``in_place``).
+    v3.0 dataset at ``output`` (created; must not exist). ``output`` is written in place, as by
+    :func:`~gcl.datasets.writer.write_dataset`: the ingest stage builds it in the stage cache's
+    partial folder (:func:`gcl.pipelines.stages.ingest`), a direct caller wraps the call in
+    :func:`gcl.files.staged_directory`.
 
     Returns a summary: episodes, frames, format, cameras, seconds, encode share.
     """
@@ -108,11 +110,10 @@ def ingest(input: Path | str | SourceData | None, output: Path, options: IngestS
         task_text = NO_TASK
         log(f"ingest: {input if not opened else source.format}: the source has no task text; "
             f"episodes without one store {NO_TASK!r} (give --task TEXT)")
-    summary = write_dataset(
-        output, source.episodes, fps=source.fps, task_text=task_text, repo_id=repo_id,
-        state_names=source.state_names, action_names=source.action_names, cameras=source.cameras,
-        source_meta=meta, robot_type=source.robot_type, in_place=in_place,
-    )
+    spec = DatasetSpec(repo_id=repo_id, fps=source.fps, task_text=task_text, state_names=source.state_names,
+                       action_names=source.action_names, cameras=source.cameras, robot_type=source.robot_type,
+                       source_meta=meta)
+    summary = write_dataset(output, source.episodes, spec)
     seconds = time.perf_counter() - start
     return {
         "episodes": summary["episodes"], "frames": summary["frames"], "format": source.format,

@@ -283,6 +283,87 @@ def _adopt_partial(target: Path, work: Path, check: ResumeCheck, siblings: bool,
         raise UserError(f"{cand}: cannot resume: {why} (run without --resume to start afresh)")
 
 
+def _cached(spec: StageSpec, target: Path, key: str, force: bool, resumable: bool,
+            log: Callable[[str], None]) -> StageResult | None:
+    """Under ``target``'s lock: the artifact there if it is this stage's, of this key and intact (a cache
+    hit), else None when a build may replace what is there; a UserError when nothing may be replaced."""
+    existing = read_manifest(target) if target.is_dir() else None
+    ours = existing is not None and existing.get("key") == key and existing.get("stage") == spec.name
+    changed = artifact_changed(target, existing) if ours else None
+    if ours and changed is not None:  # edited, truncated or replaced since it was built
+        log(f"changed: {spec.name} {target}: {changed}; rebuilding it")
+    if target.exists() and not force and not (ours and changed is not None):
+        if ours:
+            sweep_leftovers(target, kinds=("old",) if resumable else ("partial", "old"))
+            log(f"cached: {spec.name} {target}")
+            return StageResult(target, key, True, existing)
+        _check_replaceable(target, existing, spec.name, "already exists and")
+        what = "an artifact of other settings or inputs" if existing else "an empty folder"
+        raise UserError(f"{target}: already exists and is {what} (use --force to replace it)")
+    if target.exists() or target.is_symlink():
+        _check_replaceable(target, existing, spec.name)
+    return None
+
+
+def _work_dir(spec: StageSpec, target: Path, key: str, resume: bool, resumable: bool,
+              resume_check: ResumeCheck | None, resume_siblings: bool, log: Callable[[str], None]) -> Path:
+    """The partial directory the build fills: an earlier one adopted when resuming, and the leftovers of
+    dead runs swept (a resumable stage keeps its partial folders when it resumes)."""
+    work = partial_dir(target, key)
+    if resume and resumable:
+        sweep_leftovers(target, kinds=("old",))
+        if resume_check is not None:
+            _adopt_partial(target, work, resume_check, resume_siblings, log)
+        if work.exists():
+            log(f"resuming: {spec.name} from {work}")
+    else:
+        sweep_leftovers(target)
+    return work
+
+
+def _build(spec: StageSpec, work: Path, build: Callable[[Path], Mapping[str, Any] | None],
+           resumable: bool) -> Mapping[str, Any] | None:
+    """``build(work)``'s summary; on any failure the partial directory goes unless the stage is resumable."""
+    try:
+        summary = build(work)
+        if not work.is_dir():
+            raise RuntimeError(f"stage {spec.name!r} did not create its output directory")
+        check_terminated()
+    except BaseException:
+        if not resumable:
+            shutil.rmtree(work, ignore_errors=True)
+        raise
+    return summary
+
+
+def _manifest(spec: StageSpec, key: str, work: Path, summary: Mapping[str, Any] | None, seconds: float) -> dict:
+    """The manifest of the artifact built in ``work``: what produced it and the files a cache hit checks."""
+    return {
+        "stage": spec.name,
+        "key": key,
+        "settings": dict(spec.settings),
+        "inputs": {k: {"path": str(Path(p).absolute()), "hash": h}
+                   for (k, p), h in zip(sorted(spec.inputs.items()), spec.input_hashes().values())},
+        "versions": _versions(),
+        "timings": {"seconds": round(seconds, 3)},
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "summary": dict(summary or {}),
+        "files": artifact_files(work),  # what a cache hit checks the artifact against
+    }
+
+
+def _install(work: Path, target: Path, key: str) -> None:
+    """Rename the complete ``work`` to ``target``; a replaced artifact is moved aside first, then removed."""
+    if target.exists() or target.is_symlink():
+        trash = staging_path(target, "old", key[:16])
+        remove_path(trash)
+        os.rename(target, trash)
+        os.rename(work, target)
+        remove_path(trash)
+    else:
+        os.rename(work, target)
+
+
 def run_stage(
     spec: StageSpec,
     target: Path,
@@ -312,62 +393,15 @@ def run_stage(
     key = spec.key()
     target.parent.mkdir(parents=True, exist_ok=True)
     with target_lock(target):
-        existing = read_manifest(target) if target.is_dir() else None
-        ours = existing is not None and existing.get("key") == key and existing.get("stage") == spec.name
-        changed = artifact_changed(target, existing) if ours else None
-        if ours and changed is not None:  # edited, truncated or replaced since it was built
-            log(f"changed: {spec.name} {target}: {changed}; rebuilding it")
-        if target.exists() and not force and not (ours and changed is not None):
-            if ours:
-                sweep_leftovers(target, kinds=("old",) if resumable else ("partial", "old"))
-                log(f"cached: {spec.name} {target}")
-                return StageResult(target, key, True, existing)
-            _check_replaceable(target, existing, spec.name, "already exists and")
-            what = "an artifact of other settings or inputs" if existing else "an empty folder"
-            raise UserError(f"{target}: already exists and is {what} (use --force to replace it)")
-        if target.exists() or target.is_symlink():
-            _check_replaceable(target, existing, spec.name)
-
-        work = partial_dir(target, key)
-        if resume and resumable:
-            sweep_leftovers(target, kinds=("old",))
-            if resume_check is not None:
-                _adopt_partial(target, work, resume_check, resume_siblings, log)
-            if work.exists():
-                log(f"resuming: {spec.name} from {work}")
-        else:
-            sweep_leftovers(target)
+        hit = _cached(spec, target, key, force, resumable, log)
+        if hit is not None:
+            return hit
+        work = _work_dir(spec, target, key, resume, resumable, resume_check, resume_siblings, log)
         started = time.time()
-        try:
-            summary = build(work)
-            if not work.is_dir():
-                raise RuntimeError(f"stage {spec.name!r} did not create its output directory")
-            check_terminated()
-        except BaseException:
-            if not resumable:
-                shutil.rmtree(work, ignore_errors=True)
-            raise
+        summary = _build(spec, work, build, resumable)
         finished = time.time()
-        manifest = {
-            "stage": spec.name,
-            "key": key,
-            "settings": dict(spec.settings),
-            "inputs": {k: {"path": str(Path(p).absolute()), "hash": h}
-                       for (k, p), h in zip(sorted(spec.inputs.items()), spec.input_hashes().values())},
-            "versions": _versions(),
-            "timings": {"seconds": round(finished - started, 3)},
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "summary": dict(summary or {}),
-            "files": artifact_files(work),  # what a cache hit checks the artifact against
-        }
+        manifest = _manifest(spec, key, work, summary, finished - started)
         write_json(work / MANIFEST, manifest)
-        if target.exists() or target.is_symlink():
-            trash = staging_path(target, "old", key[:16])
-            remove_path(trash)
-            os.rename(target, trash)
-            os.rename(work, target)
-            remove_path(trash)
-        else:
-            os.rename(work, target)
+        _install(work, target, key)
         log(f"built: {spec.name} {target} in {finished - started:.1f} s")
         return StageResult(target, key, False, manifest)

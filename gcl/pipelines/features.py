@@ -14,10 +14,11 @@ from tqdm import tqdm
 
 import gcl
 from gcl import config
-from gcl.datasets.lerobot_io import IMAGE_PREFIX, load_dataset
+from gcl.datasets.reader import DemoDataset, load_dataset
+from gcl.datasets.schema import IMAGE_PREFIX
 from gcl.errors import UserError
 from gcl.datasets.feature_dataset import POINTS_KEY, VELOCITIES_KEY
-from gcl.files import log, staged_directory
+from gcl.files import log
 from gcl.perception.artifacts import (
     CURVE_FILE,
     FEATURES_FILE,
@@ -84,88 +85,40 @@ def _check_encoder_takes(directory: Path, encoder_size: tuple[int, int], request
         raise UserError(f"{root}: --camera: {n_cameras} camera(s) given, the encoder of {directory} has {n_encoder}")
 
 
-def extract_features(dataset: Path | str, output: Path | str, settings: FeatureSettings, *,
-                     in_place: bool = False) -> dict[str, Any]:
-    """Run the features stage: ``output`` must not exist; it is created complete or not at all
-    (``in_place`` as in :func:`gcl.files.staged_directory`). ``settings.write_dataset`` is not
+def extract_features(dataset: Path | str, output: Path | str, settings: FeatureSettings) -> dict[str, Any]:
+    """Run the features stage into ``output``, which must not exist. ``output`` is written in place:
+    the features stage builds it in the stage cache's partial folder
+    (:func:`gcl.pipelines.stages.features`), a direct caller that wants it complete or not at all
+    wraps the call in :func:`gcl.files.staged_directory`. ``settings.write_dataset`` is not
     written here (see :func:`write_feature_dataset`).
 
     Returns a summary dict (cameras, image size, kept points and reasons for dropped ones, losses).
     """
-    with staged_directory(output, in_place=in_place) as target:
-        return _extract(Path(dataset), target, settings)
-
-
-def _mean_epoch(histories: dict[str, dict[str, Any]], key: str, index: int) -> float | None:
-    values = [h[key][index] for h in histories.values() if h.get(key)]
-    return float(np.mean(values)) if values else None
-
-
-def _extract(dataset: Path, output: Path, settings: FeatureSettings) -> dict[str, Any]:
     start = time.perf_counter()
+    dataset, output = Path(dataset), Path(output)
+    if output.exists():
+        raise UserError(f"{output}: output exists already")
+    output.parent.mkdir(parents=True, exist_ok=True)
     ds = load_dataset(dataset)
     source = load_autoencoder(settings.encoder) if settings.encoder is not None else None
     cameras = resolve_cameras(dataset, ds.cameras, ds.info, settings.cameras,
                               source[1]["cameras"] if source else None)
-    frame_sizes = {}
-    for camera in cameras:
-        shape = ds.info["features"][IMAGE_PREFIX + camera]["shape"]
-        frame_sizes[camera] = (int(shape[0]), int(shape[1]))
-    first = f"{dataset}: {IMAGE_PREFIX}{cameras[0]}"
-    if source is not None:
-        _check_encoder_takes(settings.encoder, source[0][0].settings.image_size, settings.autoencoder.image_size,
-                             len(cameras), len(source[0]), dataset)
-        image_size = tuple(source[0][0].settings.image_size)
-    else:
-        image_size = settings.autoencoder.image_size or frame_sizes[cameras[0]]
-        check_image_size(image_size, first)
-    for camera in cameras:
-        _check_aspect(image_size, frame_sizes[camera], f"{dataset}: {IMAGE_PREFIX}{camera}",
-                      str(settings.encoder) if source is not None else f"{image_size[0]}x{image_size[1]}")
-    frames = {camera: ds.load_frames(camera) for camera in cameras}
-    lengths = [len(f) for f in frames[cameras[0]]]
-    for camera in cameras[1:]:
-        other = [len(f) for f in frames[camera]]
-        if other != lengths:
-            e = next(i for i, (a, b) in enumerate(zip(lengths, other)) if a != b)
-            raise UserError(f"{dataset}: episode {e}: {IMAGE_PREFIX}{camera}: {other[e]} frames, "
-                            f"{IMAGE_PREFIX}{cameras[0]} has {lengths[e]}")
-    if sum(lengths) == 0:
-        raise UserError(f"{first}: no frames")
-    dt = 1.0 / ds.fps
-
-    if source is None:
-        architecture = dataclasses.replace(settings.autoencoder, image_size=image_size)
-        models, histories = [], {}
-        for c, camera in enumerate(cameras):
-            # Camera c's autoencoder is seeded with seed + c: one camera trains exactly as alone.
-            model, history = train_autoencoder(frames[camera], architecture, settings.seed + c, settings.training)
-            models.append(model)
-            histories[camera] = history.to_json()
-    else:
-        models = source[0]
-        histories = source[1].get("training", {}).get("history", {})
+    frame_sizes, image_size = _sizes(ds, dataset, cameras, settings, source)
+    frames, lengths = _camera_frames(ds, dataset, cameras)
+    models, histories = _autoencoders(frames, cameras, image_size, settings, source)
     k = models[0].settings.points
-    all_points = encoder_from_model(models, np.ones(k * len(models), dtype=bool), {}, cameras)
-    stacked = {camera: np.concatenate(frames[camera]) for camera in cameras}
-    points, presence = all_points.encode_with_presence([stacked[c] for c in cameras])
-    pruning = [prune_points(points[:, c * k : (c + 1) * k], presence[:, c * k : (c + 1) * k], lengths,
-                            settings.pruning) for c in range(len(cameras))]
+    stacked, points, pruning = _prune(models, cameras, frames, lengths, settings)
     pruned = np.concatenate([p.kept for p in pruning])
     reasons = {c * k + i: r for c, p in enumerate(pruning) for i, r in p.reasons.items()}
     statistics = {camera: p.to_json() for camera, p in zip(cameras, pruning)}
     if source is None:
         kept = pruned
-        training = {"history": histories, "settings": config.to_dict(settings), "dataset": str(dataset),
-                    "pruning": {"kept": [int(i) for i in np.flatnonzero(pruned)],
-                                "dropped": {str(i): r for i, r in sorted(reasons.items()) if not pruned[i]},
-                                "cameras": statistics},
-                    "frames": int(sum(lengths)), "episodes": len(lengths)}
+        training = _training_record(dataset, settings, histories, pruned, reasons, statistics, lengths)
     else:
         kept = kept_mask(source[1], k * len(models), settings.encoder)
         training = source[1].get("training", {})
     meta = {
-        "fps": ds.fps, "dt": dt, "frame_size": list(frame_sizes[cameras[0]]),
+        "fps": ds.fps, "dt": 1.0 / ds.fps, "frame_size": list(frame_sizes[cameras[0]]),
         "frame_sizes": {c: list(v) for c, v in frame_sizes.items()}, "training": training,
         "applied_to": {"dataset": str(dataset), "encoder": None if source is None else str(settings.encoder),
                        "statistics": statistics, "frames": int(sum(lengths))},
@@ -194,6 +147,87 @@ def _extract(dataset: Path, output: Path, settings: FeatureSettings) -> dict[str
         "validation_last_epoch": _mean_epoch(histories, "validation_reconstruction", -1),
         "seconds": time.perf_counter() - start,
     }
+
+
+def _mean_epoch(histories: dict[str, dict[str, Any]], key: str, index: int) -> float | None:
+    values = [h[key][index] for h in histories.values() if h.get(key)]
+    return float(np.mean(values)) if values else None
+
+
+def _sizes(ds: DemoDataset, dataset: Path, cameras: list[str], settings: FeatureSettings,
+           source: tuple[list[SpatialAutoencoder], dict[str, Any]] | None,
+           ) -> tuple[dict[str, tuple[int, int]], tuple[int, int]]:
+    """Each camera's frame size and the autoencoder's input size (the encoder's with ``--encoder``,
+    else ``features.autoencoder.image_size`` or the first camera's frame size), checked."""
+    frame_sizes = {}
+    for camera in cameras:
+        shape = ds.info["features"][IMAGE_PREFIX + camera]["shape"]
+        frame_sizes[camera] = (int(shape[0]), int(shape[1]))
+    if source is not None:
+        _check_encoder_takes(settings.encoder, source[0][0].settings.image_size, settings.autoencoder.image_size,
+                             len(cameras), len(source[0]), dataset)
+        image_size = tuple(source[0][0].settings.image_size)
+    else:
+        image_size = settings.autoencoder.image_size or frame_sizes[cameras[0]]
+        check_image_size(image_size, f"{dataset}: {IMAGE_PREFIX}{cameras[0]}")
+    for camera in cameras:
+        _check_aspect(image_size, frame_sizes[camera], f"{dataset}: {IMAGE_PREFIX}{camera}",
+                      str(settings.encoder) if source is not None else f"{image_size[0]}x{image_size[1]}")
+    return frame_sizes, image_size
+
+
+def _camera_frames(ds: DemoDataset, dataset: Path, cameras: list[str]) -> tuple[dict[str, list[np.ndarray]], list[int]]:
+    """Every episode's frames of each camera, and the episode lengths (the same for every camera)."""
+    frames = {camera: ds.load_frames(camera) for camera in cameras}
+    lengths = [len(f) for f in frames[cameras[0]]]
+    for camera in cameras[1:]:
+        other = [len(f) for f in frames[camera]]
+        if other != lengths:
+            e = next(i for i, (a, b) in enumerate(zip(lengths, other)) if a != b)
+            raise UserError(f"{dataset}: episode {e}: {IMAGE_PREFIX}{camera}: {other[e]} frames, "
+                            f"{IMAGE_PREFIX}{cameras[0]} has {lengths[e]}")
+    if sum(lengths) == 0:
+        raise UserError(f"{dataset}: {IMAGE_PREFIX}{cameras[0]}: no frames")
+    return frames, lengths
+
+
+def _autoencoders(frames: dict[str, list[np.ndarray]], cameras: list[str], image_size: tuple[int, int],
+                  settings: FeatureSettings, source: tuple[list[SpatialAutoencoder], dict[str, Any]] | None,
+                  ) -> tuple[list[SpatialAutoencoder], dict[str, Any]]:
+    """One spatial autoencoder per camera (Sec. 6.2), trained on its frames, or the ``--encoder``'s;
+    with their training histories."""
+    if source is not None:
+        return source[0], source[1].get("training", {}).get("history", {})
+    architecture = dataclasses.replace(settings.autoencoder, image_size=image_size)
+    models, histories = [], {}
+    for c, camera in enumerate(cameras):
+        # Camera c's autoencoder is seeded with seed + c: one camera trains exactly as alone.
+        model, history = train_autoencoder(frames[camera], architecture, settings.seed + c, settings.training)
+        models.append(model)
+        histories[camera] = history.to_json()
+    return models, histories
+
+
+def _prune(models: list[SpatialAutoencoder], cameras: list[str], frames: dict[str, list[np.ndarray]],
+           lengths: list[int], settings: FeatureSettings) -> tuple[dict[str, np.ndarray], np.ndarray, list[Any]]:
+    """Every camera's frames stacked, all its feature points on them and their pruning, camera by camera."""
+    k = models[0].settings.points
+    all_points = encoder_from_model(models, np.ones(k * len(models), dtype=bool), {}, cameras)
+    stacked = {camera: np.concatenate(frames[camera]) for camera in cameras}
+    points, presence = all_points.encode_with_presence([stacked[c] for c in cameras])
+    pruning = [prune_points(points[:, c * k : (c + 1) * k], presence[:, c * k : (c + 1) * k], lengths,
+                            settings.pruning) for c in range(len(cameras))]
+    return stacked, points, pruning
+
+
+def _training_record(dataset: Path, settings: FeatureSettings, histories: dict[str, Any], pruned: np.ndarray,
+                     reasons: dict[int, str], statistics: dict[str, Any], lengths: list[int]) -> dict[str, Any]:
+    """What config.json keeps of a training run: histories, settings, data and the pruning's verdicts."""
+    return {"history": histories, "settings": config.to_dict(settings), "dataset": str(dataset),
+            "pruning": {"kept": [int(i) for i in np.flatnonzero(pruned)],
+                        "dropped": {str(i): r for i, r in sorted(reasons.items()) if not pruned[i]},
+                        "cameras": statistics},
+            "frames": int(sum(lengths)), "episodes": len(lengths)}
 
 
 def _write_outputs(directory: Path, ds: Any, frames: dict[str, list[np.ndarray]], stacked: dict[str, np.ndarray],

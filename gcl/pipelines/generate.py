@@ -10,11 +10,12 @@ from typing import Any
 import numpy as np
 
 from gcl.datasets.ingestion import ingest
-from gcl.datasets.lerobot_io import Episode
 from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestSettings
+from gcl.datasets.schema import Episode
 from gcl.datasets.sources.base import SourceData
 from gcl.envs import get_task, rollout
 from gcl.errors import UserError
+from gcl.files import staged_directory
 
 DEFAULT_EPISODES = 8
 ATTEMPTS_PER_EPISODE = 5
@@ -80,7 +81,8 @@ def _episodes(task: Any, conditions: list, camera: str | None, size: tuple[int, 
 
 def generate_demos(task: str, episodes: int, output: Path | str, seed: int = 0, keep_failures: bool = False,
                    **options: Any) -> dict[str, Any]:
-    """Write ``episodes`` expert demonstrations of ``task`` as a LeRobot dataset at ``output``;
-    ``options`` are further :class:`IngestSettings` fields. Returns the ingest summary."""
+    """Write ``episodes`` expert demonstrations of ``task`` as a LeRobot dataset at ``output``, complete
+    or not at all; ``options`` are further :class:`IngestSettings` fields. Returns the ingest summary."""
     opts = IngestSettings(generate=task, episodes=episodes, seed=seed, keep_failures=keep_failures, **options)
-    return ingest(open_generate(opts), Path(output), opts)
+    with staged_directory(output) as target:
+        return ingest(open_generate(opts), target, opts)

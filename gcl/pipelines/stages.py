@@ -82,8 +82,8 @@ def plan_ingest(settings: Mapping[str, Any]) -> Plan:
         if options.generate:  # demos from gcl.envs, which gcl.datasets does not import
             from gcl.pipelines.generate import open_generate
 
-            return ingest(open_generate(options), work, options, in_place=True)
-        return ingest(given, work, options, in_place=True)
+            return ingest(open_generate(options), work, options)
+        return ingest(given, work, options)
 
     return Plan(spec, build)
 
@@ -104,7 +104,7 @@ def plan_features(settings: Mapping[str, Any]) -> Plan:
     def build(work: Path) -> dict[str, Any]:
         from gcl.pipelines.features import extract_features
 
-        return extract_features(dataset, work, options, in_place=True)
+        return extract_features(dataset, work, options)
 
     return Plan(spec, build)
 

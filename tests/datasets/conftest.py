@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcl.datasets.lerobot_io import Episode
+from gcl.datasets.schema import Episode
 
 
 def moving_square(T: int, h: int = 32, w: int = 32, phase: int = 0) -> np.ndarray:

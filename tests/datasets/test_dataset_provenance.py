@@ -18,9 +18,10 @@ import pytest
 from conftest import write_robomimic
 
 from gcl.datasets import IngestSettings, ingest, load_dataset
-from gcl.datasets.lerobot_io import (DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, parse_split, split_ranges,
-                                     write_dataset)
+from gcl.datasets.schema import DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, parse_split, split_ranges
+from gcl.datasets.writer import DatasetSpec, write_dataset
 from gcl.errors import UserError
+from gcl.files import staged_directory
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "make_robomimic_lift.py"
 
@@ -227,8 +228,11 @@ def test_split_ranges():
 
 
 def _write(tmp_path, episodes, name="ds"):
-    return write_dataset(tmp_path / name, episodes, fps=10, task_text="t", repo_id="local/t",
-                         state_names=["s0", "s1", "s2"], action_names=["u0", "u1"], cameras=["front"])
+    """``write_dataset`` as a direct caller that wants the dataset complete or not at all calls it."""
+    spec = DatasetSpec(repo_id="local/t", fps=10, task_text="t", state_names=["s0", "s1", "s2"],
+                       action_names=["u0", "u1"], cameras=["front"])
+    with staged_directory(tmp_path / name) as target:
+        return write_dataset(target, episodes, spec)
 
 
 def test_extras_round_trip_with_their_dtypes(tmp_path, two_episodes):

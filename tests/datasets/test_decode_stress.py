@@ -22,7 +22,9 @@ import numpy as np
 import pytest
 from conftest import moving_square
 
-from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
+from gcl.datasets.reader import load_dataset
+from gcl.datasets.schema import Episode
+from gcl.datasets.writer import DatasetSpec, write_dataset
 
 PROCESSES = 4  # on 2 cores: the decoders compete for the CPU
 ROUNDS = 30  # decodes per process, 4 of every 5 stopping before the end of the file
@@ -34,7 +36,7 @@ _WORKER = textwrap.dedent(
     import numpy as np
     import torch, torchvision  # noqa: F401  (part of the reported conditions)
     import av
-    from gcl.datasets.lerobot_io import load_dataset
+    from gcl.datasets.reader import load_dataset
 
     av.logging.set_level(av.logging.ERROR)  # PyAV's Python log callback, as during an ingest
     root, rounds, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
@@ -65,8 +67,8 @@ def video_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("stress") / "ds"
     episodes = (Episode(rng.normal(size=(40, 3)), rng.normal(size=(40, 2)),
                         {"front": moving_square(40, 128, 128, phase=e)}, task="t") for e in range(5))
-    write_dataset(root, episodes, fps=10, task_text="t", repo_id="local/stress", state_names=["a", "b", "c"],
-                  action_names=["u", "v"], cameras=["front"])
+    write_dataset(root, episodes, DatasetSpec(repo_id="local/stress", fps=10, task_text="t", state_names=["a", "b", "c"],
+                                              action_names=["u", "v"], cameras=["front"]))
     return root
 
 

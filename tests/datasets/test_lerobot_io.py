@@ -8,17 +8,22 @@ import pytest
 from conftest import assert_frames_match, write_robomimic
 
 from gcl.datasets import IngestSettings, ingest
-from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
+from gcl.datasets.reader import load_dataset
+from gcl.datasets.schema import Episode
+from gcl.datasets.writer import DatasetSpec, write_dataset
 from gcl.errors import UserError
+from gcl.files import staged_directory
 
 
-def _write(tmp_path, episodes, **kw):
+SPEC = DatasetSpec(repo_id="local/test", fps=10, task_text="default task", state_names=["s0", "s1", "s2"],
+                   action_names=["u0", "u1"], cameras=["front"], source_meta={"source": "unit"})
+
+
+def _write(tmp_path, episodes):
+    """``write_dataset`` as a direct caller that wants the dataset complete or not at all calls it."""
     root = tmp_path / "ds"
-    summary = write_dataset(
-        root, episodes, fps=10, task_text="default task", repo_id="local/test",
-        state_names=["s0", "s1", "s2"], action_names=["u0", "u1"], cameras=["front"],
-        source_meta={"source": "unit"}, **kw,
-    )
+    with staged_directory(root) as target:
+        summary = write_dataset(target, episodes, SPEC)
     return root, summary
 
 
@@ -97,7 +102,7 @@ def test_length_mismatch_and_existing_output(tmp_path, two_episodes):
     assert list(tmp_path.iterdir()) == []
     (tmp_path / "ds").mkdir()
     with pytest.raises(UserError, match="output exists already"):
-        _write(tmp_path, two_episodes)
+        write_dataset(tmp_path / "ds", two_episodes, SPEC)
 
 
 def test_frame_size_must_not_change(tmp_path, two_episodes):

@@ -9,6 +9,7 @@ import pytest
 
 from gcl.datasets import IngestSettings, ingest, load_dataset
 from gcl.errors import UserError
+from gcl.files import staged_directory
 from gcl.pipelines.generate import generate_demos, open_generate
 
 
@@ -43,10 +44,8 @@ def test_generate_unknown_task(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-@pytest.mark.parametrize("in_place", [False, True])
-def test_a_source_failing_midway_leaves_nothing(tmp_path, in_place):
-    """Episodes that fail after the first was written: no output and no staging folder remain."""
-    options = IngestSettings(generate="nav2d", episodes=2)
+def _failing_source(options: IngestSettings):
+    """The generated demos of ``options``, failing after the first episode was yielded."""
     source = open_generate(options)
     first = next(source.episodes)
 
@@ -55,9 +54,27 @@ def test_a_source_failing_midway_leaves_nothing(tmp_path, in_place):
         raise UserError("demo source: broken")
 
     source.episodes = failing()
-    with pytest.raises(UserError, match="broken"):
-        ingest(source, tmp_path / "x", options, in_place=in_place)
-    assert list(tmp_path.iterdir()) == []
+    return source
+
+
+@pytest.mark.parametrize("door", ["stage", "staged_directory"])
+def test_a_source_failing_midway_leaves_nothing(tmp_path, monkeypatch, door):
+    """Episodes that fail after the first was written: no output and no staging folder remain, whether
+    the ingest stage builds the dataset (in the stage cache's partial folder) or a direct caller
+    stages it."""
+    if door == "stage":
+        import gcl.pipelines.generate
+        from gcl.pipelines import stages
+
+        monkeypatch.setattr(gcl.pipelines.generate, "open_generate", _failing_source)
+        with pytest.raises(UserError, match="broken"):
+            stages.ingest({"generate": "nav2d", "episodes": 2}, tmp_path / "x")
+        assert [p.name for p in tmp_path.iterdir()] == [".x.lock"]  # the stage's lock file, no artifact
+    else:
+        options = IngestSettings(generate="nav2d", episodes=2)
+        with pytest.raises(UserError, match="broken"), staged_directory(tmp_path / "x") as target:
+            ingest(_failing_source(options), target, options)
+        assert list(tmp_path.iterdir()) == []
 
 
 def test_datasets_ingest_does_not_generate(tmp_path):

@@ -21,7 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcl.datasets.lerobot_io import Episode, load_dataset, write_dataset
+from gcl.datasets.reader import load_dataset
+from gcl.datasets.schema import Episode
+from gcl.datasets.writer import DatasetSpec, write_dataset
 from gcl.errors import Terminated, UserError, check_terminated, clear_terminated, terminate
 from gcl.files import staged_directory, staging_leftovers, sweep_orphans, write_json
 from gcl.pipelines.cache import MANIFEST, StageSpec, content_hash, run_stage
@@ -438,9 +440,9 @@ def small_dataset(tmp_path: Path) -> Path:
     frames = np.zeros((4, 16, 16, 3), np.uint8)
     frames[:, 4:8, 4:8] = 255
     root = tmp_path / "ds"
-    write_dataset(root, [Episode(rng.normal(size=(4, 2)), rng.normal(size=(4, 2)), {"front": frames})], fps=10,
-                  task_text="t", repo_id="local/ds", state_names=["a", "b"], action_names=["u", "v"],
-                  cameras=["front"])
+    write_dataset(root, [Episode(rng.normal(size=(4, 2)), rng.normal(size=(4, 2)), {"front": frames})],
+                  DatasetSpec(repo_id="local/ds", fps=10, task_text="t", state_names=["a", "b"], action_names=["u", "v"],
+                              cameras=["front"]))
     return root
 
 

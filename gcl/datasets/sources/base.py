@@ -9,7 +9,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gcl.datasets.lerobot_io import Episode
+from gcl.datasets.schema import Episode
 
 
 @dataclass

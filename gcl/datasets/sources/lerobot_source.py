@@ -1,7 +1,7 @@
 """LeRobot datasets as input: a folder, or a repo id (``user/name``) in the local hub cache.
 
 The dataset is checked with lerobot's own metadata loader (network off), then copied as
-v3.0 through :func:`~gcl.datasets.lerobot_io.write_dataset`: ``observation.state``, ``action``,
+v3.0 through :func:`~gcl.datasets.writer.write_dataset`: ``observation.state``, ``action``,
 every camera (video or PNG ``image`` features), each episode's task text (``--task`` replaces it)
 and every other numeric per-frame vector feature (``next.reward``, ``next.done``,
 ``observation.sim_state``…) as is. A missing metadata or data file is one line naming it.
@@ -21,9 +21,9 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 
-from gcl.datasets.lerobot_io import (IMAGE_PREFIX, SOURCE_META, DemoDataset, Episode, inside_relative,
-                                      load_dataset, model_path, read_info, read_layout)
 from gcl.datasets.options import IngestSettings
+from gcl.datasets.reader import DemoDataset, inside_relative, load_dataset, read_info, read_layout
+from gcl.datasets.schema import IMAGE_PREFIX, SOURCE_META, Episode, model_path
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.errors import UserError
 

@@ -9,7 +9,7 @@ What a simulator task needs to rebuild the demos is kept too: per frame ``reward
 qvel]) → ``observation.sim_state`` (float64); per episode ``initial_sim_state`` (``states[0]``) and,
 when the demo has a ``model_file`` attribute, its model XML as ``meta/gcl_models/<demo>.xml``
 (``model_file`` in the episode meta, relative to the dataset root); ``masks`` → the episode's
-``masks`` and ``meta/info.json`` ``splits`` (see :mod:`gcl.datasets.lerobot_io`).
+``masks`` and ``meta/info.json`` ``splits`` (see :mod:`gcl.datasets.schema`).
 
 Task text: ``--task``, else the file's ``data.attrs["problem_info"]`` ``language_instruction`` (as
 LIBERO's robomimic-format files carry it), else the env name from ``env_args``.
@@ -24,8 +24,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from gcl.datasets.lerobot_io import DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.options import IngestSettings
+from gcl.datasets.schema import DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.sources.base import SourceData, resize_frames, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
 from gcl.datasets.validation import check_lengths, check_matrix

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from gcl.datasets.lerobot_io import SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestSettings
+from gcl.datasets.schema import SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.sources.base import SourceData, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
 from gcl.datasets.validation import check_lengths, check_matrix

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from gcl.datasets.lerobot_io import Episode
 from gcl.datasets.options import IngestSettings
+from gcl.datasets.schema import Episode
 from gcl.datasets.sources.base import SourceData, resize_frames
 from gcl.datasets.sources.ros_messages import (
     ACTION_TYPES, IMAGE_TYPES, STATE_TYPES, message_image, message_vector, vector_layout,
