@@ -1,4 +1,5 @@
-"""Checks of trajectory arrays at the doors of the learners: one shape rule and one message for all."""
+"""Trajectory arrays: the one shape check at the doors of the learners, and flat namespaced array dicts
+(``prefix/name``) for one safetensors file per checkpoint or run."""
 
 from __future__ import annotations
 
@@ -28,3 +29,14 @@ def check_trajectories(X: np.ndarray, U: np.ndarray, where: str, dX: int | None 
         if bad.any():
             raise UserError(f"{where}: episode {int(np.flatnonzero(bad)[0])}: {field}: contains NaN or inf")
     return X, U
+
+
+def prefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Namespace a dict of arrays as ``prefix/name`` for one flat safetensors file."""
+    return {f"{prefix}/{k}": v for k, v in arrays.items()}
+
+
+def unprefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Inverse of :func:`prefixed`: the arrays under ``prefix/``, with the prefix removed."""
+    head = prefix + "/"
+    return {k[len(head):]: v for k, v in arrays.items() if k.startswith(head)}

@@ -8,7 +8,6 @@ import json
 import os
 import re
 import shutil
-import sys
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
@@ -17,12 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from gcl.console import log
 from gcl.errors import UserError, check_terminated
-
-
-def log(message: str) -> None:
-    """One progress line on stderr (stdout carries the results)."""
-    print(message, file=sys.stderr, flush=True)
 
 
 def jsonable(value: Any) -> Any:

@@ -1,8 +1,10 @@
 """The import layering of the package and a light command line.
 
-    gcl.cli → gcl.pipelines → {gcl.datasets, gcl.perception, gcl.ioc, gcl.policy, gcl.envs},
-    gcl.ioc → gcl.policy, and every module may import the ground floor (the modules directly in gcl/).
-    Ground-floor modules import only each other and third-party libraries.
+    gcl.cli → gcl.pipelines → gcl.algorithms → {gcl.perception, gcl.ioc, gcl.policy, gcl.envs},
+    gcl.pipelines → gcl.datasets (and the layers below gcl.algorithms), gcl.ioc → gcl.policy, and every
+    module may import the ground floor (the modules directly in gcl/). Ground-floor modules import only
+    each other and third-party libraries; gcl.algorithms (the learning loops, free of files) imports
+    no ``gcl.files``. No two gcl modules import each other, directly or through others.
 
 Every import counts, also relative and function-local ones.
 """
@@ -24,7 +26,8 @@ GROUND = "ground"
 SUBPACKAGES = frozenset(p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file())
 ALLOWED = {
     "cli": {"pipelines"},
-    "pipelines": {"datasets", "perception", "ioc", "policy", "envs"},
+    "pipelines": {"algorithms", "datasets", "perception", "ioc", "policy", "envs"},
+    "algorithms": {"perception", "ioc", "policy", "envs"},
     "ioc": {"policy"},
     "datasets": set(),
     "perception": set(),
@@ -81,6 +84,70 @@ def test_imports_follow_the_layering() -> None:
                 continue
             violations.append(f"{path.relative_to(ROOT.parent)}:{line}: {source} imports {module}")
     assert not violations, "\n".join(violations)
+
+
+FORBIDDEN = {"algorithms": ("gcl.files",)}  # module-level rules inside an allowed layering
+LONGEST_FUNCTION = 80  # lines, decorators left out
+
+
+def test_algorithms_touch_no_files() -> None:
+    found = [f"{path.relative_to(ROOT.parent)}:{line}: imports {module}"
+             for path in sorted(ROOT.rglob("*.py")) for line, module in _imported(path)
+             for banned in FORBIDDEN.get(_layer(_module_name(path)), ()) if module == banned]
+    assert not found, "\n".join(found)
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """gcl module → the gcl modules it imports (a package's import counts as its __init__'s)."""
+    modules = {_module_name(p) for p in ROOT.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for path in ROOT.rglob("*.py"):
+        name = _module_name(path)
+        graph[name] = {m for _, m in _imported(path) if m in modules and m != name}
+    return graph
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` (the modules along it), or None (iterative depth-first search)."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    for root in sorted(graph):
+        if state.get(root):
+            continue
+        path, stack = [root], [iter(sorted(graph[root]))]
+        state[root] = 1
+        while stack:
+            nxt = next(stack[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                stack.pop()
+            elif state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            elif not state.get(nxt):
+                state[nxt] = 1
+                path.append(nxt)
+                stack.append(iter(sorted(graph[nxt])))
+    return None
+
+
+def test_no_import_cycle() -> None:
+    cycle = _cycle(_import_graph())
+    assert cycle is None, "import cycle: " + " → ".join(cycle)
+
+
+def test_the_cycle_check_finds_a_cycle() -> None:
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_function_is_longer_than_80_lines() -> None:
+    long = []
+    for path in sorted(ROOT.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > LONGEST_FUNCTION:
+                    long.append(f"{path.relative_to(ROOT.parent)}:{node.lineno}: {node.name}: {lines} lines")
+    assert not long, "\n".join(long)
 
 
 WRAPPER = """

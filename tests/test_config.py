@@ -14,8 +14,8 @@ from gcl import config
 from gcl.config import SettingError, check, parse_image_size, setting, table
 from gcl.envs import TASKS
 from gcl.errors import UserError
-from gcl.pipelines.config import (MOVED, STAGE_SETTINGS, TASK_DEFAULTS_DIR, TrainSettings, stage_settings,
-                                  task_defaults)
+from gcl.algorithms.settings import TrainSettings
+from gcl.pipelines.config import MOVED, STAGE_SETTINGS, TASK_DEFAULTS_DIR, stage_settings, task_defaults
 
 
 @dataclasses.dataclass(frozen=True)

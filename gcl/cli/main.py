@@ -21,7 +21,7 @@ from typing import Any
 
 from gcl import __version__, config
 from gcl.errors import Terminated, UserError, check_terminated, clear_terminated, terminate
-from gcl.pipelines.config import METHODS, STAGE_INPUTS, STAGE_SETTINGS, check_settings
+from gcl.pipelines.config import METHODS, STAGE_INPUTS, STAGE_SETTINGS, check_settings, stage_settings
 
 PROG = "gcl-pipeline"
 
@@ -146,12 +146,29 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
         settings = _load_config(args.config, args.command) if args.config else {}
         if args.command == "run":
             settings |= {"seed": args.seed} if "seed" in vars(args) else {}
+            check_settings(args.command, settings)  # every table, before any input is read
         else:
             flags = config.given_flags(args, STAGE_SETTINGS[args.command])
             flags |= {k: getattr(args, k) for k in STAGE_INPUTS[args.command] if k in vars(args)}
             settings = config.merge(settings, flags)
-        check_settings(args.command, settings)
         return settings
+    except UserError as exc:
+        if args.config:
+            raise UserError(f"{args.config}: {exc}") from None
+        raise
+
+
+def _built(args: argparse.Namespace, raw: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """The command's settings dataclass, built once, and its input paths."""
+    from gcl.pipelines import stages
+
+    inputs = {k: raw.pop(k) for k in STAGE_INPUTS[args.command] if k in raw}
+    try:
+        if args.command == "train":
+            if "demos" not in inputs:
+                raise UserError("train: give the demonstrations with --demos DATASET")
+            return stages.train_settings(raw, inputs["demos"]), inputs
+        return stage_settings(args.command, raw), inputs
     except UserError as exc:
         if args.config:
             raise UserError(f"{args.config}: {exc}") from None
@@ -161,21 +178,27 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
 def _dispatch(args: argparse.Namespace) -> int:
     from gcl.pipelines import stages
 
-    settings = _settings(args)
+    raw = _settings(args)
     if args.command == "run":
-        results = stages.run(settings, args.output or Path("gcl_output"), force=args.force, resume=args.resume)
+        results = stages.run(raw, args.output or Path("gcl_output"), force=args.force, resume=args.resume)
         _print_run_summary(results)
         return 0
+    settings, inputs = _built(args, raw)
     if args.output is None:
         raise UserError(f"{args.command}: give --output DIR")
     if args.command == "ingest":
-        result = stages.ingest(settings, args.output, force=args.force)
+        result = stages.ingest(settings, args.output, source=inputs.get("input"), force=args.force)
     elif args.command == "features":
-        result = stages.features(settings, args.output, force=args.force)
+        if "dataset" not in inputs:
+            raise UserError("features: give the DATASET folder")
+        result = stages.features(settings, inputs["dataset"], args.output, force=args.force)
     elif args.command == "train":
-        result = stages.train(settings, args.output, force=args.force, resume=args.resume)
+        result = stages.train(settings, inputs["demos"], args.output, features=inputs.get("features"),
+                              force=args.force, resume=args.resume)
     else:
-        result = stages.evaluate(settings, args.output, force=args.force)
+        if "run" not in inputs:
+            raise UserError("eval: give the RUN_DIR of a train stage")
+        result = stages.evaluate(settings, inputs["run"], args.output, force=args.force)
     print(result.path)
     return 0
 

@@ -17,7 +17,7 @@ class IOCSettings:
     ``method``: ``gcl`` (fusion importance weights over every sampler, paper §4.3), ``relent``
     (importance weights, a single fixed sampler; Boularias et al. 2011) or ``piirl`` (no importance
     weights, a single fixed sampler; Kalakrishnan et al. 2013). All three run the same objective code.
-    ``bc`` learns no cost: the run is behaviour cloning of the demos (:mod:`gcl.pipelines.behaviour_cloning`),
+    ``bc`` learns no cost: the run is behaviour cloning of the demos (:mod:`gcl.algorithms.behaviour_cloning`),
     the baseline the IOC methods are compared with.
     """
 

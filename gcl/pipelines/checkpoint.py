@@ -65,14 +65,3 @@ def remove_checkpoints(work_dir: Path) -> None:
     """Delete every checkpoint once the run's final artifacts are written."""
     for path, _ in _checkpoints(work_dir):
         shutil.rmtree(path, ignore_errors=True)
-
-
-def prefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Namespace a dict of arrays as ``prefix/name`` for one flat safetensors file."""
-    return {f"{prefix}/{k}": v for k, v in arrays.items()}
-
-
-def unprefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Inverse of :func:`prefixed`: the arrays under ``prefix/``, with the prefix removed."""
-    head = prefix + "/"
-    return {k[len(head):]: v for k, v in arrays.items() if k.startswith(head)}

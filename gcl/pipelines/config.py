@@ -25,69 +25,15 @@ from pathlib import Path
 from typing import Any
 
 from gcl import config
-from gcl.config import check, setting, table
+from gcl.algorithms.executor import parse_ray_address
+from gcl.algorithms.settings import TrainSettings
+from gcl.config import check, setting
 from gcl.datasets.options import IngestSettings
-from gcl.envs import TASKS
 from gcl.errors import UserError
-from gcl.ioc.settings import METHODS, IOCSettings
+from gcl.ioc.settings import METHODS
 from gcl.perception.settings import FeatureSettings
-from gcl.pipelines.executor import parse_ray_address
-from gcl.policy.controller import InitSettings
-from gcl.policy.dynamics import DynamicsPriorSettings
-from gcl.policy.gps_settings import GlobalPolicySettings
-from gcl.policy.optimizer import TrajOptSettings
 
 TASK_DEFAULTS_DIR = Path(__file__).resolve().parent.parent / "configs" / "tasks"
-SPLITS = ("train", "val", "test")
-COSTS = ("nn", "affine")
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """Settings of ``gcl-pipeline train``: the GCL loop (Algorithm 1; M, I, K as in paper §4, §6.1)."""
-
-    task: str | None = setting(None, choices=TASKS, help="a built-in task (none: the one the demos name: the "
-                               "task that generated them, or the robosuite env of a robomimic/robosuite file)")
-    state: tuple[str, ...] = setting((), metavar="OBS,...", help="observations that make up x_t of a task built "
-                                     "from the demos (KEY, or KEY@vel for its velocity; none: the env family's "
-                                     "default, docs/datasets.md)")
-    horizon: int | None = setting(None, low=2, high=100_000, help="T of a task built from the demos (none: the "
-                                  "shortest training demo; longer ones are truncated to their first T steps)")
-    state_map: tuple[str, ...] = setting((), metavar="DATASET=STATE,...", help="with --task: rename the dataset's "
-                                         "state names to the task's (for demos of a built-in task recorded elsewhere)")
-    cost: str = setting("nn", choices=COSTS, help="cost parameterisation: nn (Eq. 2) or affine (y_t = x_t)")
-    iterations: int = setting(10, low=1, high=10_000, help="GCL iterations I")
-    samples_per_iter: int = setting(5, low=1, high=10_000, help="rollouts M per condition and iteration "
-                                    "(Algorithm 1, line 3)")
-    ioc_steps: int = setting(100, low=1, high=1_000_000, help="cost updates K per iteration (Algorithm 1, line 5)")
-    split: str = setting("train", choices=SPLITS, help="train: one cost shared by the training conditions; "
-                         "test (val): one IOC run per test (val) condition with every demo (the protocol of "
-                         "paper Fig. 2; val for tuning)")
-    conditions: list[int] | None = setting(None, low=0, metavar="C,C,...",
-                                           help="condition indices to learn on (none given: the training "
-                                           "conditions that have demos, or with split test every test condition)")
-    cost_inputs: tuple[str, ...] = setting(("all",), metavar="NAME,...",
-                                           help="state dimensions the cost sees, by name, or all (paper §6.2); "
-                                           "feature points are always added")
-    seed: int = setting(0, help="random seed of q_0, the samples, the cost's initial weights and the GMM")
-    workers: int | None = setting(None, low=1, high=4096, help="rollout worker processes, or Ray actors with "
-                                  "--ray-address (none: one per core, at most one per condition and sample batch; "
-                                  "1: in this process); the results do not depend on it")
-    ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
-                                      help="run the rollout workers as Ray actors: local (a Ray started in this "
-                                      "process), auto or HOST:PORT (a running cluster); needs the ray extra")
-    global_policy: bool = setting(True, help="train a global neural-network policy over the controllers by "
-                                  "mirror-descent guided policy search ([train.gps]); it acts on any condition")
-    init: InitSettings = table(InitSettings, help="q_0")
-    ioc: IOCSettings = table(IOCSettings, help="the cost learner")
-    traj_opt: TrajOptSettings = table(TrajOptSettings, help="the trajectory update")
-    dynamics_prior: DynamicsPriorSettings = table(DynamicsPriorSettings, help="the dynamics prior")
-    gps: GlobalPolicySettings = table(GlobalPolicySettings, help="the global policy and its S-step")
-
-    def __post_init__(self) -> None:
-        check(self)
-        if not self.cost_inputs:
-            raise config.SettingError("cost_inputs", "give at least one state name, or all")
 
 
 EVAL_SPLITS = ("train", "val", "test", "random")

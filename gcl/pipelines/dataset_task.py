@@ -27,8 +27,9 @@ from gcl.envs import TASKS
 from gcl.envs.robosuite_dataset import (DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap,
                                         check_env_name, parse_entry)
 from gcl.errors import UserError
-from gcl.pipelines.demos import DemoSet, read_demo_features
-from gcl.pipelines.rollouts import LiveFeatures
+from gcl.algorithms.demos import DemoSet
+from gcl.pipelines.demos import read_demo_features
+from gcl.algorithms.rollouts import LiveFeatures
 
 TEST_MASKS = ("valid", "test")
 EVERY_NTH_TEST = 5  # without masks, demos 4, 9, 14, ... are test conditions
@@ -81,6 +82,33 @@ def no_simulator_message(root: Path, source: DatasetSource) -> str:
     return (f"{root}: meta/gcl_source.json: no simulator ({what}): GCL samples from an environment, and these demos "
             f"name none; if they came from a built-in task, give it and map the dataset's state names onto it: "
             f"--task NAME --state-map dataset_name=state_name,... ({', '.join(TASKS)})")
+
+
+@dataclass(frozen=True)
+class TaskChoice:
+    """The task a ``train`` run learns on, decided once (:func:`choose_task`): a built-in task, or the
+    robosuite env the demos' provenance describes (``source``)."""
+
+    task: str | None
+    source: DatasetSource | None = None
+
+    @property
+    def defaults(self) -> str | None:
+        """The task file (``gcl/configs/tasks/<name>.toml``) whose learner defaults apply."""
+        return self.task if self.source is None else f"robosuite_{self.source.env_name}"
+
+
+def choose_task(task: str | None, demos: Path) -> TaskChoice:
+    """``--task`` when given; else the task that generated the demos, or their robosuite env; else one
+    line saying that the demos name no simulator."""
+    if task is not None:
+        return TaskChoice(task)
+    source = dataset_source(demos)
+    if source.kind == "builtin":
+        return TaskChoice(source.task)
+    if source.kind == "robosuite":
+        return TaskChoice(None, source)
+    raise UserError(no_simulator_message(demos, source))
 
 
 def _columns(names: list[str], key: str) -> list[int] | None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,31 +16,9 @@ import numpy as np
 
 from gcl.datasets import load_dataset
 from gcl.envs import Task
+from gcl.algorithms.demos import DemoSet
 from gcl.errors import UserError
-from gcl.pipelines.rollouts import LiveFeatures, initial_state, nearest_condition
-
-
-@dataclass
-class DemoSet:
-    """N demos: Z (N, T, dZ), U (N, T, dU) and the training-condition index of each episode."""
-
-    root: Path
-    Z: np.ndarray
-    U: np.ndarray
-    conditions: list[int]
-
-    @property
-    def dZ(self) -> int:
-        return int(self.Z.shape[2])
-
-    @property
-    def dU(self) -> int:
-        return int(self.U.shape[2])
-
-    def of_condition(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """The demos recorded on training condition ``index``: (Z, U)."""
-        sel = [i for i, c in enumerate(self.conditions) if c == index]
-        return self.Z[sel], self.U[sel]
+from gcl.algorithms.rollouts import LiveFeatures, initial_state, nearest_condition
 
 
 def _episode_condition(meta: dict[str, Any], x0: np.ndarray, task: Task, root: Path, episode: int) -> int:

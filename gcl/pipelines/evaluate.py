@@ -29,10 +29,10 @@ from tqdm import tqdm
 from gcl import config, files
 from gcl.envs import Condition
 from gcl.pipelines.config import EvalSettings
-from gcl.pipelines.executor import open_executor
-from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
-from gcl.pipelines.robot_policy import RobotPolicy, policy_trajectory, sample_policy
-from gcl.pipelines.rollouts import (initial_state, mean_scores, nearest_condition, sample_condition,
+from gcl.algorithms.executor import Setup, open_executor
+from gcl.algorithms.policy_step import new_local_controller, random_initial_controller, update_controller
+from gcl.algorithms.robot_policy import RobotPolicy, policy_trajectory, sample_policy
+from gcl.algorithms.rollouts import (initial_state, mean_scores, nearest_condition, sample_condition,
                                     sample_trajectory, score, Trajectory)
 from gcl.pipelines.run_dir import TrainedRun, load_run
 from gcl.plots import draw_pixels, plot_learning_curves, resize_nearest, with_inset
@@ -67,7 +67,7 @@ def _reoptimize(run: TrainedRun, cond: Condition, source: int, settings: EvalSet
                 rng: np.random.Generator) -> tuple[LinearGaussianController, int]:
     """Optimise a controller from q_0 under the learned cost of ``source`` (fixed), ``reopt_iterations`` steps."""
     train = run.settings
-    pol = new_condition_policy(cond, _initial(run, cond, source), train.traj_opt, train.dynamics_prior, train.seed)
+    pol = new_local_controller(cond, _initial(run, cond, source), train.traj_opt, train.dynamics_prior, train.seed)
     M = train.samples_per_iter
     for _ in range(settings.reopt_iterations):
         samples = sample_condition(run.task, cond, pol.controller, M, rng, run.features)
@@ -176,11 +176,10 @@ def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[tuple[str, 
     return [(split, c) for split in settings.conditions.split(",") for c in _split_conditions(run, settings, split)]
 
 
-def _evaluate_condition(settings: EvalSettings, run_dir: str, position: int, source: int,
+def _evaluate_condition(run: TrainedRun, settings: EvalSettings, position: int, source: int,
                         video_dir: str | None) -> tuple[dict[str, dict[str, Any]], str | None]:
     """Every variant's record on the ``position``-th condition of :func:`eval_conditions`, and its
     video's path (one rollout of the policy: the global one when the run has it)."""
-    run = _cached_run(run_dir)
     cond = eval_conditions(run, settings)[position][1]
     ioc_samples = int(run.meta.get("samples_used", 0))
     records = {}
@@ -215,37 +214,41 @@ def _evaluate_condition(settings: EvalSettings, run_dir: str, position: int, sou
     return records, video
 
 
-_RUNS: dict[str, TrainedRun] = {}
+class RunSetup(Setup):
+    """The scoring workers' context: the run, loaded once per worker (this process uses its own)."""
+
+    def __init__(self, run_dir: Path, run: TrainedRun) -> None:
+        super().__init__(run)
+        self.run_dir = str(run_dir)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"key": self.key, "run_dir": self.run_dir}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.key, self.run_dir, self.local = state["key"], state["run_dir"], None
+
+    def build(self) -> TrainedRun:
+        return load_run(Path(self.run_dir))
 
 
-def _cached_run(run_dir: str) -> TrainedRun:
-    """The loaded run, once per process (a worker scores several conditions of one run)."""
-    if run_dir not in _RUNS:
-        _RUNS.clear()
-        _RUNS[run_dir] = load_run(Path(run_dir))
-    return _RUNS[run_dir]
-
-
-def _score_conditions(settings: EvalSettings, run_dir: Path, jobs: list[tuple[int, int | None]],
+def _score_conditions(settings: EvalSettings, run: TrainedRun, jobs: list[tuple[int, int | None]],
                       video_dir: Path | None, workers: int, bar: tqdm) -> list[tuple[dict[str, dict], str | None]]:
     """:func:`_evaluate_condition` of every (position, source) job, in job order, on the
     executor of ``settings.workers`` (else ``workers``) and ``settings.ray_address``: this process
     for one worker, else spawned processes or Ray actors (a worker costs a few seconds to start)."""
-    args = [(settings, str(run_dir), position, source, None if video_dir is None else str(video_dir))
-            for position, source in jobs]
-    n = len(_variants(settings, _cached_run(str(run_dir))))
+    args = [(settings, position, source, None if video_dir is None else str(video_dir)) for position, source in jobs]
+    n = len(_variants(settings, run))
     if settings.ray_address:
         count = settings.workers  # None: the cluster's CPUs, at most one per condition
     else:
         count = min(settings.workers if settings.workers is not None else workers, len(jobs))
     with open_executor(count, settings.ray_address, len(jobs)) as executor:
-        return executor.map(_evaluate_condition, args, on_result=lambda i, result: bar.update(n))
+        return executor.map(_evaluate_condition, args, setup=RunSetup(run.path, run),
+                            on_result=lambda i, result: bar.update(n))
 
 
 def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None) -> dict:
     run = load_run(run_dir)
-    _RUNS.clear()
-    _RUNS[str(run_dir)] = run
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     task = run.task
@@ -264,10 +267,9 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     bar = tqdm(total=len(conds) * len(variants), desc=f"eval {task.name}", file=sys.stderr, unit="ctrl",
                disable=None)
     try:
-        results = _score_conditions(settings, Path(run_dir), jobs, video_dir, workers, bar)
+        results = _score_conditions(settings, run, jobs, video_dir, workers, bar)
     finally:
         bar.close()
-        _RUNS.clear()  # the loaded run (encoder, costs) is not kept past this evaluation
     per: dict[tuple[str, str], list[dict]] = {(split, v): [] for split in splits for v in variants}
     for (split, _), (records, _) in zip(named, results, strict=True):
         for v in variants:

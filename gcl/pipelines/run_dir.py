@@ -8,7 +8,7 @@
 - ``features/``: a copy of the encoder when the run used vision;
 - ``history.json``: one record per iteration;
 - ``global_policy.safetensors`` + ``global_policy.json``: the global policy π_θ (with
-  ``train.global_policy``; :mod:`gcl.pipelines.robot_policy` loads it as ``act(t, x, frame)``);
+  ``train.global_policy``; :func:`load_robot_policy` loads it as ``act(t, x, frame)``);
 - ``task/``: for a task built from the demos, ``task.json`` (env, state map, horizon, conditions)
   and ``models/`` (the demos' model XMLs), so evaluation rebuilds it without the dataset.
 """
@@ -23,16 +23,45 @@ from typing import Any
 import numpy as np
 
 from gcl import config, files
+from gcl.algorithms.behaviour_cloning import BehaviourCloning
+from gcl.algorithms.demos import DemoSet
+from gcl.algorithms.gcl_loop import GuidedCostLearning
+from gcl.algorithms.robot_policy import RobotPolicy
+from gcl.algorithms.rollouts import METRICS, LiveFeatures
+from gcl.algorithms.settings import TrainSettings
+from gcl.arrays import prefixed, unprefixed
 from gcl.envs import Task, get_task
 from gcl.envs.robosuite_dataset import DatasetTaskSpec, RobosuiteDatasetTask
 from gcl.errors import UserError
-from gcl.pipelines import checkpoint as ckpt
-from gcl.pipelines.config import MOVED, TrainSettings
-from gcl.pipelines.demos import DemoSet, copy_encoder, load_live_features
-from gcl.pipelines.gcl_loop import GuidedCostLearning
-from gcl.pipelines.rollouts import METRICS, LiveFeatures
+from gcl.pipelines.config import MOVED
+from gcl.pipelines.demos import copy_encoder, load_live_features
 from gcl.policy import LinearGaussianController
 
+POLICY_WEIGHTS = "global_policy.safetensors"
+POLICY_JSON = "global_policy.json"
+
+
+def save_global_policy(work_dir: Path, policy: Any, task: Task, vision: bool) -> None:
+    """π_θ into ``work_dir`` (weights and scaling, no optimiser state) with a JSON description."""
+    arrays = {k: v for k, v in policy.state_arrays().items() if not k.startswith("adam")}
+    files.write_arrays(Path(work_dir) / POLICY_WEIGHTS, arrays)
+    files.write_json(Path(work_dir) / POLICY_JSON, {
+        **policy.state_json(), "task": task.name, "state_names": list(task.state_names),
+        "action_names": list(task.action_names), "vision": bool(vision),
+        "input": "z_t = [x_t, f_t, f'_t] (task state, then feature points and velocities with vision)"
+                 + (" and t/T" if policy.settings.time_input else ""),
+        "action_low": [float(v) for v in task.action_low], "action_high": [float(v) for v in task.action_high],
+    })
+
+
+def load_global_policy(run_dir: Path) -> Any | None:
+    """π_θ of a run directory (:class:`gcl.policy.global_policy.GlobalPolicy`), None if it has none."""
+    run_dir = Path(run_dir)
+    if not (run_dir / POLICY_JSON).is_file():
+        return None
+    from gcl.policy.global_policy import GlobalPolicy
+
+    return GlobalPolicy.restore(files.read_arrays(run_dir / POLICY_WEIGHTS), files.read_json(run_dir / POLICY_JSON))
 RUN_JSON = "run.json"
 HISTORY_JSON = "history.json"
 CONTROLLERS = "controllers.safetensors"
@@ -79,11 +108,9 @@ def _write_inputs(work_dir: Path, task: Task, features: Path | None) -> bool:
     return dataset_task
 
 
-def write_bc_run(work_dir: Path, settings: TrainSettings, task: Task, demos: DemoSet, policy: Any,
-                 features: Path | None, history: list[dict[str, Any]]) -> dict[str, Any]:
+def write_bc_run(work_dir: Path, bc: BehaviourCloning, features: Path | None) -> dict[str, Any]:
     """A behaviour-cloning run: the policy as the global policy files, run.json, history.json."""
-    from gcl.pipelines.robot_policy import save_global_policy
-
+    settings, task, demos, policy, history = bc.settings, bc.task, bc.demos, bc.global_policy, bc.history
     dataset_task = _write_inputs(work_dir, task, features)
     conditions = sorted(set(demos.conditions))
     run = {
@@ -105,19 +132,19 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
     """Write the finished run of ``alg`` into ``work_dir``; returns the stage summary."""
     work_dir, settings, task = Path(work_dir), alg.settings, alg.task
     arrays: dict[str, np.ndarray] = {}
-    for pol in alg.condition_policies:
-        arrays |= ckpt.prefixed(f"final/{pol.condition.index}", pol.controller.to_arrays())
-        arrays |= ckpt.prefixed(f"initial/{pol.condition.index}", pol.initial.to_arrays())
+    for pol in alg.condition_controllers:
+        arrays |= prefixed(f"final/{pol.condition.index}", pol.controller.to_arrays())
+        arrays |= prefixed(f"initial/{pol.condition.index}", pol.initial.to_arrays())
     files.write_arrays(work_dir / CONTROLLERS, arrays)
     (work_dir / COSTS_DIR).mkdir(exist_ok=True)
-    for i, pol in enumerate(alg.condition_policies):
+    for i, pol in enumerate(alg.condition_controllers):
         save_cost(work_dir / COSTS_DIR, str(pol.condition.index), alg.learner_of(i)[0].cost)
     dataset_task = _write_inputs(work_dir, task, features)
     run = {
         "task": task.name, "dataset_task": f"{TASK_DIR}/{TASK_JSON}" if dataset_task else None,
         "settings": config.to_dict(settings),
         "conditions": [c.index for c in alg.conditions], "split": settings.split,
-        "guide_conditions": [pol.condition.index for pol in alg.guide_policies],
+        "guide_conditions": [pol.condition.index for pol in alg.guide_controllers],
         "state_names": list(task.state_names), "action_names": list(task.action_names),
         "dZ": demos.dZ, "dU": demos.dU, "vision": features is not None, "demos": str(demos.root),
         "num_demos": int(demos.Z.shape[0]), "samples_used": alg.samples_used, "iterations": alg.iteration,
@@ -126,9 +153,7 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
     }
     files.write_json(work_dir / RUN_JSON, run)
     if alg.global_policy is not None:
-        from gcl.pipelines.robot_policy import save_global_policy
-
-        save_global_policy(work_dir, alg.global_policy, task, features is not None)
+            save_global_policy(work_dir, alg.global_policy, task, features is not None)
     write_history(work_dir, alg.history)
     last = alg.history[-1] if alg.history else {}
     return {"task": task.name, "method": settings.ioc.method, "iterations": alg.iteration,
@@ -186,15 +211,26 @@ def load_run(run_dir: Path) -> TrainedRun:
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{path}: {exc}: missing or invalid") from None
     features = load_live_features(run_dir / FEATURES_DIR, task) if meta.get("vision") else None
-    from gcl.pipelines.robot_policy import load_global_policy
-
     if settings.ioc.method == "bc":
         return TrainedRun(run_dir, meta, settings, task, features, {}, {}, {},
                           files.read_json(run_dir / HISTORY_JSON), load_global_policy(run_dir))
     arrays = files.read_arrays(run_dir / CONTROLLERS)
-    final = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"final/{c}", arrays)) for c in trained}
-    initial = {c: LinearGaussianController.from_arrays(ckpt.unprefixed(f"initial/{c}", arrays)) for c in trained}
+    final = {c: LinearGaussianController.from_arrays(unprefixed(f"final/{c}", arrays)) for c in trained}
+    initial = {c: LinearGaussianController.from_arrays(unprefixed(f"initial/{c}", arrays)) for c in trained}
     history = files.read_json(run_dir / HISTORY_JSON)
     costs = {c: load_cost(run_dir / COSTS_DIR, str(c)) for c in trained}
     return TrainedRun(run_dir, meta, settings, task, features, costs, final, initial, history,
                       load_global_policy(run_dir))
+
+
+def load_robot_policy(run_dir: Path, task: Task | None = None, features: LiveFeatures | None = None) -> RobotPolicy:
+    """The global policy of a ``train`` output folder as a :class:`RobotPolicy` (its task and, with
+    vision, its encoder loaded from the run unless given)."""
+    run_dir = Path(run_dir)
+    policy = load_global_policy(run_dir)
+    if policy is None:
+        raise UserError(f"{run_dir / POLICY_JSON}: not found (train with --global-policy)")
+    if task is None:
+        run = load_run(run_dir)
+        task, features = run.task, run.features
+    return RobotPolicy(policy, task, features)

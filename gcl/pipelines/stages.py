@@ -1,8 +1,9 @@
 """The four stages and ``run``: each wraps a stage body in the on-disk cache (docs/design.md §1, §5).
 
-This is the only module that wires stages together. Every function takes a plain settings mapping
-(keys = the fields of the stage's settings dataclass, plus its input paths), so the CLI, a config
-file and Python callers all go through the same door.
+This is the only module that wires stages together. Every stage function takes its settings
+dataclass (built once, by the CLI, by :func:`run` or by a Python caller with
+:func:`gcl.pipelines.config.stage_settings` / :func:`train_settings`) and its input paths, and
+returns a :class:`gcl.pipelines.cache.StageResult`.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from gcl import config
 from gcl.errors import UserError
 from gcl.files import log, remove_path, staging_owner, sweep_orphans, target_lock, write_json
 from gcl.pipelines.cache import ResumeCheck, StageResult, StageSpec, check_disjoint, run_stage
-from gcl.pipelines.config import stage_settings
+from gcl.algorithms.settings import TrainSettings
+from gcl.datasets.options import IngestSettings
+from gcl.perception.settings import FeatureSettings
+from gcl.pipelines.config import EvalSettings, stage_settings
 
 STAGES = ("ingest", "features", "train", "eval")
 
@@ -62,11 +66,9 @@ def _ingest_input(value: Any) -> tuple[str | Path, Path]:
     raise UserError(repo_id_error(str(value)))
 
 
-def plan_ingest(settings: Mapping[str, Any]) -> Plan:
-    raw = dict(settings)
-    source = raw.pop("input", None)
-    options = stage_settings("ingest", raw)
-    if source is None and not getattr(options, "generate", None):
+def plan_ingest(settings: IngestSettings, source: str | Path | None = None) -> Plan:
+    """The ingest stage of ``source`` (a file, folder or hub repo id), or of ``settings.generate``."""
+    if source is None and not settings.generate:
         raise UserError("ingest: give an INPUT file or folder, or --generate TASK")
     inputs: dict[str, Path] = {}
     given: str | Path | None = None
@@ -74,85 +76,68 @@ def plan_ingest(settings: Mapping[str, Any]) -> Plan:
         given, identity = _ingest_input(source)
         inputs["input"] = identity
     # The worker count changes how fast, not what is written: keep it out of the key.
-    spec = StageSpec("ingest", _key_settings(options, exclude=("workers",)), inputs)
+    spec = StageSpec("ingest", _key_settings(settings, exclude=("workers",)), inputs)
 
     def build(work: Path) -> dict[str, Any]:
         from gcl.datasets.ingestion import ingest
 
-        if options.generate:  # demos from gcl.envs, which gcl.datasets does not import
+        if settings.generate:  # demos from gcl.envs, which gcl.datasets does not import
             from gcl.pipelines.generate import open_generate
 
-            return ingest(open_generate(options), work, options, in_place=True)
-        return ingest(given, work, options, in_place=True)
+            return ingest(open_generate(settings), work, settings, in_place=True)
+        return ingest(given, work, settings, in_place=True)
 
     return Plan(spec, build)
 
 
-def plan_features(settings: Mapping[str, Any]) -> Plan:
-    raw = dict(settings)
-    dataset = raw.pop("dataset", None)
-    if dataset is None:
-        raise UserError("features: give the DATASET folder")
+def plan_features(settings: FeatureSettings, dataset: Path) -> Plan:
+    """The features stage of ``dataset`` (a LeRobot dataset with camera frames)."""
     dataset = _existing(dataset, "dataset")
-    options = stage_settings("features", raw)
     inputs = {"dataset": dataset}
-    if getattr(options, "encoder", None) is not None:
-        inputs["encoder"] = _existing(options.encoder, "encoder folder")
+    if settings.encoder is not None:
+        inputs["encoder"] = _existing(settings.encoder, "encoder folder")
     # --write-dataset is a copy made from the stage's output, not part of it.
-    spec = StageSpec("features", _key_settings(options, exclude=("encoder", "write_dataset")), inputs)
+    spec = StageSpec("features", _key_settings(settings, exclude=("encoder", "write_dataset")), inputs)
 
     def build(work: Path) -> dict[str, Any]:
         from gcl.pipelines.features import extract_features
 
-        return extract_features(dataset, work, options, in_place=True)
+        return extract_features(dataset, work, settings, in_place=True)
 
     return Plan(spec, build)
 
 
-def plan_train(settings: Mapping[str, Any], resume: bool = False) -> Plan:
-    raw = dict(settings)
-    demos, features = raw.pop("demos", None), raw.pop("features", None)
-    if demos is None:
-        raise UserError("train: give the demonstrations with --demos DATASET")
+def train_settings(raw: Mapping[str, Any], demos: Path | str) -> TrainSettings:
+    """``[train]`` settings over the learner defaults of the task the run learns on (``--task``, else
+    the one the demos name: :func:`gcl.pipelines.dataset_task.choose_task`)."""
+    from gcl.pipelines.dataset_task import choose_task
+
+    choice = choose_task(raw.get("task"), _existing(demos, "demos dataset"))
+    return stage_settings("train", {**raw, "task": choice.task}, choice.defaults)
+
+
+def plan_train(settings: TrainSettings, demos: Path, features: Path | None = None, resume: bool = False) -> Plan:
+    """The train stage on ``demos`` (and the ``features`` stage's output for vision)."""
+    from gcl.pipelines.dataset_task import choose_task
+    from gcl.pipelines.trainer import resume_check, train
+
     demos = _existing(demos, "demos dataset")
     features = _existing(features, "features folder") if features is not None else None
-    from gcl.pipelines.dataset_task import dataset_source, no_simulator_message
-    from gcl.pipelines.trainer import train
-
-    defaults = None
-    if raw.get("task") is None:  # the demos name their simulator
-        source = dataset_source(demos)
-        if source.kind == "builtin":
-            raw["task"] = source.task
-        elif source.kind == "robosuite":
-            defaults = f"robosuite_{source.env_name}"
-        else:
-            raise UserError(no_simulator_message(demos, source))
-    options = stage_settings("train", raw, defaults)
+    source = choose_task(settings.task, demos).source
     inputs = {"demos": demos} | ({"features": features} if features is not None else {})
     # the worker count and the Ray address change how fast, not what is written: out of the key
-    spec = StageSpec("train", _key_settings(options, exclude=("workers", "ray_address")), inputs)
-
-    def check(partial: Path) -> bool | str:
-        from gcl.pipelines.trainer import resume_check
-
-        return resume_check(partial, options)
-
-    return Plan(spec, lambda work: train(options, demos, features, work, resume=resume), resumable=True,
-                resume_check=check)
+    spec = StageSpec("train", _key_settings(settings, exclude=("workers", "ray_address")), inputs)
+    return Plan(spec, lambda work: train(settings, demos, features, work, source=source, resume=resume),
+                resumable=True, resume_check=lambda partial: resume_check(partial, settings))
 
 
-def plan_eval(settings: Mapping[str, Any]) -> Plan:
-    raw = dict(settings)
-    run_dir = raw.pop("run", None)
-    if run_dir is None:
-        raise UserError("eval: give the RUN_DIR of a train stage")
-    run_dir = _existing(run_dir, "run directory")
+def plan_eval(settings: EvalSettings, run: Path) -> Plan:
+    """The eval stage of a train stage's output ``run``."""
     from gcl.pipelines.evaluate import evaluate
 
-    options = stage_settings("eval", raw)
-    spec = StageSpec("eval", _key_settings(options, exclude=("workers", "ray_address")), {"run": run_dir})
-    return Plan(spec, lambda work: evaluate(options, run_dir, work))
+    run = _existing(run, "run directory")
+    spec = StageSpec("eval", _key_settings(settings, exclude=("workers", "ray_address")), {"run": run})
+    return Plan(spec, lambda work: evaluate(settings, run, work))
 
 
 def execute(plan: Plan, output: Path, *, force: bool = False, resume: bool = False,
@@ -163,31 +148,38 @@ def execute(plan: Plan, output: Path, *, force: bool = False, resume: bool = Fal
                      log=log)
 
 
-def ingest(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
-    return execute(plan_ingest(settings), output, force=force)
+def ingest(settings: IngestSettings, output: Path, *, source: str | Path | None = None,
+           force: bool = False) -> StageResult:
+    """``gcl-pipeline ingest``: ``source`` (or ``settings.generate``) into a LeRobot v3.0 dataset."""
+    return execute(plan_ingest(settings, source), output, force=force)
 
 
-def features(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
-    plan = plan_features(settings)
-    target = stage_settings("features", {k: v for k, v in settings.items() if k != "dataset"}).write_dataset
+def features(settings: FeatureSettings, dataset: Path, output: Path, *, force: bool = False) -> StageResult:
+    """``gcl-pipeline features``: the spatial autoencoder of ``dataset``'s frames and its feature points;
+    with ``settings.write_dataset`` also a copy of the dataset with the points as a feature."""
+    plan = plan_features(settings, dataset)
+    target = settings.write_dataset
     if target is not None:
         from gcl.datasets.feature_dataset import check_target
 
-        check_target(settings["dataset"], target, features=output)
+        check_target(dataset, target, features=output)
     result = execute(plan, output, force=force)
     if target is not None:
         from gcl.pipelines.features import write_feature_dataset
 
-        write_feature_dataset(settings["dataset"], result.path, target)
+        write_feature_dataset(dataset, result.path, target)
     return result
 
 
-def train(settings: Mapping[str, Any], output: Path, *, force: bool = False, resume: bool = False) -> StageResult:
-    return execute(plan_train(settings, resume=resume), output, force=force, resume=resume)
+def train(settings: TrainSettings, demos: Path, output: Path, *, features: Path | None = None, force: bool = False,
+          resume: bool = False) -> StageResult:
+    """``gcl-pipeline train``: Algorithm 1 (or a baseline) on ``demos``; settings from :func:`train_settings`."""
+    return execute(plan_train(settings, demos, features, resume=resume), output, force=force, resume=resume)
 
 
-def evaluate(settings: Mapping[str, Any], output: Path, *, force: bool = False) -> StageResult:
-    return execute(plan_eval(settings), output, force=force)
+def evaluate(settings: EvalSettings, run: Path, output: Path, *, force: bool = False) -> StageResult:
+    """``gcl-pipeline eval``: the run's variants scored on the conditions ``settings`` names."""
+    return execute(plan_eval(settings, run), output, force=force)
 
 
 def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
@@ -195,7 +187,9 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
     """ingest → features → train → eval from one config (tables ``[ingest]``, ``[features]``,
     ``[train]``, ``[eval]``; a top-level ``seed`` applies to every stage that does not set one).
 
-    Artifacts are content-addressed under ``OUTPUT/cache/<stage>/<key16>``; ``OUTPUT/<stage>`` links
+    Each stage's settings are built once, here, from its table (train's after ingest, over the
+    defaults of the task the dataset names). Artifacts are content-addressed under
+    ``OUTPUT/cache/<stage>/<key16>``; ``OUTPUT/<stage>`` links
     to the current one and ``OUTPUT/run.json`` lists them (written under the lock of
     ``OUTPUT/run.json``, so two runs at once on one output both finish). A stage whose key did not
     change is taken from the cache, so a second run with nothing changed does no work.
@@ -219,7 +213,9 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
             table.setdefault("seed", seed)
         return table
 
-    ingest_plan = plan_ingest(section("ingest"))
+    ingest_table = section("ingest")
+    source = ingest_table.pop("input", None)
+    ingest_plan = plan_ingest(stage_settings("ingest", ingest_table), source)
     check_disjoint(ingest_plan.spec, root)  # the run root against the demos, before any work
     _check_run_root(root)
     _sweep_cache(root)
@@ -231,18 +227,19 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
         return results[name]
 
     dataset = go("ingest", ingest_plan).path
-    feat_table = section("features") if "features" in tables else None
     feature_dir = None
-    enabled = feat_table.pop("enabled", True) if feat_table is not None else False
+    feat_table = section("features") if "features" in tables else {"enabled": False}
+    enabled = feat_table.pop("enabled", True)
     if not isinstance(enabled, bool):
         raise UserError(f"features.enabled: expected a boolean (true or false), got {enabled!r}")
     if enabled:
-        feature_dir = go("features", plan_features({**feat_table, "dataset": dataset})).path
-    train_table = section("train") | {"demos": dataset}
-    if feature_dir is not None:
-        train_table["features"] = feature_dir
-    run_dir = go("train", plan_train(train_table, resume=resume), resume=resume, resume_siblings=True).path
-    go("eval", plan_eval(section("eval") | {"run": run_dir}))
+        feat_table.pop("dataset", None)
+        feature_dir = go("features", plan_features(stage_settings("features", feat_table), dataset)).path
+    train_table = {k: v for k, v in section("train").items() if k not in ("demos", "features")}
+    train_plan = plan_train(train_settings(train_table, dataset), dataset, feature_dir, resume=resume)
+    run_dir = go("train", train_plan, resume=resume, resume_siblings=True).path
+    eval_table = {k: v for k, v in section("eval").items() if k != "run"}
+    go("eval", plan_eval(stage_settings("eval", eval_table), run_dir))
     _write_links(root, results)
     return results
 

@@ -11,6 +11,7 @@ import json
 import shutil
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -18,20 +19,20 @@ from typing import Any
 from tqdm import tqdm
 
 from gcl import config
-from gcl.envs import get_task
+from gcl.algorithms.behaviour_cloning import BehaviourCloning
+from gcl.algorithms.demos import DemoSet
+from gcl.algorithms.executor import open_executor, using
+from gcl.algorithms.gcl_loop import GuidedCostLearning, guide_conditions, train_conditions
+from gcl.algorithms.rollouts import LiveFeatures, warm_up
+from gcl.envs import Condition, Task, get_task
 from gcl.errors import UserError
 from gcl.files import jsonable
 from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines import run_dir
-from gcl.pipelines.config import TrainSettings
-from gcl.pipelines.dataset_task import (MODELS_DIR, build_dataset_task, dataset_demos, dataset_source,
-                                        no_simulator_message)
+from gcl.pipelines.dataset_task import MODELS_DIR, DatasetSource, build_dataset_task, dataset_demos
 from gcl.pipelines.demos import load_demos, load_live_features, parse_state_map
-from gcl.pipelines.executor import open_executor, using
-from gcl.pipelines.gcl_loop import GuidedCostLearning, guide_conditions, train_conditions
-from gcl.pipelines.rollouts import warm_up
 
-Callback = Callable[[GuidedCostLearning, dict[str, Any]], None]
+Callback = Callable[[Any, dict[str, Any]], None]  # (the algorithm, its iteration's record)
 
 
 # Settings that change how fast a run goes, not what it computes (docs/configuration.md).
@@ -92,21 +93,36 @@ def checkpointer(work_dir: Path) -> Callback:
     return save
 
 
-def _resumed(work_dir: Path, alg_args: tuple) -> GuidedCostLearning | None:
+@dataclass
+class TrainProblem:
+    """What a run learns from: the task, its live feature tracker (vision), D_demo, the conditions of
+    the IOC problem(s) and the features folder the demos' points came from."""
+
+    task: Task
+    settings: TrainSettings
+    features: LiveFeatures | None
+    demos: DemoSet
+    conditions: list[Condition]
+    features_dir: Path | None
+
+
+def _resumed(work_dir: Path, problem: TrainProblem) -> GuidedCostLearning | None:
     found = ckpt.load_latest_checkpoint(work_dir)
     if found is None:
         return None
     done, arrays, meta = found
-    task, settings, conditions, features, demos = alg_args
-    why = _mismatch(done, meta, settings)
+    why = _mismatch(done, meta, problem.settings)
     if why is not None:
         raise UserError(f"{work_dir}: {why}; start a fresh run instead of resuming")
-    return GuidedCostLearning.restore(task, settings, conditions, features, arrays, meta, demos=demos)
+    return GuidedCostLearning.restore(problem.task, problem.settings, problem.conditions, problem.features, arrays,
+                                      meta, demos=problem.demos)
 
 
-def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool = False,
-          callbacks: Sequence[Callback] = ()) -> dict:
-    """Run Algorithm 1 into ``work_dir`` (checkpoint per iteration; ``resume`` continues the last one).
+def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, *,
+          source: DatasetSource | None = None, resume: bool = False, callbacks: Sequence[Callback] = ()) -> dict:
+    """Run Algorithm 1 (or behaviour cloning) into ``work_dir`` (checkpoint per iteration; ``resume``
+    continues the last one). ``source``: the demos' provenance when the task is built from them
+    (``settings.task`` None; :func:`gcl.pipelines.dataset_task.choose_task` decides which).
 
     Torch runs on one thread inside (the caller's count is restored): the cost network and the
     feature tracker are small, so a second thread only adds contention, and the run does not
@@ -117,54 +133,58 @@ def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir:
     """
     from gcl.perception.training import single_thread
 
+    if settings.task is None and source is None:
+        raise ValueError("train: settings.task is None and no dataset source given (choose_task decides the task)")
     with single_thread():
-        return _train(settings, demos, features, Path(work_dir), resume, callbacks)
+        return _train(settings, Path(demos), None if features is None else Path(features), Path(work_dir),
+                      source, resume, callbacks)
 
 
-def _setup(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path) -> tuple[Any, Any, Any]:
-    """The task, the live feature tracker and D_demo of a run."""
+def _problem(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
+             source: DatasetSource | None) -> TrainProblem:
+    """The task, the live feature tracker, D_demo and the conditions of a run."""
     if settings.task is None:  # a task built from the demos' own simulator description
-        source = dataset_source(demos)
-        if source.kind != "robosuite":
-            raise UserError(no_simulator_message(demos, source))
         dtask = build_dataset_task(demos, source, settings.state, settings.horizon,
                                    work_dir / run_dir.TASK_DIR / MODELS_DIR)
         task = dtask.task
         live = load_live_features(features, task) if features is not None else None
-        return task, live, dataset_demos(demos, dtask, live, features)
-    task = get_task(settings.task)
-    live = load_live_features(features, task) if features is not None else None
-    return task, live, load_demos(demos, task, live, features, state_map=parse_state_map(settings.state_map))
+        demo_set = dataset_demos(demos, dtask, live, features)
+    else:
+        task = get_task(settings.task)
+        live = load_live_features(features, task) if features is not None else None
+        demo_set = load_demos(demos, task, live, features, state_map=parse_state_map(settings.state_map))
+    conditions = train_conditions(task, settings, demo_set)
+    return TrainProblem(task, settings, live, demo_set, conditions, features)
 
 
-def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, resume: bool,
-           callbacks: Sequence[Callback]) -> dict:
-    demos, features = Path(demos), Path(features) if features is not None else None
+def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
+           source: DatasetSource | None, resume: bool, callbacks: Sequence[Callback]) -> dict:
     fresh = not work_dir.exists()
     work_dir.mkdir(parents=True, exist_ok=True)
     try:
-        task, live, demo_set = _setup(settings, demos, features, work_dir)
-        conds = train_conditions(task, settings, demo_set)
+        problem = _problem(settings, demos, features, work_dir, source)
     except BaseException:
         if fresh:  # bad input before any work: nothing to resume, nothing left behind
             shutil.rmtree(work_dir, ignore_errors=True)
         raise
     if settings.ioc.method == "bc":  # behaviour cloning: no rollouts, so no workers
-        from gcl.pipelines.behaviour_cloning import train_bc
-
-        return train_bc(settings, work_dir, task, demo_set, features)
+        bc = BehaviourCloning(problem.task, settings, problem.demos)
+        _loop(bc, work_dir, callbacks, f"train {problem.task.name} bc", checkpoints=False)
+        return run_dir.write_bc_run(work_dir, bc, problem.features_dir)
     # with local workers this process samples too: it holds a simulator (and the encoder) already
     workers = settings.workers
     if settings.task is None and workers is None and settings.ray_address is None:
         # a task built from robosuite demos carries gripper and controller state from one episode to
         # the next on its model, so by default its rollouts run in this process, in one fixed order
         workers = 1
-    batches = sample_batches(settings, conds, len(guide_conditions(task, settings, demo_set)))
+    guides = len(guide_conditions(problem.task, settings, problem.demos))
+    batches = sample_batches(settings, problem.conditions, guides)
     with open_executor(workers, settings.ray_address, batches, share=True) as ex, using(ex):
         # the workers build their simulators and encoders while this process sets up the learner
-        if conds:
-            ex.prepare(ex.setup_for(task, live), warm=partial(warm_up, condition=conds[0]))
-        return _iterate(settings, work_dir, resume, callbacks, task, live, demo_set, features, conds)
+        if problem.conditions:
+            ex.prepare(ex.setup_for(problem.task, problem.features),
+                       warm=partial(warm_up, condition=problem.conditions[0]))
+        return _run_gcl(problem, work_dir, resume, callbacks)
 
 
 def sample_batches(settings: TrainSettings, conditions: Sequence[Any], guides: int = 0) -> int:
@@ -173,30 +193,40 @@ def sample_batches(settings: TrainSettings, conditions: Sequence[Any], guides: i
     return len(conditions) * (1 if settings.ioc.method == "gcl" else 2) + guides
 
 
-def _iterate(settings: TrainSettings, work_dir: Path, resume: bool, callbacks: Sequence[Callback], task: Any,
-             live: Any, demo_set: Any, features: Path | None, conds: list[Any]) -> dict:
-    alg = _resumed(work_dir, (task, settings, conds, live, demo_set)) if resume else None
-    if alg is None:
-        ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
-        alg = GuidedCostLearning.start(task, settings, demo_set, conds, live)
-    bar = tqdm(total=settings.iterations, initial=alg.iteration, desc=f"train {task.name} {settings.ioc.method}",
-               file=sys.stderr, unit="it", dynamic_ncols=True, disable=None)
-
-    def progress(alg: GuidedCostLearning, record: dict[str, Any]) -> None:
-        bar.update(1)
+def _progress(alg: Any, record: dict[str, Any], bar: tqdm) -> None:
+    bar.update(1)
+    if "bc_loss" in record:
+        bar.set_postfix(loss=f"{record['bc_loss']:.3g}")
+    else:
         bar.set_postfix(samples=record["samples"], ioc=f"{record['ioc_loss']:.3g}",
                         kl=f"{record['kl']:.3g}", success=f"{record['success_rate']:.0%}")
 
-    steps = [checkpointer(work_dir), *callbacks, progress]
+
+def _loop(alg: Any, work_dir: Path, callbacks: Sequence[Callback], desc: str, checkpoints: bool = True) -> None:
+    """Iterate ``alg`` to ``settings.iterations``, calling the checkpointer (GCL), ``callbacks`` and the
+    progress bar after each iteration."""
+    total = alg.settings.iterations
+    bar = tqdm(total=total, initial=alg.iteration, desc=desc, file=sys.stderr, unit="it", dynamic_ncols=True,
+               disable=None)
+    steps = [*([checkpointer(work_dir)] if checkpoints else []), *callbacks, partial(_progress, bar=bar)]
     try:
-        while alg.iteration < settings.iterations:
+        while alg.iteration < total:
             record = alg.iterate()
             for callback in steps:
                 callback(alg, record)
     finally:
         bar.close()
+
+
+def _run_gcl(problem: TrainProblem, work_dir: Path, resume: bool, callbacks: Sequence[Callback]) -> dict:
+    alg = _resumed(work_dir, problem) if resume else None
+    if alg is None:
+        ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
+        alg = GuidedCostLearning.start(problem.task, problem.settings, problem.demos, problem.conditions,
+                                       problem.features)
+    _loop(alg, work_dir, callbacks, f"train {problem.task.name} {problem.settings.ioc.method}")
     if not alg.history or alg.history[-1].get("controller") != "final":
         alg.score_final()  # the history ends with the controller the run returns
-    summary = run_dir.write_run(work_dir, alg, demo_set, features)
+    summary = run_dir.write_run(work_dir, alg, problem.demos, problem.features_dir)
     ckpt.remove_checkpoints(work_dir)
     return summary

@@ -12,7 +12,7 @@ import pytest
 from gcl.envs import get_task, rollout
 from gcl.perception import FeatureSettings, FeatureTracker, load_feature_encoder, read_features
 from gcl.pipelines.features import extract_features, write_feature_dataset
-from gcl.pipelines.rollouts import LiveFeatures, initial_state, sample_trajectory
+from gcl.algorithms.rollouts import LiveFeatures, initial_state, sample_trajectory
 
 SIZE = 32
 CAMERAS = ("reachview", "agentview")

@@ -9,7 +9,8 @@ import pytest
 
 from gcl.errors import UserError
 from gcl.files import read_arrays, write_arrays
-from gcl.pipelines.checkpoint import load_latest_checkpoint, prefixed, remove_checkpoints, save_checkpoint, unprefixed
+from gcl.arrays import prefixed, unprefixed
+from gcl.pipelines.checkpoint import load_latest_checkpoint, remove_checkpoints, save_checkpoint
 
 
 def test_round_trip_keeps_only_the_newest(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ import pytest
 from gcl.datasets import load_dataset
 from gcl.errors import UserError
 from gcl.pipelines import stages
+from gcl.pipelines.config import stage_settings
 from gcl.pipelines.dataset_task import build_dataset_task, dataset_demos, dataset_source
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -35,7 +36,7 @@ def lift(tmp_path_factory) -> tuple[Path, Path]:
     base = tmp_path_factory.mktemp("lift")
     script = _load("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
     script.make_lift_file(base / "lift.hdf5", demos=3, valid=1, seed=0, image_size=32)
-    stages.ingest({"input": base / "lift.hdf5"}, base / "ds")
+    stages.ingest(stage_settings("ingest", {}), base / "ds", source=base / "lift.hdf5")
     return base / "lift.hdf5", base / "ds"
 
 
@@ -101,8 +102,8 @@ def test_train_and_eval_on_the_demos_own_simulator(lift, tmp_path) -> None:
     _, ds = lift
     copy = tmp_path / "ds"
     shutil.copytree(ds, copy)
-    run = stages.train({"demos": copy, "iterations": 1, "samples_per_iter": 2, "ioc_steps": 5, "horizon": 8},
-                       tmp_path / "run").path
+    raw = {"iterations": 1, "samples_per_iter": 2, "ioc_steps": 5, "horizon": 8}
+    run = stages.train(stages.train_settings(raw, copy), copy, tmp_path / "run").path
     meta = json.loads((run / "run.json").read_text())
     assert meta["task"] == "dataset:Lift" and meta["settings"]["task"] is None
     spec = json.loads((run / "task" / "task.json").read_text())
@@ -111,7 +112,7 @@ def test_train_and_eval_on_the_demos_own_simulator(lift, tmp_path) -> None:
     history = json.loads((run / "history.json").read_text())
     assert 0.0 <= history[0]["success_rate"] <= 1.0 and "reward" in history[0]
     shutil.rmtree(copy)  # eval needs the run only
-    ev = stages.evaluate({"run": run, "conditions": "test", "rollouts": 1}, tmp_path / "eval")
+    ev = stages.evaluate(stage_settings("eval", {"conditions": "test", "rollouts": 1}), run, tmp_path / "eval")
     report = json.loads((ev.path / "report.json").read_text())
     assert [r["variant"] for r in report["records"]] == ["initial", "policy", "global"]
     for record in report["records"]:
@@ -143,7 +144,7 @@ def test_bad_metadata_is_one_line_and_writes_nothing(lift, tmp_path) -> None:
     for i, (demos, extra, message) in enumerate(cases):
         target = tmp_path / f"out{i}"
         with pytest.raises(UserError, match=message) as err:
-            stages.train({"demos": demos, "iterations": 1, "samples_per_iter": 2, **extra}, target)
+            stages.train(stages.train_settings({"iterations": 1, "samples_per_iter": 2, **extra}, demos), demos, target)
         assert "\n" not in str(err.value)
         assert not target.exists()
         assert not [p for p in tmp_path.iterdir() if p.name.startswith(f".out{i}.partial")]
@@ -162,16 +163,16 @@ def test_a_robosuite_native_file_with_foreign_model_paths_trains(tmp_path) -> No
             xml = xml.decode() if isinstance(xml, bytes) else str(xml)
             assert assets in xml
             f["data"][name].attrs["model_file"] = xml.replace(assets, "/home/someone/else/robosuite/models/assets")
-    ds = stages.ingest({"input": path, "image_size": [32, 32]}, tmp_path / "ds").path
-    run = stages.train({"demos": ds, "iterations": 1, "samples_per_iter": 2, "ioc_steps": 5,
-                        "init": {"source": "random"}}, tmp_path / "run").path
+    ds = stages.ingest(stage_settings("ingest", {"image_size": [32, 32]}), tmp_path / "ds", source=path).path
+    raw = {"iterations": 1, "samples_per_iter": 2, "ioc_steps": 5, "init": {"source": "random"}}
+    run = stages.train(stages.train_settings(raw, ds), ds, tmp_path / "run").path
     spec = json.loads((run / "task" / "task.json").read_text())
     assert len(spec["conditions"]["train"]) == 2 and spec["horizon"] == 6
     assert "/home/someone/else" in (run / "task" / spec["conditions"]["train"][0]["model_file"]).read_text()
     task_state = spec["conditions"]["train"][0]["initial_state"]
     with h5py.File(path) as f:
         assert np.array_equal(task_state, f["data"]["demo_1"]["states"][0])
-    ev = stages.evaluate({"run": run, "rollouts": 1}, tmp_path / "eval").path
+    ev = stages.evaluate(stage_settings("eval", {"rollouts": 1}), run, tmp_path / "eval").path
     records = json.loads((ev / "report.json").read_text())["records"]
     assert [len(r["per_condition"]) for r in records] == [2, 2, 2] and all("reward" in r for r in records)
 
@@ -179,7 +180,7 @@ def test_a_robosuite_native_file_with_foreign_model_paths_trains(tmp_path) -> No
 def test_a_lerobot_copy_keeps_the_simulator(lift, tmp_path) -> None:
     """A LeRobot dataset made from the file (as one from the hub cache would be) still names its env."""
     _, ds = lift
-    copy = stages.ingest({"input": ds}, tmp_path / "copy").path
+    copy = stages.ingest(stage_settings("ingest", {}), tmp_path / "copy", source=ds).path
     source = dataset_source(copy)
     assert (source.kind, source.env_name) == ("robosuite", "Lift")
     original, copied = _task(ds, tmp_path / "a").task, _task(copy, tmp_path / "b").task
@@ -197,8 +198,9 @@ def test_demos_of_a_builtin_task_bind_by_a_state_map(tmp_path) -> None:
     info["features"]["observation.state"]["names"] = ["y", "x", "speed_x", "speed_y"]
     info_path.write_text(json.dumps(info))
     mapping = ["x=px", "y=py", "speed_x=vx", "speed_y=vy"]
-    run = stages.train({"demos": tmp_path / "ds", "task": "nav2d", "state_map": mapping, "iterations": 1,
-                        "ioc_steps": 2, "conditions": [0], "gps": {"conditions": 0}}, tmp_path / "run").path
+    raw = {"task": "nav2d", "state_map": mapping, "iterations": 1, "ioc_steps": 2, "conditions": [0],
+           "gps": {"conditions": 0}}
+    run = stages.train(stages.train_settings(raw, tmp_path / "ds"), tmp_path / "ds", tmp_path / "run").path
     assert json.loads((run / "run.json").read_text())["task"] == "nav2d"
     from gcl.envs import get_task
     from gcl.pipelines.demos import load_demos, parse_state_map
@@ -207,8 +209,8 @@ def test_demos_of_a_builtin_task_bind_by_a_state_map(tmp_path) -> None:
     bound = load_demos(tmp_path / "ds", get_task("nav2d"), state_map=parse_state_map(mapping))
     np.testing.assert_array_equal(bound.Z[0][:, :2], np.asarray(states, dtype=np.float64)[:, [1, 0]])
     with pytest.raises(UserError, match=r"train\.state_map: task nav2d state vy: no dataset state maps to it"):
-        stages.train({"demos": tmp_path / "ds", "task": "nav2d", "state_map": mapping[:3], "iterations": 1},
-                     tmp_path / "bad")
+        raw = {"task": "nav2d", "state_map": mapping[:3], "iterations": 1}
+        stages.train(stages.train_settings(raw, tmp_path / "ds"), tmp_path / "ds", tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
 
 
@@ -216,13 +218,15 @@ def test_vision_on_the_demos_camera_runs_live(lift, tmp_path) -> None:
     """features on the dataset's camera, then train with them: the encoder tracks live frames of the
     rebuilt env at the dataset's image size, so demo and live feature points have one layout."""
     _, ds = lift
-    features = stages.features({"dataset": ds, "autoencoder": {"points": 4, "channels": [8, 8]},
-                                "training": {"epochs": 1}}, tmp_path / "features").path
-    run = stages.train({"demos": ds, "features": features, "iterations": 1, "samples_per_iter": 2, "ioc_steps": 5,
-                        "horizon": 6}, tmp_path / "run").path
+    features = stages.features(stage_settings("features", {"autoencoder": {"points": 4, "channels": [8, 8]},
+                                                           "training": {"epochs": 1}}),
+                               ds, tmp_path / "features").path
+    raw = {"iterations": 1, "samples_per_iter": 2, "ioc_steps": 5, "horizon": 6}
+    run = stages.train(stages.train_settings(raw, ds), ds, tmp_path / "run", features=features).path
     meta = json.loads((run / "run.json").read_text())
     kept = len(json.loads((features / "config.json").read_text())["kept"])
     assert meta["vision"] and meta["dZ"] == 11 + 4 * kept
-    ev = stages.evaluate({"run": run, "conditions": "test", "rollouts": 1, "video": True}, tmp_path / "eval").path
+    ev = stages.evaluate(stage_settings("eval", {"conditions": "test", "rollouts": 1, "video": True}), run,
+                         tmp_path / "eval").path
     report = json.loads((ev / "report.json").read_text())
     assert len(report["videos"]) == 1 and (ev / next(iter(report["videos"].values()))).stat().st_size > 0

@@ -16,8 +16,8 @@ from gcl.perception.model import SpatialAutoencoder
 from gcl.perception.settings import AutoencoderSettings, feature_pixels
 from gcl.pipelines.config import stage_settings
 from gcl.pipelines.evaluate import _policy_input, _video, _video_frames
-from gcl.pipelines.robot_policy import RobotPolicy
-from gcl.pipelines.rollouts import LiveFeatures, initial_state
+from gcl.algorithms.robot_policy import RobotPolicy
+from gcl.algorithms.rollouts import LiveFeatures, initial_state
 from gcl.pipelines.run_dir import TrainedRun
 from gcl.plots import PALETTE, inset_box, upscale
 from gcl.policy import init_random_controller

@@ -95,9 +95,9 @@ def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k(
     its own q_k instead, once (the dynamics prior sees the samples once), and the result says so;
     where no step toward q_k has one either, q_k is kept."""
     from gcl.envs import get_task
-    from gcl.pipelines.policy_step import new_condition_policy, random_initial_controller, update_controller
-    from gcl.pipelines.rollouts import SampleRequest, rollout_seeds, sample_batch
-    from gcl.pipelines.config import TrainSettings
+    from gcl.algorithms.policy_step import new_condition_policy, random_initial_controller, update_controller
+    from gcl.algorithms.rollouts import SampleRequest, rollout_seeds, sample_batch
+    from gcl.algorithms.settings import TrainSettings
     from gcl.policy import CostExpansion, NoPositiveDefiniteStep
 
     task = get_task("nav2d")

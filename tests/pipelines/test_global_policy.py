@@ -16,7 +16,7 @@ from gcl.files import read_arrays
 from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
 from gcl.pipelines.generate import generate_demos
-from gcl.pipelines.robot_policy import load_policy
+from gcl.pipelines.run_dir import load_robot_policy
 from gcl.pipelines.trainer import train
 
 RAW = {"task": "nav2d", "conditions": [0, 1], "iterations": 3, "samples_per_iter": 4, "ioc_steps": 30, "seed": 1,
@@ -42,7 +42,7 @@ def test_the_run_holds_the_global_policy_and_it_acts_on_any_condition(gps_run: P
     assert meta["state_names"] == ["px", "py", "vx", "vy"] and meta["vision"] is False
     history = json.loads((gps_run / "history.json").read_text())
     assert all(np.isfinite(h["global_loss"]) for h in history if h["controller"] != "final")
-    policy = load_policy(gps_run)
+    policy = load_robot_policy(gps_run)
     task = get_task("nav2d")
     for cond in task.random_conditions(3, seed=0):
         x0 = task.initial_state(cond)
@@ -102,7 +102,7 @@ def test_a_run_without_the_global_policy_has_no_global_variant(tmp_path: Path, g
     assert [r["variant"] for r in report["records"]] == ["initial", "policy"]
     assert [r["condition"] for r in report["records"][0]["per_condition"]] == [0, 1, 2, 3]
     with pytest.raises(UserError, match="global_policy.json: not found"):
-        load_policy(work)
+        load_robot_policy(work)
 
 
 def test_behaviour_cloning_trains_the_same_network_on_the_demos_and_eval_scores_it(gps_run: Path,
@@ -153,12 +153,12 @@ def test_guide_conditions_join_the_c_and_s_steps_but_never_the_ioc(gps_run: Path
     # samples never reach the IOC
     assert json.loads((plain / "history.json").read_text())[0]["ioc_loss"] == history[0]["ioc_loss"]
     x = np.array([-1.0, 0.7, 0.0, 0.0])
-    assert not np.array_equal(load_policy(plain).act(0, x), load_policy(work).act(0, x))
+    assert not np.array_equal(load_robot_policy(plain).act(0, x), load_robot_policy(work).act(0, x))
 
 
 def test_guide_conditions_need_the_global_policy_and_the_train_split(gps_run: Path) -> None:
     from gcl.pipelines.demos import load_demos
-    from gcl.pipelines.gcl_loop import guide_conditions
+    from gcl.algorithms.gcl_loop import guide_conditions
 
     task = get_task("nav2d")
     demos = load_demos(gps_run.parent / "demos", task, None, None)

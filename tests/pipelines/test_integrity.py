@@ -11,14 +11,15 @@ import pytest
 
 from gcl.pipelines import stages
 from gcl.pipelines.cache import artifact_changed, content_hash, read_manifest
+from gcl.pipelines.config import stage_settings
 
 TRAIN = {"task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0], "gps": {"conditions": 0}}
 
 
 @pytest.fixture()
 def built(tmp_path) -> tuple[Path, Path]:
-    demos = stages.ingest({"generate": "nav2d", "episodes": 1}, tmp_path / "demos").path
-    run = stages.train({**TRAIN, "demos": demos}, tmp_path / "run").path
+    demos = stages.ingest(stage_settings("ingest", {"generate": "nav2d", "episodes": 1}), tmp_path / "demos").path
+    run = stages.train(stages.train_settings(TRAIN, demos), demos, tmp_path / "run").path
     return demos, run
 
 
@@ -43,19 +44,19 @@ def test_a_damaged_cached_artifact_is_rebuilt_with_one_line(built, damage, capsy
     else:
         (run / "stray.txt").write_text("not built by the stage")
     capsys.readouterr()
-    result = stages.train({**TRAIN, "demos": demos}, run)
+    result = stages.train(stages.train_settings(TRAIN, demos), demos, run)
     err = capsys.readouterr().err
     assert not result.cached and "changed: train" in err and "rebuilding" in err
     assert weights.read_bytes() == original  # the same inputs and seed rebuild the same bytes
     assert not (run / "stray.txt").exists()
-    assert stages.train({**TRAIN, "demos": demos}, run).cached
+    assert stages.train(stages.train_settings(TRAIN, demos), demos, run).cached
 
 
 def test_a_touched_file_with_the_same_bytes_is_still_a_hit(built) -> None:
     demos, run = built
     weights = run / "controllers.safetensors"
     os.utime(weights, ns=(weights.stat().st_atime_ns, weights.stat().st_mtime_ns + 10**9))
-    assert stages.train({**TRAIN, "demos": demos}, run).cached
+    assert stages.train(stages.train_settings(TRAIN, demos), demos, run).cached
 
 
 def test_a_dataset_edited_in_place_is_a_new_key_downstream(built, tmp_path) -> None:
@@ -69,5 +70,5 @@ def test_a_dataset_edited_in_place_is_a_new_key_downstream(built, tmp_path) -> N
     table = pq.read_table(parquet)
     pq.write_table(table.slice(0, table.num_rows), parquet, compression="gzip")  # other bytes, same rows
     assert content_hash(demos).startswith("sha256:") and content_hash(demos) != before
-    rebuilt = stages.train({**TRAIN, "demos": demos}, tmp_path / "run2")
+    rebuilt = stages.train(stages.train_settings(TRAIN, demos), demos, tmp_path / "run2")
     assert not rebuilt.cached and rebuilt.key != json.loads((run / "manifest.json").read_text())["key"]

@@ -9,8 +9,9 @@ import pytest
 
 from gcl.envs import TASKS, get_task
 from gcl.errors import UserError
-from gcl.pipelines.config import TASK_DEFAULTS_DIR, TrainSettings, stage_settings, task_defaults
-from gcl.pipelines.gcl_loop import cost_inputs
+from gcl.algorithms.settings import TrainSettings
+from gcl.pipelines.config import TASK_DEFAULTS_DIR, stage_settings, task_defaults
+from gcl.algorithms.gcl_loop import cost_inputs
 
 
 def _train(**raw):

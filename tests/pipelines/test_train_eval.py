@@ -15,7 +15,8 @@ from gcl.errors import UserError
 from gcl.files import read_arrays
 from gcl.pipelines import gcl_loop, run_dir
 from gcl.pipelines.checkpoint import load_latest_checkpoint
-from gcl.pipelines.config import EvalSettings, TrainSettings, stage_settings, task_defaults
+from gcl.algorithms.settings import TrainSettings
+from gcl.pipelines.config import EvalSettings, stage_settings, task_defaults
 from gcl.pipelines.evaluate import evaluate
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
@@ -258,7 +259,7 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
     from gcl.perception import FeatureSettings
     from gcl.pipelines.features import extract_features
     from gcl.pipelines.demos import load_demos, load_live_features
-    from gcl.pipelines.rollouts import initial_state
+    from gcl.algorithms.rollouts import initial_state
 
     demos, features = tmp_path / "demos", tmp_path / "features"
     generate_demos("reach_visual", 2, demos, seed=0, image_size=(64, 64))

@@ -22,7 +22,7 @@ from gcl.pipelines import gcl_loop, run_dir, stages
 from gcl.pipelines.checkpoint import load_latest_checkpoint
 from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
-from gcl.pipelines.executor import LocalPool, open_executor
+from gcl.algorithms.executor import LocalPool, open_executor
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
 from gcl.processes import WorkerDied
@@ -183,7 +183,7 @@ def test_a_dataset_task_is_rebuilt_in_the_workers(tmp_path: Path) -> None:
     """A task built from a robomimic file: a worker rebuilds the env from the spec and the model
     files' text alone (the folder they came from is gone), and its rollout is this process's."""
     from gcl.pipelines.dataset_task import build_dataset_task, dataset_source
-    from gcl.pipelines.rollouts import SampleRequest, rollout_seeds, sample_batch
+    from gcl.algorithms.rollouts import SampleRequest, rollout_seeds, sample_batch
     from gcl.policy import init_random_controller
 
     script = _load("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")

@@ -6,7 +6,7 @@ when the run uses vision, the feature points f_t of the spatial autoencoder and 
 :class:`gcl.perception.FeatureTracker` code that produced the demo features.
 
 :func:`sample_batch` draws every condition's rollouts of an iteration at once, each rollout a job
-of the active :mod:`gcl.pipelines.executor` (worker processes or Ray actors) with its own seed.
+of the active :mod:`gcl.algorithms.executor` (worker processes or Ray actors) with its own seed.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 
 from gcl.envs import Condition, Task, rollout
 from gcl.envs.base import VIDEO_SIZE
-from gcl.pipelines.executor import current
+from gcl.algorithms.executor import current
 from gcl.policy import LinearGaussianController
 
 
@@ -156,7 +156,7 @@ def sample_batch(task: Task, requests: Sequence[SampleRequest], vision: LiveFeat
                  executor: Any = None) -> list[Samples]:
     """Every request's trajectories (Algorithm 1, line 3, on all conditions at once), one
     :class:`Samples` per request, each rollout a job of ``executor`` (default: the active one,
-    :func:`gcl.pipelines.executor.current`). The result does not depend on the executor."""
+    :func:`gcl.algorithms.executor.current`). The result does not depend on the executor."""
     ex = executor if executor is not None else current()
     jobs = [(r.condition, r.controller, seed, r.stochastic) for r in requests for seed in r.seeds]
     done = ex.map(rollout_job, jobs, setup=ex.setup_for(task, vision))

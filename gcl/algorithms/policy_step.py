@@ -14,16 +14,16 @@ from typing import Any
 import numpy as np
 
 from gcl.envs import Condition, Task
-from gcl.files import log
-from gcl.pipelines import checkpoint as ckpt
-from gcl.pipelines.rollouts import LiveFeatures, Samples, initial_state, nearest_condition
+from gcl.console import log
+from gcl.arrays import prefixed, unprefixed
+from gcl.algorithms.rollouts import LiveFeatures, Samples, initial_state, nearest_condition
 from gcl.policy import (CostExpansion, DynamicsPrior, DynamicsPriorSettings, InitSettings, LinearGaussianController,
                         LQRCost, NoPositiveDefiniteStep, TrajectoryOptimizer, TrajOptSettings, expected_cost,
                         fit_dynamics, init_demo_controller, init_random_controller, initial_state_distribution)
 
 
 @dataclass
-class ConditionPolicy:
+class LocalController:
     """Per-condition policy state: q_0, the current q_k, the ε/η step state and the dynamics prior."""
 
     condition: Condition
@@ -34,22 +34,22 @@ class ConditionPolicy:
 
     def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Arrays (safetensors) and JSON that restore this state exactly."""
-        arrays = (ckpt.prefixed("initial", self.initial.to_arrays())
-                  | ckpt.prefixed("controller", self.controller.to_arrays())
-                  | ckpt.prefixed("optimizer", self.optimizer.state_arrays())
-                  | ckpt.prefixed("prior", self.prior.state_arrays()))
+        arrays = (prefixed("initial", self.initial.to_arrays())
+                  | prefixed("controller", self.controller.to_arrays())
+                  | prefixed("optimizer", self.optimizer.state_arrays())
+                  | prefixed("prior", self.prior.state_arrays()))
         meta = {"condition": self.condition.index, "optimizer": self.optimizer.state_json(),
                 "prior": self.prior.state_json()}
         return arrays, meta
 
     @classmethod
-    def restore(cls, condition: Condition, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "ConditionPolicy":
+    def restore(cls, condition: Condition, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> "LocalController":
         """Inverse of :meth:`state`."""
         return cls(condition=condition,
-                   initial=LinearGaussianController.from_arrays(ckpt.unprefixed("initial", arrays)),
-                   controller=LinearGaussianController.from_arrays(ckpt.unprefixed("controller", arrays)),
-                   optimizer=TrajectoryOptimizer.restore(ckpt.unprefixed("optimizer", arrays), meta["optimizer"]),
-                   prior=DynamicsPrior.restore(ckpt.unprefixed("prior", arrays), meta["prior"]))
+                   initial=LinearGaussianController.from_arrays(unprefixed("initial", arrays)),
+                   controller=LinearGaussianController.from_arrays(unprefixed("controller", arrays)),
+                   optimizer=TrajectoryOptimizer.restore(unprefixed("optimizer", arrays), meta["optimizer"]),
+                   prior=DynamicsPrior.restore(unprefixed("prior", arrays), meta["prior"]))
 
 
 def exploration_variance(task: Task, init: InitSettings) -> np.ndarray:
@@ -84,14 +84,14 @@ def initial_controller(task: Task, condition: Condition, init: InitSettings, dem
     return random_initial_controller(task, condition, init, features)
 
 
-def new_condition_policy(condition: Condition, initial: LinearGaussianController, traj_opt: TrajOptSettings,
-                         dynamics_prior: DynamicsPriorSettings, seed: int) -> ConditionPolicy:
+def new_local_controller(condition: Condition, initial: LinearGaussianController, traj_opt: TrajOptSettings,
+                         dynamics_prior: DynamicsPriorSettings, seed: int) -> LocalController:
     """Fresh per-condition state starting at q_0 = ``initial``."""
-    return ConditionPolicy(condition=condition, initial=initial, controller=initial,
+    return LocalController(condition=condition, initial=initial, controller=initial,
                            optimizer=TrajectoryOptimizer(traj_opt), prior=DynamicsPrior(dynamics_prior, seed=seed))
 
 
-def update_controller(policy: ConditionPolicy, cost: Any, samples: Samples,
+def update_controller(policy: LocalController, cost: Any, samples: Samples,
                       step_expansion: CostExpansion | None = None,
                       reference: LinearGaussianController | None = None) -> dict[str, float]:
     """q_k → q_{k+1} under ``cost`` using dynamics fitted to ``samples`` (Algorithm 1, line 6).

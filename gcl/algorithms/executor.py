@@ -1,7 +1,7 @@
 """Where rollouts run: in this process, in spawned worker processes, or in Ray actors, behind one
 interface (:class:`Executor`), so the results never depend on which.
 
-A job is ``fn(*args)`` or, with a :class:`WorkerSetup`, ``fn(context, *args)``: the context is what
+A job is ``fn(*args)`` or, with a :class:`Setup`, ``fn(context, *args)``: the context is what
 the setup builds once per worker and keeps across jobs and iterations (the task's simulators and,
 with vision, the worker's own copy of the encoder). Workers are started once per stage and live
 until it ends, so their start-up (imports, building a simulator) is paid once, not per iteration.
@@ -9,7 +9,7 @@ Jobs go to whichever worker is free; a job's outcome depends only on its argumen
 has its own seed, a simulator is reset exactly for each rollout), so the order is immaterial.
 
 The stage body opens an executor and makes it the *active* one (:func:`using`); the samplers of
-:mod:`gcl.pipelines.rollouts` run on the active executor, this process when none is.
+:mod:`gcl.algorithms.rollouts` run on the active executor, this process when none is.
 
 - :class:`InProcess`: this process (``workers = 1``), on the caller's own task and encoder;
 - :class:`LocalPool`: ``workers`` worker processes (:class:`gcl.processes.WorkerProcess`);
@@ -96,14 +96,26 @@ class Context:
     features: Any = None
 
 
-class WorkerSetup:
-    """What every worker builds its :class:`Context` from: the task's recipe and the live features
-    (the encoder travels by value). This process keeps the originals and uses them itself; the
-    recipe is made only when the setup is sent."""
+class Setup:
+    """What every worker builds its context from, once, and keeps across jobs and iterations: the
+    one worker-state mechanism of rollouts, evaluation and benchmarks. ``local`` is this process's
+    own context (used as it is); a worker gets the setup pickled and calls :meth:`build`."""
+
+    def __init__(self, local: Any) -> None:
+        self.key = uuid.uuid4().hex
+        self.local = local
+
+    def build(self) -> Any:
+        raise NotImplementedError
+
+
+class WorkerSetup(Setup):
+    """A worker's :class:`Context` from the task's recipe and the live features (the encoder travels
+    by value). This process keeps the originals and uses them itself; the recipe is made only when
+    the setup is sent."""
 
     def __init__(self, task: Task, features: Any = None) -> None:
-        self.key = uuid.uuid4().hex
-        self.local: Context | None = Context(task, features)
+        super().__init__(Context(task, features))
         self.features = features
         self._recipe: TaskRecipe | None = None
 
@@ -129,11 +141,12 @@ class WorkerSetup:
         return Context(self.recipe.build(), self.features)
 
 
-_CONTEXTS: dict[str, Context] = {}
+_CONTEXTS: dict[str, Any] = {}
 
 
-def _context(key: str, setup: WorkerSetup | None) -> Context:
-    """This worker's context of setup ``key`` (built from ``setup`` the first time it is sent)."""
+def _context(key: str, setup: Setup | None) -> Any:
+    """This worker's context of setup ``key`` (built from ``setup`` the first time it is sent); every
+    context has the ``task`` whose simulators are closed when the next setup replaces it."""
     if key not in _CONTEXTS:
         if setup is None:
             raise RuntimeError(f"worker has no setup {key}")
@@ -144,7 +157,7 @@ def _context(key: str, setup: WorkerSetup | None) -> Context:
     return _CONTEXTS[key]
 
 
-def _call(fn: Callable[..., Any], args: tuple, key: str | None, setup: WorkerSetup | None) -> Any:
+def _call(fn: Callable[..., Any], args: tuple, key: str | None, setup: Setup | None) -> Any:
     """A job in a worker: ``fn(*args)``, or ``fn(context, *args)`` with a setup."""
     if key is None:
         return fn(*args)
@@ -164,7 +177,7 @@ class Executor:
     workers: int = 1
     kind: str = "in-process"
 
-    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: Setup | None = None,
             on_result: OnResult | None = None) -> list[Any]:
         raise NotImplementedError
 
@@ -177,7 +190,7 @@ class Executor:
             setups[pair] = WorkerSetup(task, features)
         return setups[pair]
 
-    def prepare(self, setup: WorkerSetup, warm: Callable[[Context], Any] | None = None) -> None:
+    def prepare(self, setup: Setup, warm: Callable[[Context], Any] | None = None) -> None:
         """Have every worker build ``setup``'s context now (and run ``warm`` on it), in the
         background, so the first :meth:`map` does not wait for it."""
 
@@ -197,7 +210,7 @@ class InProcess(Executor):
     def setup_for(self, task: Task, features: Any = None) -> WorkerSetup:
         return WorkerSetup(task, features)  # nothing is sent: the originals are used as they are
 
-    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: Setup | None = None,
             on_result: OnResult | None = None) -> list[Any]:
         out = []
         for i, args in enumerate(jobs):
@@ -229,7 +242,7 @@ class _Workers(Executor):
     def _receive(self, w: int) -> Any:
         raise NotImplementedError
 
-    def _send(self, w: int, fn: Callable[..., Any], args: tuple, setup: WorkerSetup | None) -> None:
+    def _send(self, w: int, fn: Callable[..., Any], args: tuple, setup: Setup | None) -> None:
         key = None if setup is None else setup.key
         sent = None
         if setup is not None and key not in self._installed[w]:
@@ -244,11 +257,11 @@ class _Workers(Executor):
             del self._pending[w]
         return self._receive(w)
 
-    def prepare(self, setup: WorkerSetup, warm: Callable[[Context], Any] | None = None) -> None:
+    def prepare(self, setup: Setup, warm: Callable[[Context], Any] | None = None) -> None:
         for w in range(len(self._handles)):
             self._send(w, _warm, (warm,), setup)
 
-    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: WorkerSetup | None = None,
+    def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: Setup | None = None,
             on_result: OnResult | None = None) -> list[Any]:
         results: list[Any] = [None] * len(jobs)
         queue = deque(range(len(jobs)))
@@ -359,7 +372,7 @@ class _RayWorker:
     def __init__(self) -> None:
         worker_init(None)  # Ray ends its actors with the driver
 
-    def run(self, fn: Callable[..., Any], args: tuple, key: str | None, setup: WorkerSetup | None) -> Any:
+    def run(self, fn: Callable[..., Any], args: tuple, key: str | None, setup: Setup | None) -> Any:
         return _call(fn, args, key, setup)
 
 

@@ -1,51 +1,22 @@
-"""A trained run's global policy as a robot policy: ``load_policy(run_dir).act(t, x, frame) -> u``.
+"""The global policy π_θ as a robot policy: ``RobotPolicy.act(t, x, frame) -> u`` on the live robot state.
 
-The policy is π_θ of mirror-descent guided policy search (:mod:`gcl.policy.global_policy`): it acts
+π_θ is the network of mirror-descent guided policy search (:mod:`gcl.policy.global_policy`): it acts
 from the task state x_t and, when the run used vision, from the camera frame through the run's own
 spatial autoencoder (feature points and their velocities, tracked across the episode), so it serves
-any condition, not only the trained ones. Files: ``global_policy.safetensors`` (weights, scaling,
-Σ_π) and ``global_policy.json`` (architecture, settings, what the input is) in the run directory.
+any condition, not only the trained ones. :func:`gcl.pipelines.run_dir.load_robot_policy` loads one
+from a run directory.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gcl import files
 from gcl.envs import Condition, Task, rollout
 from gcl.envs.base import VIDEO_SIZE
 from gcl.errors import UserError
-from gcl.pipelines.rollouts import LiveFeatures, Samples, Trajectory, stack_trajectories
-
-POLICY_WEIGHTS = "global_policy.safetensors"
-POLICY_JSON = "global_policy.json"
-
-
-def save_global_policy(work_dir: Path, policy: Any, task: Task, vision: bool) -> None:
-    """π_θ into ``work_dir`` (weights and scaling, no optimiser state) with a JSON description."""
-    arrays = {k: v for k, v in policy.state_arrays().items() if not k.startswith("adam")}
-    files.write_arrays(Path(work_dir) / POLICY_WEIGHTS, arrays)
-    files.write_json(Path(work_dir) / POLICY_JSON, {
-        **policy.state_json(), "task": task.name, "state_names": list(task.state_names),
-        "action_names": list(task.action_names), "vision": bool(vision),
-        "input": "z_t = [x_t, f_t, f'_t] (task state, then feature points and velocities with vision)"
-                 + (" and t/T" if policy.settings.time_input else ""),
-        "action_low": [float(v) for v in task.action_low], "action_high": [float(v) for v in task.action_high],
-    })
-
-
-def load_global_policy(run_dir: Path) -> Any | None:
-    """π_θ of a run directory (:class:`gcl.policy.global_policy.GlobalPolicy`), None if it has none."""
-    run_dir = Path(run_dir)
-    if not (run_dir / POLICY_JSON).is_file():
-        return None
-    from gcl.policy.global_policy import GlobalPolicy
-
-    return GlobalPolicy.restore(files.read_arrays(run_dir / POLICY_WEIGHTS), files.read_json(run_dir / POLICY_JSON))
-
+from gcl.algorithms.rollouts import LiveFeatures, Samples, Trajectory, stack_trajectories
 
 class RobotPolicy:
     """``act(t, x, frame) -> u``: the global policy on the live state (and camera frame with vision).
@@ -87,21 +58,6 @@ class RobotPolicy:
         return np.clip(self.policy.act(t, z, eps), self.task.action_low, self.task.action_high)
 
     __call__ = act
-
-
-def load_policy(run_dir: Path, task: Task | None = None, features: LiveFeatures | None = None) -> RobotPolicy:
-    """The global policy of a ``train`` output folder as a :class:`RobotPolicy` (its task and, with
-    vision, its encoder loaded from the run unless given)."""
-    run_dir = Path(run_dir)
-    policy = load_global_policy(run_dir)
-    if policy is None:
-        raise UserError(f"{run_dir / POLICY_JSON}: not found (train with --global-policy)")
-    if task is None:
-        from gcl.pipelines.run_dir import load_run
-
-        run = load_run(run_dir)
-        task, features = run.task, run.features
-    return RobotPolicy(policy, task, features)
 
 
 def policy_trajectory(task: Task, condition: Condition, policy: RobotPolicy, rng: np.random.Generator | None = None,

@@ -40,11 +40,11 @@ import torch
 
 from gcl.envs import Condition, Task
 from gcl.errors import UserError
-from gcl.pipelines import checkpoint as ckpt
-from gcl.pipelines.config import TrainSettings
-from gcl.pipelines.demos import DemoSet
-from gcl.pipelines.policy_step import ConditionPolicy, initial_controller, new_condition_policy, update_controller
-from gcl.pipelines.rollouts import (METRICS, LiveFeatures, SampleRequest, mean_scores, rollout_seeds,
+from gcl.arrays import prefixed, unprefixed
+from gcl.algorithms.settings import TrainSettings
+from gcl.algorithms.demos import DemoSet
+from gcl.algorithms.policy_step import LocalController, initial_controller, new_local_controller, update_controller
+from gcl.algorithms.rollouts import (METRICS, LiveFeatures, SampleRequest, mean_scores, rollout_seeds,
                                     sample_batch, score)
 
 
@@ -114,7 +114,7 @@ class GuidedCostLearning:
     random state, advanced one iteration at a time by :meth:`iterate`."""
 
     def __init__(self, task: Task, settings: TrainSettings, conditions: list[Condition],
-                 features: LiveFeatures | None, policies: list[ConditionPolicy], learners: list[Any],
+                 features: LiveFeatures | None, policies: list[LocalController], learners: list[Any],
                  rng: np.random.Generator, iteration: int = 0, history: list[dict[str, Any]] | None = None,
                  samples_used: int = 0, global_policy: Any = None,
                  demos: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -143,7 +143,7 @@ class GuidedCostLearning:
                                            inputs=inputs),
                                 demos.Z, demos.U, settings.ioc, demo_conditions=labels, seed=settings.seed)
                     for _ in range(1 if shared else len(conditions))]
-        policies = [new_condition_policy(cond, initial_controller(task, cond, settings.init, demos, features),
+        policies = [new_local_controller(cond, initial_controller(task, cond, settings.init, demos, features),
                                          settings.traj_opt, settings.dynamics_prior, settings.seed)
                     for cond in [*conditions, *guide_conditions(task, settings, demos)]]
         global_policy = None
@@ -156,12 +156,12 @@ class GuidedCostLearning:
                    demos=(demos.Z, demos.U))
 
     @property
-    def condition_policies(self) -> list[ConditionPolicy]:
+    def condition_controllers(self) -> list[LocalController]:
         """The policies of the IOC conditions: those the run returns, scores and saves."""
         return self.policies[: len(self.conditions)]
 
     @property
-    def guide_policies(self) -> list[ConditionPolicy]:
+    def guide_controllers(self) -> list[LocalController]:
         """The guide conditions' policies (``gps.conditions``): the C- and S-steps only."""
         return self.policies[len(self.conditions):]
 
@@ -187,17 +187,17 @@ class GuidedCostLearning:
                                   "conditions": []}
         # lines 3-4: every condition's M rollouts in one batch on the active executor's workers;
         # rollout j of condition c draws from its own seed (seed, iteration, c, j, stream)
-        def request(pol: ConditionPolicy, controller: Any, stream: int) -> SampleRequest:
+        def request(pol: LocalController, controller: Any, stream: int) -> SampleRequest:
             seeds = rollout_seeds(M, settings.seed, self.iteration, pol.condition.index, stream=stream)
             return SampleRequest(pol.condition, controller, seeds)
 
         baseline = settings.ioc.method != "gcl"
         requests = [request(pol, pol.controller, 0) for pol in self.policies]
         if baseline:  # §6.1 baselines: IOC only ever sees samples of the fixed initial controller q_0
-            requests += [request(pol, pol.initial, 1) for pol in self.condition_policies]
+            requests += [request(pol, pol.initial, 1) for pol in self.condition_controllers]
         batch = sample_batch(task, requests, self.features)
         drawn = batch[:len(self.policies)]
-        for i, pol in enumerate(self.condition_policies):  # guide conditions' samples never reach the IOC
+        for i, pol in enumerate(self.condition_controllers):  # guide conditions' samples never reach the IOC
             learner, label = self.learner_of(i)
             if baseline:
                 fixed = batch[len(self.policies) + i]
@@ -240,7 +240,7 @@ class GuidedCostLearning:
         given to the learner), so the history ends with the controller the run returns; appended to
         the history as ``controller: "final"``."""
         M = self.settings.samples_per_iter
-        policies = self.condition_policies
+        policies = self.condition_controllers
         requests = [SampleRequest(pol.condition, pol.controller,
                                   rollout_seeds(M, self.settings.seed, self.iteration, pol.condition.index, stream=2))
                     for pol in policies]
@@ -262,13 +262,13 @@ class GuidedCostLearning:
                                 "samples_used": self.samples_used, "policies": [], "learners": []}
         for i, pol in enumerate(self.policies):
             a, m = pol.state()
-            arrays |= ckpt.prefixed(f"policy{i}", a)
+            arrays |= prefixed(f"policy{i}", a)
             meta["policies"].append(m)
         for i, learner in enumerate(self.learners):
-            arrays |= ckpt.prefixed(f"learner{i}", {k: v.numpy() for k, v in learner.state_arrays().items()})
+            arrays |= prefixed(f"learner{i}", {k: v.numpy() for k, v in learner.state_arrays().items()})
             meta["learners"].append(learner.state_json())
         if self.global_policy is not None:
-            arrays |= ckpt.prefixed("global", self.global_policy.state_arrays())
+            arrays |= prefixed("global", self.global_policy.state_arrays())
             meta["global_policy"] = self.global_policy.state_json()
         arrays["torch_rng"] = torch.get_rng_state().numpy()
         return arrays, meta
@@ -283,16 +283,16 @@ class GuidedCostLearning:
         # the guide conditions' policies follow the conditions' (``gps.conditions``: training draws)
         guides = [task.condition("train", int(m["condition"])) for m in meta["policies"][len(conditions):]]
         conds = [*conditions, *guides]
-        policies = [ConditionPolicy.restore(cond, ckpt.unprefixed(f"policy{i}", arrays), meta["policies"][i])
+        policies = [LocalController.restore(cond, unprefixed(f"policy{i}", arrays), meta["policies"][i])
                     for i, cond in enumerate(conds)]
         learners = [CostLearner.restore({k: torch.from_numpy(np.array(v))
-                                         for k, v in ckpt.unprefixed(f"learner{i}", arrays).items()}, m)
+                                         for k, v in unprefixed(f"learner{i}", arrays).items()}, m)
                     for i, m in enumerate(meta["learners"])]
         global_policy = None
         if meta.get("global_policy") is not None:
             from gcl.policy.global_policy import GlobalPolicy
 
-            global_policy = GlobalPolicy.restore(ckpt.unprefixed("global", arrays), meta["global_policy"])
+            global_policy = GlobalPolicy.restore(unprefixed("global", arrays), meta["global_policy"])
         torch.set_rng_state(torch.from_numpy(np.array(arrays["torch_rng"], dtype=np.uint8)))
         return cls(task, settings, conditions, features, policies, learners, _rng_from_json(meta["rng"]),
                    iteration=int(meta["iteration"]), history=list(meta["history"]),
