@@ -15,10 +15,8 @@ from typing import Any
 import numpy as np
 
 from gcl.envs.base import Condition, Expert, grid_conditions, uniform_box
-from gcl.envs.robosuite_common import RobosuiteTask
-from gcl.errors import UserError
+from gcl.envs.robosuite_common import TABLE_TOP, RobosuiteEnv, RobosuiteTask
 
-TABLE_TOP = 0.8
 CUBE_HALF = 0.021
 LIFT_SUCCESS = 0.04
 LIFT_GOAL = 0.10
@@ -41,9 +39,6 @@ class LiftTask(RobosuiteTask):
     action_low = -np.ones(7)
     action_high = np.ones(7)
     demo_noise = 0.03
-    # "simple": collision geoms drawn (far fewer triangles); "visual": robosuite's meshes. Set it
-    # before any episode is made and keep it for demos and evaluation alike.
-    render_style = "simple"
 
     def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
         return "Lift", "OSC_POSE", {"use_object_obs": False}
@@ -112,16 +107,8 @@ class _ScriptedLift(Expert):
         return u
 
 
-class LiftEnv:
-    """One episode of lift on the task's shared robosuite env."""
-
-    def __init__(self, task: LiftTask, condition: Condition):
-        self.task = task
-        self.condition = condition
-        self.sim = task.sim()
-        self._renderer = None
-        env = self.sim.env
-        self._cube_joint = env.cube.joints[0]
+class LiftEnv(RobosuiteEnv):
+    """One episode of lift: the cube set at the condition's pose after robosuite's reset."""
 
     def _state(self) -> np.ndarray:
         d = self.sim.env.sim.data
@@ -129,37 +116,10 @@ class LiftEnv:
         cube = np.array(d.body_xpos[self.sim.env.cube_body_id])
         return np.concatenate([self.sim.eef_pos(), self.sim.eef_vel(), fingers, cube])
 
-    def reset(self) -> np.ndarray:
-        self.sim.reset()
-        self.sim.claim(self)
+    def _place(self) -> None:
         x, y, yaw = self.condition.params["cube"]
         quat = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
         sim = self.sim.env.sim
         half = float(self.sim.env.cube.size[2])
-        sim.data.set_joint_qpos(self._cube_joint, np.array([x, y, TABLE_TOP + half, *quat]))
+        sim.data.set_joint_qpos(self.sim.env.cube.joints[0], np.array([x, y, TABLE_TOP + half, *quat]))
         sim.forward()
-        return self._state()
-
-    def step(self, u: np.ndarray) -> np.ndarray:
-        self.sim.check_owner(self, self.task.name)
-        self.sim.step(self.task.check_action(u))
-        return self._state()
-
-    def render(self, camera: str, height: int, width: int) -> np.ndarray:
-        if camera not in self.task.cameras:
-            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
-        self.sim.check_owner(self, self.task.name)
-        if self._renderer is None:
-            self._renderer = self.sim.renderer(style=self.task.render_style)
-        return self._renderer.render(camera, height, width)
-
-    def render_video(self, camera: str, height: int, width: int) -> np.ndarray:
-        """A frame for people (eval videos): robosuite's visual meshes, never what the policy sees."""
-        if camera not in self.task.cameras:
-            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
-        self.sim.check_owner(self, self.task.name)
-        return self.sim.video_frame(camera, height, width)
-
-    def close(self) -> None:
-        """Ends the episode; the renderer stays with the task's shared sim (``task.close()``)."""
-        self._renderer = None

@@ -20,10 +20,8 @@ import mujoco
 import numpy as np
 
 from gcl.envs.base import Condition, Expert, Task, grid_conditions, uniform_box
-from gcl.envs.robosuite_common import RobosuiteTask, import_robosuite
-from gcl.errors import UserError
+from gcl.envs.robosuite_common import TABLE_TOP, RobosuiteEnv, RobosuiteTask, import_robosuite
 
-TABLE_TOP = 0.8
 HOVER = 0.06
 MARKER_RADIUS = 0.07  # 7 cm: about 2 px of the 16x16 decoder target at 64x64, large enough for the loss to see
 MARKER_RGBA = "0.9 0.1 0.1 1"
@@ -112,9 +110,6 @@ class ReachVisualTask(RobosuiteTask):
     action_low = -np.ones(3)
     action_high = np.ones(3)
     demo_noise = 0.05
-    # "simple": collision geoms drawn (far fewer triangles); "visual": robosuite's meshes. Set it
-    # before any episode is made and keep it for demos and evaluation alike.
-    render_style = "simple"
     gripper_action = 1.0
 
     def robosuite_env(self) -> tuple[Any, str, dict[str, Any]]:
@@ -172,46 +167,14 @@ class _TargetFollower(Expert):
         return np.clip(self.KP * (self.goal - x[:3]) - self.KD * x[3:], -1.0, 1.0)
 
 
-class ReachVisualEnv:
-    """One episode of reach_visual on the task's shared robosuite env."""
-
-    def __init__(self, task: ReachVisualTask, condition: Condition, fast_render: bool = True):
-        self.task = task
-        self.condition = condition
-        self.sim = task.sim()
-        self._renderer = None
-        self._fast = fast_render
+class ReachVisualEnv(RobosuiteEnv):
+    """One episode of reach_visual: the disk moved to the condition's target, the gripper held closed."""
 
     def _state(self) -> np.ndarray:
         return np.concatenate([self.sim.eef_pos(), self.sim.eef_vel()])
 
-    def reset(self) -> np.ndarray:
-        self.sim.reset()
-        self.sim.claim(self)
+    def _place(self) -> None:
         self.sim.env.set_target(np.asarray(self.condition.params["target"], dtype=np.float64))
-        return self._state()
 
-    def step(self, u: np.ndarray) -> np.ndarray:
-        self.sim.check_owner(self, self.task.name)
-        u = self.task.check_action(u)
-        self.sim.step(np.concatenate([u, [self.task.gripper_action]]))
-        return self._state()
-
-    def render(self, camera: str, height: int, width: int) -> np.ndarray:
-        if camera not in self.task.cameras:
-            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
-        self.sim.check_owner(self, self.task.name)
-        if self._renderer is None:
-            self._renderer = self.sim.renderer(fast=self._fast, style=self.task.render_style)
-        return self._renderer.render(camera, height, width)
-
-    def render_video(self, camera: str, height: int, width: int) -> np.ndarray:
-        """A frame for people (eval videos): robosuite's visual meshes, never what the policy sees."""
-        if camera not in self.task.cameras:
-            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
-        self.sim.check_owner(self, self.task.name)
-        return self.sim.video_frame(camera, height, width)
-
-    def close(self) -> None:
-        """Ends the episode; the renderer stays with the task's shared sim (``task.close()``)."""
-        self._renderer = None
+    def _controller_action(self, u: np.ndarray) -> np.ndarray:
+        return np.concatenate([u, [self.task.gripper_action]])

@@ -1,4 +1,5 @@
-"""What the robosuite tasks share: a quiet lazy import, Panda controller configs, the arm state.
+"""What the robosuite tasks share: a quiet lazy import, Panda controller configs, the arm state,
+the task on one shared sim and its episode env.
 
 robosuite is imported only here, only when a robosuite task is built (its import is slow and
 logs warnings about optional extras; below ERROR they are dropped). Images follow the OpenCV
@@ -19,7 +20,7 @@ from typing import Any, Iterator
 import mujoco
 import numpy as np
 
-from gcl.envs.base import Task
+from gcl.envs.base import Condition, Task
 from gcl.errors import UserError
 from gcl.render import CameraRenderer
 
@@ -61,6 +62,8 @@ def panda_controller_config(arm_type: str, **overrides: Any) -> dict:
     del rs
     return cfg
 
+
+TABLE_TOP = 0.8  # robosuite's table top (the table arena's offset), world z in metres
 
 SIMPLE_COLOURS = {
     "robot": (0.65, 0.65, 0.7, 1.0),
@@ -191,6 +194,10 @@ class PandaSim:
 class RobosuiteTask(Task):
     """A task on one shared robosuite Panda env, built on first use; its episodes run one at a time."""
 
+    # "simple": collision geoms drawn (far fewer triangles); "visual": robosuite's meshes. Set it
+    # before any episode is made and keep it for demos and evaluation alike.
+    render_style = "simple"
+
     def __init__(self) -> None:
         self._sim: PandaSim | None = None
 
@@ -214,3 +221,62 @@ class RobosuiteTask(Task):
         """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""
         if self._sim is not None:
             self._sim.close()
+
+
+class RobosuiteEnv(abc.ABC):
+    """One episode of a :class:`RobosuiteTask` on the task's shared sim.
+
+    Every episode starts from robosuite's deterministic reset; a subclass then sets its condition
+    in the scene (:meth:`_place`) and reads the state (:meth:`_state`).
+    """
+
+    def __init__(self, task: RobosuiteTask, condition: Condition, fast_render: bool = True):
+        self.task = task
+        self.condition = condition
+        self.sim = task.sim()
+        self._renderer: CameraRenderer | None = None
+        self._fast = fast_render
+
+    @abc.abstractmethod
+    def _state(self) -> np.ndarray:
+        """x_t, read straight from MuJoCo."""
+
+    @abc.abstractmethod
+    def _place(self) -> None:
+        """Set the condition in the scene (object pose, target) after robosuite's reset."""
+
+    def _controller_action(self, u: np.ndarray) -> np.ndarray:
+        """The robosuite action for the clipped u (default: u itself, gripper command included)."""
+        return u
+
+    def reset(self) -> np.ndarray:
+        self.sim.reset()
+        self.sim.claim(self)
+        self._place()
+        return self._state()
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        self.sim.check_owner(self, self.task.name)
+        self.sim.step(self._controller_action(self.task.check_action(u)))
+        return self._state()
+
+    def _check_camera(self, camera: str) -> None:
+        """Refuse a camera the task lacks, or a frame of a sim another episode has reset since."""
+        if camera not in self.task.cameras:
+            raise UserError(f"task {self.task.name}: camera: {camera!r} not among {self.task.cameras}")
+        self.sim.check_owner(self, self.task.name)
+
+    def render(self, camera: str, height: int, width: int) -> np.ndarray:
+        self._check_camera(camera)
+        if self._renderer is None:
+            self._renderer = self.sim.renderer(fast=self._fast, style=self.task.render_style)
+        return self._renderer.render(camera, height, width)
+
+    def render_video(self, camera: str, height: int, width: int) -> np.ndarray:
+        """A frame for people (eval videos): robosuite's visual meshes, never what the policy sees."""
+        self._check_camera(camera)
+        return self.sim.video_frame(camera, height, width)
+
+    def close(self) -> None:
+        """Ends the episode; the renderer stays with the task's shared sim (``task.close()``)."""
+        self._renderer = None
