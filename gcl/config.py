@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import enum
 import math
 import re
 import types
@@ -131,6 +132,11 @@ def _coerce(hint: Any, value: Any, name: str) -> Any:
     elif hint is Path:
         if isinstance(value, (str, Path)):
             return Path(value).expanduser()
+    elif isinstance(hint, type) and issubclass(hint, enum.Enum):  # a registry's names (gcl.splits.Split)
+        try:
+            return hint(value)
+        except ValueError:
+            raise SettingError(name, f"{value!r} is not one of {', '.join(str(m.value) for m in hint)}") from None
     elif origin in (list, tuple) and isinstance(value, (list, tuple)):
         args = typing.get_args(hint)
         if origin is tuple and args and args[-1] is not Ellipsis:
@@ -186,7 +192,8 @@ def _check_range(name: str, value: Any, leaf: _Leaf) -> None:
     items = value if isinstance(value, (list, tuple)) else [value]
     for item in items:
         if leaf.choices is not None and item not in leaf.choices:
-            raise SettingError(name, f"{item!r} is not one of {', '.join(map(str, leaf.choices))}")
+            shown = item.value if isinstance(item, enum.Enum) else item
+            raise SettingError(name, f"{shown!r} is not one of {', '.join(map(str, leaf.choices))}")
         if isinstance(item, (int, float)) and not isinstance(item, bool):
             if leaf.low is not None and item < leaf.low:
                 raise SettingError(name, f"must be >= {leaf.low:g}, got {item}")

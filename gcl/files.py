@@ -4,6 +4,7 @@ so a kill at any moment leaves the old file (or none) or the new one, never a to
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import os
 import re
@@ -21,10 +22,12 @@ from gcl.errors import UserError, check_terminated
 
 
 def jsonable(value: Any) -> Any:
-    """``value`` as plain JSON types: paths as strings, numpy scalars and arrays as Python numbers and
-    lists, tuples as lists, mappings and dataclass instances as dicts with string keys."""
+    """``value`` as plain JSON types: paths and enum members as strings, numpy scalars and arrays as
+    Python numbers and lists, tuples as lists, mappings and dataclass instances as dicts with string keys."""
     if isinstance(value, Path):
         return str(value)
+    if isinstance(value, enum.Enum):  # a registry's member (gcl.splits.Split): its name
+        return value.value
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):

@@ -2,7 +2,7 @@
 network family (:mod:`gcl.policy.global_policy`) regressed on the demonstrations' actions at their
 states (the task state and, with vision, the feature points and velocities), with no cost, no
 rollouts and no samples. It gets as many Adam steps as the global policy gets over a GCL run of the
-same settings (``iterations`` × ``gps.steps``), and eval scores it as variant ``policy``.
+same settings (``iterations`` × ``gps.steps``), and eval scores it as variant ``global``.
 
 The object knows no files: :mod:`gcl.pipelines.trainer` calls :meth:`BehaviourCloning.iterate` and
 writes the run.
@@ -10,11 +10,10 @@ writes the run.
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch
 
 from gcl.algorithms.demos import DemoSet
+from gcl.algorithms.records import CloningRecord
 from gcl.algorithms.settings import TrainSettings
 from gcl.envs import Task
 
@@ -30,12 +29,12 @@ class BehaviourCloning:
         self.global_policy = GlobalPolicy(demos.dZ, demos.dU, int(demos.Z.shape[1]), settings.gps, seed=settings.seed,
                                           action_low=task.action_low, action_high=task.action_high)
         self.iteration = 0
-        self.history: list[dict[str, Any]] = []
+        self.history: list[CloningRecord] = []
 
-    def iterate(self) -> dict[str, Any]:
+    def iterate(self) -> CloningRecord:
         """One round of regression on the demos' (z_t, u_t); returns (and keeps) the history record."""
         fit = self.global_policy.fit_actions(self.demos.Z, self.demos.U)
         self.iteration += 1
-        record = {"iteration": self.iteration, "samples": 0, "bc_loss": fit["loss"]}
+        record = CloningRecord(self.iteration, fit["loss"])
         self.history.append(record)
         return record

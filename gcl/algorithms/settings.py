@@ -13,8 +13,8 @@ from gcl.policy.controller import InitSettings
 from gcl.policy.dynamics import DynamicsPriorSettings
 from gcl.policy.gps_settings import GlobalPolicySettings
 from gcl.policy.optimizer import TrajOptSettings
+from gcl.splits import FIXED, Split
 
-SPLITS = ("train", "val", "test")
 COSTS = ("nn", "affine")
 
 
@@ -36,7 +36,7 @@ class TrainSettings:
     samples_per_iter: int = setting(5, low=1, high=10_000, help="rollouts M per condition and iteration "
                                     "(Algorithm 1, line 3)")
     ioc_steps: int = setting(100, low=1, high=1_000_000, help="cost updates K per iteration (Algorithm 1, line 5)")
-    split: str = setting("train", choices=SPLITS, help="train: one cost shared by the training conditions; "
+    split: Split = setting(Split.TRAIN, choices=FIXED, help="train: one cost shared by the training conditions; "
                          "test (val): one IOC run per test (val) condition with every demo (the protocol of "
                          "paper Fig. 2; val for tuning)")
     conditions: list[int] | None = setting(None, low=0, metavar="C,C,...",

@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                       "(trajectory update), [train.dynamics_prior]; a nested setting's flag is --TABLE.NAME,\n"
                       "e.g. --ioc.method relent --traj-opt.kl-step 0.3. The defaults shown are the fields';\n"
                       "gcl/configs/tasks/<task>.toml holds a task's own learner defaults, merged under yours.")
-    p.add_argument("--method", dest="ioc.method", default=argparse.SUPPRESS, choices=METHODS,
+    p.add_argument("--method", dest="ioc.method", default=argparse.SUPPRESS, choices=tuple(METHODS),
                    help="the same as --ioc.method: gcl, relent, piirl, or bc (behaviour cloning)")
     p.add_argument("--demos", type=Path, default=argparse.SUPPRESS, metavar="DATASET",
                    help="demonstrations (an ingest output)")

@@ -22,12 +22,11 @@ import numpy as np
 
 from gcl.errors import UserError
 from gcl.files import jsonable
+from gcl.splits import DRAW_STREAMS, FIXED
 
 Policy = Callable[[int, np.ndarray, "np.ndarray | None"], np.ndarray]
-SPLITS = ("train", "val", "test")
-# the streams of a task's condition draws: extra training conditions, the validation split (tuning
-# only), and the draws ``eval --conditions random`` asks for with its own seed
-DRAWS = ("train", "val", "random")
+# the streams of a task's condition draws (gcl.splits.DRAW_STREAMS): extra training conditions, the
+# validation split (tuning only), and the draws ``eval --conditions random`` asks for with its own seed
 VAL_CONDITIONS = 4
 _TASK_SEED = 20160620  # fixes the drawn train/val conditions of every task, so they are part of it
 
@@ -141,7 +140,7 @@ class Task(abc.ABC):
         have = cache.setdefault(key, [])
         taken = None
         rng = self.__dict__.setdefault("_draw_rngs", {}).setdefault(
-            key, np.random.default_rng([seed, DRAWS.index(stream), _name_code(self.name)]))
+            key, np.random.default_rng([seed, DRAW_STREAMS.index(stream), _name_code(self.name)]))
         while len(have) < start + count:
             if taken is None:
                 taken = {_params_key(c.params) for split in ("train", "test") for c in self.fixed_conditions(split)}
@@ -201,8 +200,8 @@ class Task(abc.ABC):
         return conds[index]
 
     def _check_split(self, split: str) -> None:
-        if split not in SPLITS:
-            raise UserError(f"task {self.name}: split: {split!r} is not one of {SPLITS}")
+        if split not in FIXED:
+            raise UserError(f"task {self.name}: split: {split!r} is not one of {tuple(map(str, FIXED))}")
 
     def _check_X(self, X: np.ndarray, what: str = "X") -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)

@@ -6,7 +6,31 @@ from dataclasses import dataclass
 
 from gcl.config import check, setting
 
-METHODS = ("gcl", "relent", "piirl", "bc")
+@dataclass(frozen=True)
+class Method:
+    """What one ``ioc.method`` is, as the learning loops and evaluation ask it."""
+
+    name: str
+    learns_cost: bool  # bc learns none: no cost, no rollouts, the cloned π_θ is the run's one policy
+    fixed_sampler: bool  # IOC sees samples of the fixed q_0 only (§6.1 baselines), not of every q_k
+    importance_weights: bool  # PI-IRL drops them (§4.3, Appendix B)
+    help: str
+
+    @property
+    def batches_per_condition(self) -> int:
+        """Sample batches per condition and iteration: q_k's, and for a baseline also the fixed q_0's."""
+        return 2 if self.fixed_sampler else 1
+
+
+# the method registry: every method the CLI, the trainer and evaluation know
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("gcl", True, False, True, "guided cost learning: fusion importance weights over every sampler (§4.3)"),
+    Method("relent", True, True, True, "relative entropy IRL: importance weights, one fixed sampler "
+           "(Boularias et al. 2011; §6.1)"),
+    Method("piirl", True, True, False, "path-integral IRL: no importance weights, one fixed sampler "
+           "(Kalakrishnan et al. 2013; §6.1)"),
+    Method("bc", False, False, False, "behaviour cloning of the demos: no cost, no rollouts"),
+)}
 COST_KINDS = ("nn", "affine", "quadratic")
 
 
@@ -21,7 +45,7 @@ class IOCSettings:
     the baseline the IOC methods are compared with.
     """
 
-    method: str = setting("gcl", choices=METHODS,
+    method: str = setting("gcl", choices=tuple(METHODS),
                           help="gcl (paper §4.3), relent, piirl (§6.1) or bc (behaviour cloning, no cost)")
     learning_rate: float = setting(1e-2, above=0, help="Adam learning rate of the cost (Algorithm 2)")
     demo_batch_size: int = setting(5, low=0, help="|D̂_demo| per step (Algorithm 2, line 2); 0: all demos")
@@ -47,11 +71,16 @@ class IOCSettings:
         check(self)
 
     @property
+    def kind(self) -> Method:
+        """The registry entry of ``method``."""
+        return METHODS[self.method]
+
+    @property
     def importance_weights(self) -> bool:
         """PI-IRL drops the importance weights (paper §4.3, Appendix B)."""
-        return self.method != "piirl"
+        return self.kind.importance_weights
 
     @property
     def fixed_sampler(self) -> bool:
         """RelEnt and PI-IRL use one fixed sampling distribution (paper §6.1)."""
-        return self.method != "gcl"
+        return self.kind.fixed_sampler

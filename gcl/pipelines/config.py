@@ -32,29 +32,16 @@ from gcl.datasets.options import IngestSettings
 from gcl.errors import UserError
 from gcl.ioc.settings import METHODS
 from gcl.perception.settings import FeatureSettings
+from gcl.splits import Split, parse_splits
 
 TASK_DEFAULTS_DIR = Path(__file__).resolve().parent.parent / "configs" / "tasks"
-
-
-EVAL_SPLITS = ("train", "val", "test", "random")
-
-
-def parse_eval_splits(value: Any) -> str:
-    """One split name or several (``train,random``, or a TOML list): the comma-joined names."""
-    names = [str(v).strip() for v in (value if isinstance(value, (list, tuple)) else str(value).split(","))]
-    for name in names:
-        if name not in EVAL_SPLITS:
-            raise ValueError(f"{name!r} is not one of {', '.join(EVAL_SPLITS)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"{','.join(names)!r} names a split twice")
-    return ",".join(names)
 
 
 @dataclass(frozen=True)
 class EvalSettings:
     """Settings of ``gcl-pipeline eval``."""
 
-    conditions: str = setting("train", parse=parse_eval_splits, metavar="SPLIT[,SPLIT]",
+    conditions: tuple[Split, ...] = setting((Split.TRAIN,), parse=parse_splits, metavar="SPLIT[,SPLIT]",
                               help="which conditions to score: the trained ones (train), the fixed val or "
                               "test ones, or --count draws from the task's distribution (random, seeded by "
                               "--seed, never a fixed condition); several, comma-separated, are scored "

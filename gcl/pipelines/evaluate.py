@@ -1,14 +1,18 @@
 """Evaluation of a GCL run (paper §6.1 Fig. 2, §6.2 Table 1): report.json, learning curves, videos.
 
-Variants scored on the chosen conditions, with the ground-truth cost the learner never saw:
+Variants (:data:`VARIANTS`) scored on the chosen conditions, with the ground-truth cost the learner
+never saw:
 
-- ``initial``: the controller q_0 the run started from, so improvement is visible;
-- ``policy``: the learned controllers q(u_t|z_t) ("GCL q(u_t|x_t)" in Table 1; for a test
+- ``initial``: the local controller q_0 the run started from, so improvement is visible;
+- ``controller``: the learned local controllers q(u_t|z_t) ("GCL q(u_t|x_t)" in Table 1; for a test
   condition, the controller of the nearest training condition by initial state);
 - ``reopt`` (``reoptimize``): controllers optimised from q_0 under the *learned* cost, fixed
   ("GCL reopt." in Table 1);
-- ``global``: the run's global policy π_θ (guided policy search), its mean action, on every condition
-  as it is: no nearest-controller transfer.
+- ``global``: the run's global policy π_θ (guided policy search, or behaviour cloning's network), its
+  mean action, on every condition as it is: no nearest-controller transfer.
+
+Reports written before these names call ``controller`` (and a behaviour-cloning run's ``global``)
+``policy``: :func:`canonical_variant` reads both.
 
 ``--conditions random`` draws ``count`` conditions from the task's distribution with ``seed``
 (:meth:`gcl.envs.Task.random_conditions`), none of them a fixed train, val or test condition.
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +42,39 @@ from gcl.algorithms.rollouts import (initial_state, mean_scores, nearest_conditi
 from gcl.pipelines.run_dir import TrainedRun, load_run
 from gcl.plots import draw_pixels, plot_learning_curves, resize_nearest, with_inset
 from gcl.policy import LinearGaussianController
+from gcl.splits import EVAL_STREAMS, Split
 from gcl.video import write_video
 
 REPORT = "report.json"
-SPLITS = ("train", "test", "val", "random")  # the order fixes each split's rollout seeds
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One thing eval scores on every condition: a record of report.json per split."""
+
+    name: str
+    help: str
+    global_policy: bool = False  # π_θ's mean action, one rollout per condition (else a sampled controller)
+    learned: bool = True  # trained on the run's IOC samples (its record counts them; q_0 saw none)
+    optimised: bool = False  # a baseline's controller: its extra optimisation samples count too
+
+
+# the variant registry, in the order that numbers each variant's rollout stream
+VARIANTS: dict[str, Variant] = {v.name: v for v in (
+    Variant("initial", "q_0, the local controller the run started from", learned=False),
+    Variant("controller", "q_I, the learned local controller (of the nearest trained condition)", optimised=True),
+    Variant("reopt", "local controllers optimised from q_0 under the learned cost, fixed (GCL reopt.)"),
+    Variant("global", "π_θ's mean action on every condition as it is", global_policy=True, optimised=True),
+)}
+
+
+def canonical_variant(record: dict[str, Any]) -> str:
+    """A report record's variant in today's names: ``policy`` in an older report is ``controller``, or
+    ``global`` for a behaviour-cloning run (its one policy is the cloned π_θ)."""
+    name = str(record["variant"])
+    if name == "policy":
+        return "global" if record.get("method") == "bc" else "controller"
+    return name
 RANDOM_VIDEOS = 2  # of many random conditions, videos of the first draws only
 
 
@@ -152,28 +186,29 @@ def evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int |
         return _evaluate(settings, run_dir, output, workers)
 
 
-def _variants(settings: EvalSettings, run: TrainedRun) -> list[str]:
-    if run.method == "bc":
-        return ["policy"]  # the cloned network is the run's one policy
-    return (["initial", "policy"] + (["reopt"] if settings.reoptimize else [])
-            + (["global"] if run.global_policy is not None else []))
+def _variants(settings: EvalSettings, run: TrainedRun) -> list[Variant]:
+    if not run.settings.ioc.kind.learns_cost:
+        return [VARIANTS["global"]]  # the cloned network is the run's one policy
+    wanted = ["initial", "controller", *(["reopt"] if settings.reoptimize else []),
+              *(["global"] if run.global_policy is not None else [])]
+    return [VARIANTS[v] for v in wanted]
 
 
-def _split_conditions(run: TrainedRun, settings: EvalSettings, split: str) -> list[Condition]:
-    """The conditions one split name stands for: the trained ones, a fixed split, or random draws."""
+def _split_conditions(run: TrainedRun, settings: EvalSettings, split: Split) -> list[Condition]:
+    """The conditions one split stands for: the trained ones, a fixed split, or random draws."""
     task = run.task
-    if split == "train":
+    if split == Split.TRAIN:
         return [task.condition(run.split, c) for c in run.trained]
-    if split == "random":
+    if split == Split.RANDOM:
         return task.random_conditions(settings.count, settings.seed)
-    if split == "val":  # the first --count fixed val draws (tuning: docs/tuning.md)
-        return task.conditions("val", count=settings.count)
+    if split == Split.VAL:  # the first --count fixed val draws (tuning: docs/tuning.md)
+        return task.conditions(Split.VAL, count=settings.count)
     return task.conditions(split)
 
 
-def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[tuple[str, Condition]]:
-    """(split name, condition) for every condition of every split ``settings.conditions`` names."""
-    return [(split, c) for split in settings.conditions.split(",") for c in _split_conditions(run, settings, split)]
+def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[tuple[Split, Condition]]:
+    """(split, condition) for every condition of every split ``settings.conditions`` names."""
+    return [(split, c) for split in settings.conditions for c in _split_conditions(run, settings, split)]
 
 
 def _evaluate_condition(run: TrainedRun, settings: EvalSettings, position: int, source: int,
@@ -184,29 +219,31 @@ def _evaluate_condition(run: TrainedRun, settings: EvalSettings, position: int, 
     ioc_samples = int(run.meta.get("samples_used", 0))
     records = {}
     for vi, variant in enumerate(_variants(settings, run)):
-        rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, vi])
-        extra = int(run.meta.get("optimisation_samples", 0)) if variant in ("policy", "global") else 0
-        base = {"condition": cond.index, "source_condition": source}
-        if variant == "global" or run.method == "bc":
+        rng = np.random.default_rng([settings.seed, EVAL_STREAMS.index(cond.split), cond.index, vi])
+        extra = int(run.meta.get("optimisation_samples", 0)) if variant.optimised else 0
+        samples_seen = ioc_samples if variant.learned else 0
+        if variant.global_policy:
             policy = RobotPolicy(run.global_policy, run.task, run.features)
             samples = sample_policy(run.task, cond, policy, settings.rollouts)
-            records[variant] = {"condition": cond.index, "source_condition": None, **score(run.task, cond, samples),
-                                "samples": ioc_samples, "optimisation_samples": extra, "rollouts": len(samples)}
+            records[variant.name] = {"condition": cond.index, "source_condition": None,
+                                     **score(run.task, cond, samples), "samples": samples_seen,
+                                     "optimisation_samples": extra, "rollouts": len(samples)}
             continue
-        if variant == "initial":
+        if variant.name == "initial":
             controller = _initial(run, cond, source)
-        elif variant == "policy":
+        elif variant.name == "controller":
             controller = run.final[source]
         else:
             controller, extra = _reoptimize(run, cond, source, settings, rng)
-        records[variant] = {**base, **_score_variant(run, cond, controller, settings.rollouts, rng),
-                            "samples": 0 if variant == "initial" else ioc_samples, "optimisation_samples": extra,
-                            "rollouts": settings.rollouts}
-    if cond.split == "random":
+        records[variant.name] = {"condition": cond.index, "source_condition": source,
+                                 **_score_variant(run, cond, controller, settings.rollouts, rng),
+                                 "samples": samples_seen, "optimisation_samples": extra,
+                                 "rollouts": settings.rollouts}
+    if cond.split == Split.RANDOM:
         records = {v: {**r, "params": cond.to_json()["params"]} for v, r in records.items()}
     video = None
-    if video_dir is not None and (cond.split != "random" or cond.index < RANDOM_VIDEOS):
-        rng = np.random.default_rng([settings.seed, SPLITS.index(cond.split), cond.index, 99])
+    if video_dir is not None and (cond.split != Split.RANDOM or cond.index < RANDOM_VIDEOS):
+        rng = np.random.default_rng([settings.seed, EVAL_STREAMS.index(cond.split), cond.index, 99])
         shown = (RobotPolicy(run.global_policy, run.task, run.features) if run.global_policy is not None
                  else run.final[source])
         path = _video(run, cond, shown, Path(video_dir), rng)
@@ -255,9 +292,9 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     trained = [task.condition(run.split, c) for c in sorted(run.final)]
     named = eval_conditions(run, settings)
     conds = [c for _, c in named]
-    splits = settings.conditions.split(",")
+    splits = list(settings.conditions)
     starts = {c.index: initial_state(task, c, run.features) for c in trained}  # none for a BC run
-    variants = _variants(settings, run)
+    variants = [v.name for v in _variants(settings, run)]
     ioc_samples = int(run.meta.get("samples_used", 0))
     video_dir = output / "videos" if settings.video else None
     if video_dir is not None:
@@ -278,15 +315,15 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
               for cond, (_, video) in zip(conds, results, strict=True) if video is not None}
     records = [{"task": task.name, "method": run.method, "cost": run.settings.cost,
                 "init": run.settings.init.source, "variant": v, "split": split,
-                **mean_scores(per[split, v]), "samples": 0 if v == "initial" else ioc_samples,
+                **mean_scores(per[split, v]), "samples": ioc_samples if VARIANTS[v].learned else 0,
                 "optimisation_samples": int(max((r["optimisation_samples"] for r in per[split, v]), default=0)),
-                "action": "mean of π_θ, one rollout per condition" if v == "global" or run.method == "bc" else
+                "action": "mean of π_θ, one rollout per condition" if VARIANTS[v].global_policy else
                 f"sampled from the controller, {settings.rollouts} rollouts per condition",
                 "per_condition": per[split, v]} for split in splits for v in variants]
     label = f"{run.method} ({run.settings.init.source} init)"
     curves = {}
     # the curves are of the training conditions: q_0's line is drawn when they are scored
-    initial = mean_scores(per.get(("train" if "train" in splits else splits[0], "initial"), []))
+    initial = mean_scores(per.get((Split.TRAIN if Split.TRAIN in splits else splits[0], "initial"), []))
     for metric, ylabel in _METRIC_LABELS.items():
         if metric not in initial or not all(metric in h for h in run.history):
             continue
@@ -295,15 +332,15 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
         path = output / f"curve_{metric}.png"
         plot_learning_curves({label: learning_curves(run.history, metric)}, path, ylabel,
                              f"{task.name}: training conditions",
-                             reference=initial[metric] if "train" in splits else None,
+                             reference=initial[metric] if Split.TRAIN in splits else None,
                              reference_label="initial controller")
         curves[metric] = path.name
-    report = {"task": task.name, "run": str(Path(run_dir)), "split": settings.conditions,
+    report = {"task": task.name, "run": str(Path(run_dir)), "split": ",".join(settings.conditions),
               "settings": config.to_dict(settings),
               "records": records, "curves": curves, "videos": videos,
               "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}
     files.write_json(output / REPORT, report)
-    lines = [f"{task.name} {r['method']} {r['variant']:7s} ({r['split']}): success {100 * r['success_rate']:.0f}%, "
+    lines = [f"{task.name} {r['method']} {r['variant']:10s} ({r['split']}): success {100 * r['success_rate']:.0f}%, "
              + (f"env reward {r['reward']:.4g}" if "reward" in r else
                 f"true cost {r['true_cost']:.4g}, final distance {r['final_distance']:.3g}")
              + f", samples {r['samples']}" for r in records]

@@ -123,9 +123,9 @@ def write_bc_run(work_dir: Path, bc: BehaviourCloning, features: Path | None) ->
     }
     save_global_policy(work_dir, policy, task, features is not None)
     files.write_json(work_dir / RUN_JSON, run)
-    write_history(work_dir, history)
+    write_history(work_dir, [r.to_json() for r in history])
     return {"task": task.name, "method": "bc", "iterations": len(history), "samples_used": 0,
-            "conditions": conditions, "bc_loss": history[-1]["bc_loss"] if history else None}
+            "conditions": conditions, "bc_loss": history[-1].bc_loss if history else None}
 
 
 def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features: Path | None) -> dict[str, Any]:
@@ -149,13 +149,13 @@ def write_run(work_dir: Path, alg: GuidedCostLearning, demos: DemoSet, features:
         "dZ": demos.dZ, "dU": demos.dU, "vision": features is not None, "demos": str(demos.root),
         "num_demos": int(demos.Z.shape[0]), "samples_used": alg.samples_used, "iterations": alg.iteration,
         # the baselines' controller was optimised with as many extra samples, which IOC never saw
-        "optimisation_samples": 0 if settings.ioc.method == "gcl" else alg.samples_used,
+        "optimisation_samples": alg.samples_used if settings.ioc.fixed_sampler else 0,
     }
     files.write_json(work_dir / RUN_JSON, run)
     if alg.global_policy is not None:
             save_global_policy(work_dir, alg.global_policy, task, features is not None)
-    write_history(work_dir, alg.history)
-    last = alg.history[-1] if alg.history else {}
+    write_history(work_dir, [r.to_json() for r in alg.history])
+    last = alg.history[-1].means if alg.history else {}
     return {"task": task.name, "method": settings.ioc.method, "iterations": alg.iteration,
             "samples_used": alg.samples_used, "conditions": run["conditions"],
             **{k: last.get(k) for k in METRICS if k in last}}
@@ -211,7 +211,7 @@ def load_run(run_dir: Path) -> TrainedRun:
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{path}: {exc}: missing or invalid") from None
     features = load_live_features(run_dir / FEATURES_DIR, task) if meta.get("vision") else None
-    if settings.ioc.method == "bc":
+    if not settings.ioc.kind.learns_cost:  # behaviour cloning: the cloned π_θ only
         return TrainedRun(run_dir, meta, settings, task, features, {}, {}, {},
                           files.read_json(run_dir / HISTORY_JSON), load_global_policy(run_dir))
     arrays = files.read_arrays(run_dir / CONTROLLERS)

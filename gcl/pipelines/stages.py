@@ -112,6 +112,7 @@ def train_settings(raw: Mapping[str, Any], demos: Path | str) -> TrainSettings:
     the one the demos name: :func:`gcl.pipelines.dataset_task.choose_task`)."""
     from gcl.pipelines.dataset_task import choose_task
 
+    stage_settings("train", raw)  # a bad value is one line naming the setting before the demos are read
     choice = choose_task(raw.get("task"), _existing(demos, "demos dataset"))
     return stage_settings("train", {**raw, "task": choice.task}, choice.defaults)
 

@@ -11,7 +11,6 @@ import json
 import shutil
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -20,11 +19,12 @@ from tqdm import tqdm
 
 from gcl import config
 from gcl.algorithms.behaviour_cloning import BehaviourCloning
-from gcl.algorithms.demos import DemoSet
 from gcl.algorithms.executor import open_executor, using
-from gcl.algorithms.gcl_loop import GuidedCostLearning, guide_conditions, train_conditions
-from gcl.algorithms.rollouts import LiveFeatures, warm_up
-from gcl.envs import Condition, Task, get_task
+from gcl.algorithms.gcl_loop import GuidedCostLearning, Problem, guide_conditions, train_conditions
+from gcl.algorithms.records import FINAL, CloningRecord, IterationRecord
+from gcl.algorithms.rollouts import warm_up
+from gcl.algorithms.settings import TrainSettings
+from gcl.envs import get_task
 from gcl.errors import UserError
 from gcl.files import jsonable
 from gcl.pipelines import checkpoint as ckpt
@@ -32,7 +32,7 @@ from gcl.pipelines import run_dir
 from gcl.pipelines.dataset_task import MODELS_DIR, DatasetSource, build_dataset_task, dataset_demos
 from gcl.pipelines.demos import load_demos, load_live_features, parse_state_map
 
-Callback = Callable[[Any, dict[str, Any]], None]  # (the algorithm, its iteration's record)
+Callback = Callable[[Any, Any], None]  # (the algorithm, its iteration's record: gcl.algorithms.records)
 
 
 # Settings that change how fast a run goes, not what it computes (docs/configuration.md).
@@ -83,30 +83,17 @@ def _mismatch(done: int, meta: dict[str, Any], settings: TrainSettings) -> str |
 def checkpointer(work_dir: Path) -> Callback:
     """A callback that saves the algorithm's exact state as the newest checkpoint in ``work_dir``."""
 
-    def save(alg: GuidedCostLearning, record: dict[str, Any]) -> None:
+    def save(alg: GuidedCostLearning, record: IterationRecord) -> None:
         # the history first: a checkpoint on disk always has its iterations in history.json (a resume
         # recomputes an iteration the history is ahead by, bit for bit)
-        run_dir.write_history(work_dir, alg.history)
+        run_dir.write_history(work_dir, [r.to_json() for r in alg.history])
         arrays, meta = alg.state()
         ckpt.save_checkpoint(work_dir, alg.iteration, arrays, meta | {"settings": resume_key(alg.settings)})
 
     return save
 
 
-@dataclass
-class TrainProblem:
-    """What a run learns from: the task, its live feature tracker (vision), D_demo, the conditions of
-    the IOC problem(s) and the features folder the demos' points came from."""
-
-    task: Task
-    settings: TrainSettings
-    features: LiveFeatures | None
-    demos: DemoSet
-    conditions: list[Condition]
-    features_dir: Path | None
-
-
-def _resumed(work_dir: Path, problem: TrainProblem) -> GuidedCostLearning | None:
+def _resumed(work_dir: Path, problem: Problem) -> GuidedCostLearning | None:
     found = ckpt.load_latest_checkpoint(work_dir)
     if found is None:
         return None
@@ -114,8 +101,7 @@ def _resumed(work_dir: Path, problem: TrainProblem) -> GuidedCostLearning | None
     why = _mismatch(done, meta, problem.settings)
     if why is not None:
         raise UserError(f"{work_dir}: {why}; start a fresh run instead of resuming")
-    return GuidedCostLearning.restore(problem.task, problem.settings, problem.conditions, problem.features, arrays,
-                                      meta, demos=problem.demos)
+    return GuidedCostLearning.restore(problem, arrays, meta)
 
 
 def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path, *,
@@ -141,7 +127,7 @@ def train(settings: TrainSettings, demos: Path, features: Path | None, work_dir:
 
 
 def _problem(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
-             source: DatasetSource | None) -> TrainProblem:
+             source: DatasetSource | None) -> Problem:
     """The task, the live feature tracker, D_demo and the conditions of a run."""
     if settings.task is None:  # a task built from the demos' own simulator description
         dtask = build_dataset_task(demos, source, settings.state, settings.horizon,
@@ -154,7 +140,7 @@ def _problem(settings: TrainSettings, demos: Path, features: Path | None, work_d
         live = load_live_features(features, task) if features is not None else None
         demo_set = load_demos(demos, task, live, features, state_map=parse_state_map(settings.state_map))
     conditions = train_conditions(task, settings, demo_set)
-    return TrainProblem(task, settings, live, demo_set, conditions, features)
+    return Problem(task, settings, demo_set, conditions, live)
 
 
 def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
@@ -167,10 +153,10 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         if fresh:  # bad input before any work: nothing to resume, nothing left behind
             shutil.rmtree(work_dir, ignore_errors=True)
         raise
-    if settings.ioc.method == "bc":  # behaviour cloning: no rollouts, so no workers
+    if not settings.ioc.kind.learns_cost:  # behaviour cloning: no rollouts, so no workers
         bc = BehaviourCloning(problem.task, settings, problem.demos)
         _loop(bc, work_dir, callbacks, f"train {problem.task.name} bc", checkpoints=False)
-        return run_dir.write_bc_run(work_dir, bc, problem.features_dir)
+        return run_dir.write_bc_run(work_dir, bc, features)
     # with local workers this process samples too: it holds a simulator (and the encoder) already
     workers = settings.workers
     if settings.task is None and workers is None and settings.ray_address is None:
@@ -184,22 +170,22 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         if problem.conditions:
             ex.prepare(ex.setup_for(problem.task, problem.features),
                        warm=partial(warm_up, condition=problem.conditions[0]))
-        return _run_gcl(problem, work_dir, resume, callbacks)
+        return _run_gcl(problem, features, work_dir, resume, callbacks)
 
 
 def sample_batches(settings: TrainSettings, conditions: Sequence[Any], guides: int = 0) -> int:
     """Sample batches of one iteration: one per condition, two for the baselines (q_k and the fixed
     q_0), and one per guide condition; by default there are no more workers than these."""
-    return len(conditions) * (1 if settings.ioc.method == "gcl" else 2) + guides
+    return len(conditions) * settings.ioc.kind.batches_per_condition + guides
 
 
-def _progress(alg: Any, record: dict[str, Any], bar: tqdm) -> None:
+def _progress(alg: Any, record: IterationRecord | CloningRecord, bar: tqdm) -> None:
     bar.update(1)
-    if "bc_loss" in record:
-        bar.set_postfix(loss=f"{record['bc_loss']:.3g}")
+    if isinstance(record, CloningRecord):
+        bar.set_postfix(loss=f"{record.bc_loss:.3g}")
     else:
-        bar.set_postfix(samples=record["samples"], ioc=f"{record['ioc_loss']:.3g}",
-                        kl=f"{record['kl']:.3g}", success=f"{record['success_rate']:.0%}")
+        bar.set_postfix(samples=record.samples, ioc=f"{record.ioc_loss:.3g}",
+                        kl=f"{record.means['kl']:.3g}", success=f"{record.means['success_rate']:.0%}")
 
 
 def _loop(alg: Any, work_dir: Path, callbacks: Sequence[Callback], desc: str, checkpoints: bool = True) -> None:
@@ -218,15 +204,15 @@ def _loop(alg: Any, work_dir: Path, callbacks: Sequence[Callback], desc: str, ch
         bar.close()
 
 
-def _run_gcl(problem: TrainProblem, work_dir: Path, resume: bool, callbacks: Sequence[Callback]) -> dict:
+def _run_gcl(problem: Problem, features: Path | None, work_dir: Path, resume: bool,
+             callbacks: Sequence[Callback]) -> dict:
     alg = _resumed(work_dir, problem) if resume else None
     if alg is None:
         ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
-        alg = GuidedCostLearning.start(problem.task, problem.settings, problem.demos, problem.conditions,
-                                       problem.features)
+        alg = GuidedCostLearning.start(problem)
     _loop(alg, work_dir, callbacks, f"train {problem.task.name} {problem.settings.ioc.method}")
-    if not alg.history or alg.history[-1].get("controller") != "final":
+    if not alg.history or alg.history[-1].controller != FINAL:
         alg.score_final()  # the history ends with the controller the run returns
-    summary = run_dir.write_run(work_dir, alg, problem.demos, problem.features_dir)
+    summary = run_dir.write_run(work_dir, alg, problem.demos, features)
     ckpt.remove_checkpoints(work_dir)
     return summary

@@ -20,8 +20,14 @@ FLAGS = {"--autoencoder.decoder-scale": ("autoencoder", "decoder_scale"),
          "--training.slowness-weight": ("training", "slowness_weight"), "--training.lr": ("training", "lr")}
 
 
+def _planned(settings: dict):
+    """The features stage as the CLI plans it from ``settings`` (the flags and the DATASET input)."""
+    return plan_features(stage_settings("features", {k: v for k, v in settings.items() if k != "dataset"}),
+                         settings["dataset"])
+
+
 def _resolved(settings: dict) -> tuple:
-    key = plan_features(settings).spec.settings  # what the stage trains with (and its cache key)
+    key = _planned(settings).spec.settings  # what the stage trains with (and its cache key)
     return tuple(key[table][field] for table, field in FLAGS.values())
 
 
@@ -119,7 +125,7 @@ def test_camera_repeats_tracking_and_write_dataset_flags(tmp_path: Path) -> None
     options = stage_settings("features", {k: v for k, v in settings.items() if k != "dataset"})
     assert options.cameras == ["agentview", "reachview"] and options.write_dataset == tmp_path / "out"
     assert options.pruning.max_duplicate_distance == 0 and options.training.validation_fraction == 0.2
-    key = plan_features(settings).spec.settings
+    key = _planned(settings).spec.settings
     assert key["cameras"] == ["agentview", "reachview"] and key["tracking"]["kalman"] is False
     assert "write_dataset" not in key  # a copy made from the output, not part of it
     out = subprocess.run([sys.executable, "-m", "gcl.cli.main", "features", "--help"], capture_output=True,

@@ -11,6 +11,7 @@ from conftest import assert_frames_match, write_robomimic
 
 from gcl.datasets import IngestSettings, detect_format, ingest, load_dataset
 from gcl.errors import UserError
+from gcl.files import staged_directory
 
 
 def test_robomimic_round_trip(tmp_path):
@@ -55,8 +56,8 @@ def test_robomimic_resized_camera(tmp_path):
 def test_robomimic_bad_episode(tmp_path, kwargs, expected):
     src = tmp_path / "bad.hdf5"
     write_robomimic(src, **kwargs)
-    with pytest.raises(UserError) as err:
-        ingest(src, tmp_path / "out", IngestSettings())
+    with pytest.raises(UserError) as err, staged_directory(tmp_path / "out") as target:  # a direct caller stages
+        ingest(src, target, IngestSettings())
     assert str(err.value) == f"{src}: {expected}"
     assert "\n" not in str(err.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5"]

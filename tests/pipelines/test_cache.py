@@ -212,8 +212,8 @@ def test_a_task_files_learner_default_reaches_the_train_key(tmp_path: Path, monk
     tasks.mkdir()
     monkeypatch.setattr(pipeline_config, "TASK_DEFAULTS_DIR", tasks)
     (tasks / "nav2d.toml").write_text("[train.ioc]\nw_u = 0.05\n")
-    key = stages.plan_train({"task": "nav2d", "demos": str(demos)}).spec.key()
+    key = stages.plan_train(stages.train_settings({"task": "nav2d"}, demos), demos).spec.key()
     (tasks / "nav2d.toml").write_text("[train.ioc]\nw_u = 0.07\n")
-    changed = stages.plan_train({"task": "nav2d", "demos": str(demos)}).spec
+    changed = stages.plan_train(stages.train_settings({"task": "nav2d"}, demos), demos).spec
     assert changed.settings["ioc"]["w_u"] == 0.07
     assert changed.key() != key

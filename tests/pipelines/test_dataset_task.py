@@ -114,7 +114,7 @@ def test_train_and_eval_on_the_demos_own_simulator(lift, tmp_path) -> None:
     shutil.rmtree(copy)  # eval needs the run only
     ev = stages.evaluate(stage_settings("eval", {"conditions": "test", "rollouts": 1}), run, tmp_path / "eval")
     report = json.loads((ev.path / "report.json").read_text())
-    assert [r["variant"] for r in report["records"]] == ["initial", "policy", "global"]
+    assert [r["variant"] for r in report["records"]] == ["initial", "controller", "global"]
     for record in report["records"]:
         assert len(record["per_condition"]) == 1 and record["true_cost"] == -record["reward"]
         assert "final_distance" not in record

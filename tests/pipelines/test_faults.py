@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from gcl.pipelines import stages
+from gcl.pipelines.config import stage_settings
 
 CLI = [sys.executable, "-m", "gcl.cli.main"]
 
@@ -66,9 +67,9 @@ def _alive(pid: int) -> bool:
 
 
 def test_eval_workers_exit_when_their_parent_is_killed(tmp_path) -> None:
-    demos = stages.ingest({"generate": "nav2d", "episodes": 2}, tmp_path / "demos").path
-    run = stages.train({"demos": demos, "task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0, 1],
-                        "gps": {"conditions": 0}}, tmp_path / "run").path
+    demos = stages.ingest(stage_settings("ingest", {"generate": "nav2d", "episodes": 2}), tmp_path / "demos").path
+    run = stages.train(stages.train_settings({"task": "nav2d", "iterations": 1, "ioc_steps": 2, "conditions": [0, 1],
+                                              "gps": {"conditions": 0}}, demos), demos, tmp_path / "run").path
     proc = subprocess.Popen(CLI + ["eval", str(run), "--rollouts", "20000", "--output", str(tmp_path / "eval")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[int] = []
@@ -95,7 +96,7 @@ def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k(
     its own q_k instead, once (the dynamics prior sees the samples once), and the result says so;
     where no step toward q_k has one either, q_k is kept."""
     from gcl.envs import get_task
-    from gcl.algorithms.policy_step import new_condition_policy, random_initial_controller, update_controller
+    from gcl.algorithms.policy_step import new_local_controller, random_initial_controller, update_controller
     from gcl.algorithms.rollouts import SampleRequest, rollout_seeds, sample_batch
     from gcl.algorithms.settings import TrainSettings
     from gcl.policy import CostExpansion, NoPositiveDefiniteStep
@@ -114,7 +115,7 @@ def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k(
                                  np.broadcast_to(np.eye(dX), (T, dX, dX)).copy(),
                                  np.broadcast_to(0.1 * np.eye(dU), (T, dU, dU)).copy(), np.zeros((T, dU, dX)))
 
-    pol = new_condition_policy(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
+    pol = new_local_controller(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
     real_update, references = pol.optimizer.update, []
 
     def update(*args, reference=None):
@@ -127,7 +128,7 @@ def test_a_c_step_with_no_pd_solution_toward_the_global_policy_steps_toward_q_k(
     step = update_controller(pol, Quadratic(), samples, reference=q0)
     assert step["kl_bound"] == "previous" and len(references) == 2 and references[1] is None
     assert pol.prior.n_updates == 1 and pol.controller is not q0
-    plain = new_condition_policy(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
+    plain = new_local_controller(cond, q0, settings.traj_opt, settings.dynamics_prior, seed=0)
     assert update_controller(plain, Quadratic(), samples, reference=q0)["kl_bound"] == "global"
     # no PD step toward either: the controller is kept for this iteration, and the run goes on
     pol.optimizer.update = lambda *a, reference=None: (_ for _ in ()).throw(NoPositiveDefiniteStep("no PD step"))

@@ -17,6 +17,7 @@ from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.run_dir import load_robot_policy
+from gcl.splits import Split
 from gcl.pipelines.trainer import train
 
 RAW = {"task": "nav2d", "conditions": [0, 1], "iterations": 3, "samples_per_iter": 4, "ioc_steps": 30, "seed": 1,
@@ -60,8 +61,8 @@ def test_eval_on_random_conditions_scores_the_global_policy_deterministically(gp
     b = json.loads((tmp_path / "b" / "report.json").read_text())
     assert a["records"] == b["records"]
     variants = [r["variant"] for r in a["records"]]
-    assert variants == ["initial", "policy", "global"]
-    glob, pol = _record(a, "global"), _record(a, "policy")
+    assert variants == ["initial", "controller", "global"]
+    glob, pol = _record(a, "global"), _record(a, "controller")
     run = json.loads((gps_run / "run.json").read_text())
     assert glob["samples"] == pol["samples"] == run["samples_used"] == 12  # no samples of its own
     assert [r["rollouts"] for r in glob["per_condition"]] == [1, 1, 1]  # its mean, on a deterministic reset
@@ -79,13 +80,13 @@ def test_eval_of_several_splits_reports_each_as_it_is_alone(gps_run: Path, tmp_p
     report = json.loads((tmp_path / "both" / "report.json").read_text())
     assert report["split"] == "train,random"
     assert [(r["split"], r["variant"]) for r in report["records"]] == [
-        (s, v) for s in ("train", "random") for v in ("initial", "policy", "global")]
-    assert set(summary["success_rate"]) == {f"{s}/{v}" for s in ("train", "random") for v in ("initial", "policy", "global")}
+        (s, v) for s in ("train", "random") for v in ("initial", "controller", "global")]
+    assert set(summary["success_rate"]) == {f"{s}/{v}" for s in ("train", "random") for v in ("initial", "controller", "global")}
     for split in ("train", "random"):
         evaluate(EvalSettings(conditions=split, count=3, rollouts=2, seed=4), gps_run, tmp_path / split, workers=1)
         alone = json.loads((tmp_path / split / "report.json").read_text())["records"]
         assert [r for r in report["records"] if r["split"] == split] == alone
-    assert stage_settings("eval", {"conditions": ["train", "random"]}).conditions == "train,random"
+    assert stage_settings("eval", {"conditions": ["train", "random"]}).conditions == (Split.TRAIN, Split.RANDOM)
     with pytest.raises(UserError, match="eval.conditions: 'random,random' names a split twice"):
         stage_settings("eval", {"conditions": "random,random"})
     with pytest.raises(UserError, match="eval.conditions: 'tset' is not one of"):
@@ -99,7 +100,7 @@ def test_a_run_without_the_global_policy_has_no_global_variant(tmp_path: Path, g
     assert not (work / "global_policy.json").exists()
     evaluate(EvalSettings(conditions="val", count=4, rollouts=1), work, tmp_path / "ev", workers=1)
     report = json.loads((tmp_path / "ev" / "report.json").read_text())
-    assert [r["variant"] for r in report["records"]] == ["initial", "policy"]
+    assert [r["variant"] for r in report["records"]] == ["initial", "controller"]
     assert [r["condition"] for r in report["records"][0]["per_condition"]] == [0, 1, 2, 3]
     with pytest.raises(UserError, match="global_policy.json: not found"):
         load_robot_policy(work)
@@ -119,7 +120,7 @@ def test_behaviour_cloning_trains_the_same_network_on_the_demos_and_eval_scores_
     evaluate(EvalSettings(conditions="random", count=2, seed=4), work, tmp_path / "ev", workers=1)
     report = json.loads((tmp_path / "ev" / "report.json").read_text())
     (rec,) = report["records"]
-    assert rec["variant"] == "policy" and rec["method"] == "bc" and rec["samples"] == 0
+    assert rec["variant"] == "global" and rec["method"] == "bc" and rec["samples"] == 0
     assert [r["source_condition"] for r in rec["per_condition"]] == [None, None]
 
 

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from gcl import config
-from gcl.datasets import Episode, write_dataset
+from gcl.datasets import DatasetSpec, Episode, write_dataset
 from gcl.errors import UserError
 from gcl.files import read_arrays
-from gcl.pipelines import gcl_loop, run_dir
+from gcl.algorithms import gcl_loop
+from gcl.pipelines import run_dir
 from gcl.pipelines.checkpoint import load_latest_checkpoint
 from gcl.algorithms.settings import TrainSettings
 from gcl.pipelines.config import EvalSettings, stage_settings, task_defaults
@@ -96,7 +97,7 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
     summary = evaluate(EvalSettings(rollouts=5, reoptimize=True, reopt_iterations=4), run, out)
     report = json.loads((out / "report.json").read_text())
     assert summary["report"] == "report.json" and len(summary["lines"]) == 4
-    initial, policy, reopt, glob = (_record(report, v) for v in ("initial", "policy", "reopt", "global"))
+    initial, policy, reopt, glob = (_record(report, v) for v in ("initial", "controller", "reopt", "global"))
     assert glob["samples"] == 20 and glob["optimisation_samples"] == 0
     # the learned controller beats q_0 on the ground-truth cost it never saw
     assert policy["true_cost"] < initial["true_cost"]
@@ -113,7 +114,7 @@ def test_train_eval_improves_on_the_initial_controller(baseline_run: Path, tmp_p
 def test_eval_on_test_conditions_uses_the_nearest_trained_controller(baseline_run: Path, tmp_path: Path) -> None:
     report_a = evaluate(EvalSettings(conditions="test", rollouts=2), baseline_run, tmp_path / "a", workers=2)
     report = json.loads((tmp_path / "a" / report_a["report"]).read_text())
-    policy = _record(report, "policy")
+    policy = _record(report, "controller")
     assert [p["condition"] for p in policy["per_condition"]] == [0, 1, 2, 3]
     assert {p["source_condition"] for p in policy["per_condition"]} == {0}
     # same seed, same report, whether the 4 conditions are scored in 2 worker processes or in this one
@@ -222,8 +223,8 @@ def test_demos_whose_state_size_does_not_match_the_task(tmp_path: Path) -> None:
     episodes = [Episode(states=rng.normal(size=(60, 3)), actions=rng.normal(size=(60, 2)), task="nav",
                         meta={"condition": 0})]
     root = tmp_path / "wrong"
-    write_dataset(root, episodes, fps=20, task_text="nav", repo_id="local/wrong",
-                  state_names=["a", "b", "c"], action_names=["fx", "fy"], cameras=[])
+    write_dataset(root, episodes, DatasetSpec(repo_id="local/wrong", fps=20, task_text="nav",
+                                              state_names=["a", "b", "c"], action_names=["fx", "fy"], cameras=[]))
     with pytest.raises(UserError) as err:
         train(SMALL, root, None, tmp_path / "run")
     message = str(err.value)
@@ -301,7 +302,7 @@ def test_resume_after_sigkill_of_a_real_process(nav_demos: Path, tmp_path: Path)
     settings = small(iterations=8)
     work = tmp_path / "killed"
     code = ("import sys, torch; torch.set_num_threads(1); from pathlib import Path; from gcl import config; "
-            "from gcl.pipelines.config import TrainSettings; from gcl.pipelines.trainer import train; "
+            "from gcl.algorithms.settings import TrainSettings; from gcl.pipelines.trainer import train; "
             f"train(config.build(TrainSettings, {config.to_dict(settings)!r}), Path(sys.argv[1]), None, "
             "Path(sys.argv[2]))")
     proc = subprocess.Popen([sys.executable, "-c", code, str(nav_demos), str(work)],

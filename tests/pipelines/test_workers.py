@@ -18,7 +18,8 @@ from gcl import config
 from gcl.envs import get_task
 from gcl.errors import UserError
 from gcl.files import read_arrays
-from gcl.pipelines import gcl_loop, run_dir, stages
+from gcl.algorithms import gcl_loop
+from gcl.pipelines import run_dir, stages
 from gcl.pipelines.checkpoint import load_latest_checkpoint
 from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
@@ -136,7 +137,7 @@ def test_the_worker_settings_are_checked_and_left_out_of_the_stage_key(nav_demos
     assert "\n" not in str(err.value)
     with pytest.raises(UserError, match="train.workers: must be >= 1"):
         tiny(workers=0)
-    keys = {stages.plan_train({"demos": nav_demos, **TINY, **over}).spec.key()
+    keys = {stages.plan_train(stages.train_settings({**TINY, **over}, nav_demos), nav_demos).spec.key()
             for over in ({}, {"workers": 2}, {"ray_address": "auto", "workers": 8})}
     assert len(keys) == 1
 
@@ -188,7 +189,7 @@ def test_a_dataset_task_is_rebuilt_in_the_workers(tmp_path: Path) -> None:
 
     script = _load("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
     script.make_lift_file(tmp_path / "lift.hdf5", demos=3, valid=1, seed=0, image_size=32)
-    ds = stages.ingest({"input": tmp_path / "lift.hdf5"}, tmp_path / "ds").path
+    ds = stages.ingest(stage_settings("ingest", {}), tmp_path / "ds", source=tmp_path / "lift.hdf5").path
     task = build_dataset_task(ds, dataset_source(ds), (), 8, tmp_path / "task" / "models").task
     cond = task.conditions("train")[1]
     x0 = task.make_env(cond).reset()
