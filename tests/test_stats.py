@@ -1,6 +1,7 @@
-"""The benchmarks' statistics helper and process grid (benchmarks/stats.py, benchmarks/bench_common.py).
+"""The benchmarks' statistics helper and process grid (benchmarks/common/stats.py,
+benchmarks/common/bench_common.py).
 
-benchmarks/ is a folder of scripts, not a package: its folder goes on sys.path, as when a script runs.
+The repository root goes on sys.path, as when a benchmark script runs by its path.
 """
 
 from __future__ import annotations
@@ -11,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_common import run_grid  # noqa: E402
-from stats import Interval, format_interval, separated, t_interval  # noqa: E402
+from benchmarks.common.bench_common import run_grid  # noqa: E402
+from benchmarks.common.stats import Interval, format_interval, separated, t_interval  # noqa: E402
 
 # Student's t quantile t_{0.975, 4} from a printed table (e.g. NIST/SEMATECH e-Handbook, 1.3.6.7.2)
 T_975_4 = 2.776

@@ -6,7 +6,7 @@ global policy on) and BC on the same demos (``train --ioc.method bc``), both sco
 --conditions random --count N --seed E`` on the same draws (E = ``--eval-seed`` + seed, so each seed
 meets new conditions). Random draws are reported, never tuned on: this script chooses no setting.
 Prints one line per (task, seed) with the success and the task's metric (lower is better) of the
-global policy (variant ``global``) and of BC (variant ``policy``), the mean and 95 % t interval over
+global policy and of BC (variant ``global`` of each run), the mean and 95 % t interval over
 the seeds, and in how many seeds the global policy's success is at least BC's; writes
 ``--output``/bc_vs_global.json. ``benchmarks/paper/results.py`` puts the same table in docs/results.md.
 
@@ -29,7 +29,7 @@ from benchmarks.paper.paper_fig2 import METRIC  # noqa: E402  (the task's own me
 from benchmarks.studies.val_sweep import run_job  # noqa: E402
 
 # arm → (train settings on top of the task's defaults, eval variant scored)
-ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "policy")}
+ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "global")}
 LABEL = {"global": "GCL global", "bc": "BC"}
 
 

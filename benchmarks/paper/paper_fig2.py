@@ -72,11 +72,12 @@ def demos_job(job: dict) -> dict:
     reaches on the training conditions)."""
     from gcl.envs import get_task
     from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
     from gcl.pipelines.demos import load_demos
 
     t0 = time.perf_counter()
-    demos = cached_stage(stages.plan_ingest({"generate": job["task"], "episodes": job["episodes"],
-                                             "seed": job["seed"]}), Path(job["root"]))
+    demos = cached_stage(stages.plan_ingest(stage_settings("ingest", {
+        "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"]})), Path(job["root"]))
     task = get_task(job["task"])
     demo_set = load_demos(demos, task)
     values = []
@@ -90,8 +91,10 @@ def demos_job(job: dict) -> dict:
 
 
 def _per_condition(report: dict, variant: str, metric: str, conditions: list[int]) -> dict[int, float] | None:
+    from gcl.pipelines.evaluate import canonical_variant
+
     for record in report["records"]:
-        if record["variant"] == variant:
+        if canonical_variant(record) == variant:
             return {int(c["condition"]): float(c[metric]) for c in record["per_condition"]
                     if int(c["condition"]) in conditions}
     return None
@@ -101,25 +104,27 @@ def run_job(job: dict) -> dict:
     """One method on one (task, seed, init): train (and eval for BC and GCL's global policy); the
     final metric per test condition, and for the IOC methods the learning curve."""
     from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
     from gcl.pipelines.evaluate import learning_curves
 
     t0 = time.perf_counter()
     root, metric, conditions, method = Path(job["root"]), job["metric"], job["conditions"], job["method"]
-    common = {"task": job["task"], "seed": job["seed"], "demos": job["demos"], "iterations": job["iterations"],
-              "workers": 1}
+    demos = Path(job["demos"])
+    common = {"task": job["task"], "seed": job["seed"], "iterations": job["iterations"], "workers": 1}
     if method == "bc":
         settings = config.merge(job["overrides"], common | {"ioc": {"method": "bc"}})
     else:
         settings = config.merge(job["overrides"], common | {
             "ioc": {"method": method}, "init": {"source": job["init"]}, "split": job["split"], "conditions": conditions,
             "samples_per_iter": job["samples_per_iter"], "ioc_steps": job["ioc_steps"]})
-    run = cached_stage(stages.plan_train(settings), root)
+    run = cached_stage(stages.plan_train(stages.train_settings(settings, demos), demos), root)
     out: dict = {"train_seconds": build_seconds(run)}
     if method == "bc":
-        ev = cached_stage(stages.plan_eval({"run": run, "conditions": job["split"], "rollouts": 1,
-                                            **({"count": max(conditions) + 1} if job["split"] == "val" else {}),
-                                            "seed": job["seed"], "workers": 1}), root)
-        out["per_condition"] = _per_condition(read_json(ev / "report.json"), "policy", metric, conditions)
+        ev = cached_stage(stages.plan_eval(stage_settings("eval", {
+            "conditions": job["split"], "rollouts": 1,
+            **({"count": max(conditions) + 1} if job["split"] == "val" else {}),
+            "seed": job["seed"], "workers": 1}), run), root)
+        out["per_condition"] = _per_condition(read_json(ev / "report.json"), "controller", metric, conditions)
         out["eval_seconds"] = build_seconds(ev)
     else:
         history = read_json(run / "history.json")
@@ -130,8 +135,8 @@ def run_job(job: dict) -> dict:
         out["curve"] = learning_curves(history, metric)
         if method == "gcl" and read_json(run / "run.json")["settings"]["global_policy"]:
             # the run's own (test) conditions; one rollout: the policy's mean is deterministic
-            ev = cached_stage(stages.plan_eval({"run": run, "conditions": "train", "rollouts": 1,
-                                                "seed": job["seed"], "workers": 1}), root)
+            ev = cached_stage(stages.plan_eval(stage_settings("eval", {
+                "conditions": "train", "rollouts": 1, "seed": job["seed"], "workers": 1}), run), root)
             out["global"] = _per_condition(read_json(ev / "report.json"), "global", metric, conditions)
             out["eval_seconds"] = build_seconds(ev)
     missing = sorted(set(conditions) - set(out["per_condition"] or {}))

@@ -54,8 +54,8 @@ COLUMNS = ("initial", "relent", "bc", "gcl_policy", "gcl_reopt", "gcl_global")
 LABEL = {"initial": "q_0", "relent": "RelEnt", "bc": "BC", "gcl_policy": "GCL policy", "gcl_reopt": "GCL reopt",
          "gcl_global": "GCL global"}
 # where each column comes from: (method of the run, eval variant)
-SOURCE = {"initial": ("gcl", "initial"), "relent": ("relent", "policy"), "bc": ("bc", "policy"),
-          "gcl_policy": ("gcl", "policy"), "gcl_reopt": ("gcl", "reopt"), "gcl_global": ("gcl", "global")}
+SOURCE = {"initial": ("gcl", "initial"), "relent": ("relent", "controller"), "bc": ("bc", "global"),
+          "gcl_policy": ("gcl", "controller"), "gcl_reopt": ("gcl", "reopt"), "gcl_global": ("gcl", "global")}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -90,17 +90,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def inputs_job(job: dict) -> dict:
     """The demos of one (task, seed) and, for a vision task, its feature points."""
     from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
 
     t0 = time.perf_counter()
     root = Path(job["root"])
-    demos = cached_stage(stages.plan_ingest({"generate": job["task"], "episodes": job["episodes"],
-                                             "seed": job["seed"], "image_size": [job["image_size"]] * 2}), root)
+    demos = cached_stage(stages.plan_ingest(stage_settings("ingest", {
+        "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"],
+        "image_size": [job["image_size"]] * 2})), root)
     out = {"demos": str(demos), "features": None, "build_seconds": build_seconds(demos)}
     if job["vision"]:
-        features = cached_stage(stages.plan_features(
-            {"dataset": demos, "autoencoder": {"points": job["points"], "temperature": job["temperature"]},
-             "training": {"epochs": job["epochs"]},
-             "seed": job["seed"]}), root)
+        features = cached_stage(stages.plan_features(stage_settings("features", {
+            "autoencoder": {"points": job["points"], "temperature": job["temperature"]},
+            "training": {"epochs": job["epochs"]}, "seed": job["seed"]}), demos), root)
         out |= {"features": str(features), "build_seconds": out["build_seconds"] + build_seconds(features)}
     return out | {"seconds": time.perf_counter() - t0}
 
@@ -109,11 +110,13 @@ def run_job(job: dict) -> dict:
     """One method on one (task, cost, seed): train, then eval on the test conditions; per eval
     variant, the per-condition records of ``job["conditions"]``."""
     from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
+    from gcl.pipelines.evaluate import canonical_variant
 
     t0 = time.perf_counter()
     root, method, conditions = Path(job["root"]), job["method"], job["conditions"]
-    settings = {"task": job["task"], "iterations": job["iterations"], "seed": job["seed"], "demos": job["demos"],
-                "workers": 1} | ({"features": job["features"]} if job["features"] else {})
+    demos, features = Path(job["demos"]), Path(job["features"]) if job["features"] else None
+    settings = {"task": job["task"], "iterations": job["iterations"], "seed": job["seed"], "workers": 1}
     if method == "bc":
         settings = config.merge(job["overrides"], settings | {"ioc": {"method": "bc"}})
         evaluation = {"conditions": job["split"], "rollouts": 1,
@@ -128,15 +131,16 @@ def run_job(job: dict) -> dict:
         # "train": the run's own conditions, which are the test (or val) conditions
         evaluation = {"conditions": "train", "rollouts": job["rollouts"], "reoptimize": method == "gcl" and job["reopt"],
                       "reopt_iterations": job["reopt_iterations"]}
-    run = cached_stage(stages.plan_train(settings), root)
-    ev = cached_stage(stages.plan_eval({"run": run, "seed": job["seed"], "workers": 1} | evaluation), root)
+    run = cached_stage(stages.plan_train(stages.train_settings(settings, demos), demos, features), root)
+    ev = cached_stage(stages.plan_eval(stage_settings("eval", {"seed": job["seed"], "workers": 1} | evaluation), run),
+                      root)
     report = read_json(ev / "report.json")
     variants = {}
     for record in report["records"]:
         per = [c for c in record["per_condition"] if int(c["condition"]) in conditions]
         if sorted(int(c["condition"]) for c in per) != sorted(conditions):
             raise SystemExit(f"{ev / 'report.json'}: {record['variant']} lacks test condition(s) of {conditions}")
-        variants[record["variant"]] = {"per_condition": per, "samples": record["samples"],
+        variants[canonical_variant(record)] = {"per_condition": per, "samples": record["samples"],
                                        "rollouts_per_condition": int(per[0].get("rollouts", job["rollouts"]))}
     return {"variants": variants, "train_seconds": build_seconds(run), "eval_seconds": build_seconds(ev),
             "seconds": time.perf_counter() - t0}

@@ -4,7 +4,7 @@
    ``--workers 1`` (in this process), 2, ... and with Ray (``--ray-address local``, its own
    in-process Ray), each run checked bit-identical to ``--workers 1``;
 2. process start-up CPU before the first useful work: a stage process (imports, then the first
-   cost update, whose Adam is built with ``torch.optim.Adam`` before and ``gcl.processes.adam``
+   cost update, whose Adam is ``torch.optim.Adam`` before and ``gcl.optim.Adam``
    after) and a worker (multiprocessing's spawn with torch imported at start, before; a
    ``gcl.processes.WorkerProcess``, after), each in fresh interpreters.
 
@@ -38,7 +38,8 @@ def _cpu() -> float:
 
 def prepare_data() -> tuple[Path, Path]:
     """reach_visual demos (2 conditions, 64x64) and a small trained encoder, made once."""
-    from gcl.perception import FeatureSettings
+    from gcl.files import staged_directory
+    from gcl.pipelines.config import stage_settings
     from gcl.pipelines.features import extract_features
     from gcl.pipelines.generate import generate_demos
 
@@ -46,12 +47,14 @@ def prepare_data() -> tuple[Path, Path]:
     if not demos.exists():
         generate_demos("reach_visual", 2, demos, seed=0, image_size=(64, 64))
     if not features.exists():
-        extract_features(demos, features, FeatureSettings(autoencoder={"points": 16}, training={"epochs": 10}, seed=0))
+        settings = stage_settings("features", {"autoencoder": {"points": 16}, "training": {"epochs": 10}, "seed": 0})
+        with staged_directory(features) as target:  # complete or not at all
+            extract_features(demos, target, settings)
     return demos, features
 
 
 def timed_train(label: str, over: dict, iterations: int, samples: int, demos: Path, features: Path) -> dict:
-    from gcl.pipelines.config import stage_settings
+    from gcl.pipelines.stages import train_settings
     from gcl.pipelines.trainer import train
 
     raw = {"task": "reach_visual", "conditions": [0, 1], "iterations": iterations, "samples_per_iter": samples,
@@ -63,7 +66,7 @@ def timed_train(label: str, over: dict, iterations: int, samples: int, demos: Pa
         shutil.rmtree(work)
     marks: list[float] = []
     t0, c0 = time.time(), _cpu()
-    train(stage_settings("train", raw), demos, features, work, callbacks=[lambda alg, rec: marks.append(time.time())])
+    train(train_settings(raw, demos), demos, features, work, callbacks=[lambda alg, rec: marks.append(time.time())])
     wall = time.time() - t0
     steady = [b - a for a, b in zip(marks, marks[1:])]  # iterations after the first: workers already up
     return {"label": label, "wall_s": wall, "first_iteration_s": marks[0] - t0,
@@ -95,7 +98,7 @@ import torch
 from gcl.ioc import CostLearner, IOCSettings, build_cost
 import gcl.ioc.learner
 if sys.argv[1] == "before":
-    gcl.ioc.learner.adam = lambda params, **kw: torch.optim.Adam(params, **kw)
+    gcl.ioc.learner.Adam = torch.optim.Adam
 torch.manual_seed(0)
 rng = np.random.default_rng(0)
 X, U = rng.normal(size=(3, 10, 4)), rng.normal(size=(3, 10, 2))

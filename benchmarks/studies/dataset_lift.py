@@ -23,6 +23,8 @@ import gcl  # noqa: F401  (process defaults before mujoco)
 from gcl import config
 from gcl.files import read_json, write_json
 from gcl.pipelines import stages
+from gcl.pipelines.config import stage_settings
+from gcl.pipelines.evaluate import canonical_variant
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
 from benchmarks.common.bench_common import cached_stage, train_overrides  # noqa: E402
@@ -55,38 +57,39 @@ def main(argv: list[str] | None = None) -> int:
     seconds["make file"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    dataset = cached_stage(stages.plan_ingest({"input": source}), root)
+    dataset = cached_stage(stages.plan_ingest(stage_settings("ingest", {}), source), root)
     seconds["ingest"] = time.perf_counter() - t0
-    train = config.merge(train_overrides(args.train_set), {"demos": dataset, "seed": args.seed}
+    # no task: the demos' own robosuite environment, under the robosuite_<env> task file's defaults
+    train = config.merge(train_overrides(args.train_set), {"seed": args.seed}
                          | ({"iterations": args.iterations} if args.iterations else {}))
     t0 = time.perf_counter()
-    run = cached_stage(stages.plan_train(train), root)
+    run = cached_stage(stages.plan_train(stages.train_settings(train, dataset), dataset), root)
     seconds["train"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ev = cached_stage(stages.plan_eval({"run": run, "conditions": "test", "rollouts": args.rollouts,
-                                        "seed": args.seed}), root)
+    ev = cached_stage(stages.plan_eval(stage_settings("eval", {"conditions": "test", "rollouts": args.rollouts,
+                                                               "seed": args.seed}), run), root)
     seconds["eval"] = time.perf_counter() - t0
 
     report = read_json(ev / "report.json")
     task = read_json(run / "task" / "task.json")
-    by_variant = {r["variant"]: r for r in report["records"]}
+    by_variant = {canonical_variant(r): r for r in report["records"]}
     print(f"task: {task['env_name']}, horizon T={task['horizon']} (shortest training demo unless train.horizon), "
           f"state {task['state']['entries']}; {len(task['conditions']['train'])} training, "
           f"{len(task['conditions']['test'])} test conditions")
-    print("test condition (demo)      initial   GCL policy")
+    print("test condition (demo)      initial   GCL controller")
     rows = []
     for i, cond in enumerate(task["conditions"]["test"]):
         init = by_variant["initial"]["per_condition"][i]["success_rate"]
-        pol = by_variant["policy"]["per_condition"][i]["success_rate"]
-        rows.append({"demo": cond["demo"], "initial": init, "policy": pol})
+        pol = by_variant["controller"]["per_condition"][i]["success_rate"]
+        rows.append({"demo": cond["demo"], "initial": init, "controller": pol})
         print(f"  {i} ({cond['demo']:10s})           {100 * init:5.0f} %   {100 * pol:5.0f} %")
     print(f"  all                       {100 * by_variant['initial']['success_rate']:5.0f} %   "
-          f"{100 * by_variant['policy']['success_rate']:5.0f} %")
+          f"{100 * by_variant['controller']['success_rate']:5.0f} %")
     for stage, s in seconds.items():
         print(f"{stage:10s} {s:7.1f} s")
     out = {"command": " ".join(sys.argv), "date": time.strftime("%Y-%m-%d %H:%M"), "seconds": seconds,
            "per_condition": rows, "initial": by_variant["initial"]["success_rate"],
-           "policy": by_variant["policy"]["success_rate"], "horizon": task["horizon"],
+           "controller": by_variant["controller"]["success_rate"], "horizon": task["horizon"],
            "state": task["state"]["entries"], "load_average": os.getloadavg()[0]}
     write_json(root / "dataset_lift.json", out)
     return 0

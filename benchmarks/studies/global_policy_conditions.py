@@ -3,7 +3,7 @@ policy that generalises). For each task and each count C of training conditions 
 ones, then its fixed draws), one set of expert demos over C conditions, then GCL with the global
 policy (MDGPS) and, beside it, the same run without the global step; both are scored by ``eval
 --conditions random`` on the same draws: the global policy (variant ``global``) against the
-nearest-controller transfer (variant ``policy``). Also reported, from the same runs: the wall time per
+nearest-controller transfer (variant ``controller``). Also reported, from the same runs: the wall time per
 iteration with and without the global step (same machine, same moment: a ratio). The state tasks
 train with their own defaults (gcl/configs/tasks/<task>.toml); reach_visual with the demo's features
 and train settings (gcl/configs/demo_vision.toml).
@@ -29,6 +29,8 @@ from benchmarks.common.bench_common import cached_stage, provenance  # noqa: E40
 
 from gcl.files import read_json, write_json
 from gcl.pipelines import stages
+from gcl.pipelines.config import stage_settings
+from gcl.pipelines.evaluate import canonical_variant
 
 VISION = {"reach_visual"}
 # a vision task runs with the demo's features and train settings (gcl/configs/demo_vision.toml), but its own
@@ -40,7 +42,7 @@ DEMO_TRAIN = {k: v for k, v in _DEMO["train"].items() if k not in ("task", "cond
 
 def _success(report: dict, variant: str) -> float | None:
     for r in report["records"]:
-        if r["variant"] == variant:
+        if canonical_variant(r) == variant:
             return float(r["success_rate"])
     return None
 
@@ -69,21 +71,19 @@ def main(argv: list[str] | None = None) -> int:
                           "seed": seed}
                 if task in VISION:
                     ingest["image_size"] = [64, 64]
-                demos = cached_stage(stages.plan_ingest(ingest), root)
+                demos = cached_stage(stages.plan_ingest(stage_settings("ingest", ingest)), root)
                 features = None
                 if task in VISION:
                     features = cached_stage(stages.plan_features(
-                        {**DEMO_FEATURES, "dataset": demos, "seed": seed}), root)
+                        stage_settings("features", {**DEMO_FEATURES, "seed": seed}), demos), root)
                 row = {"task": task, "conditions": count, "seed": seed}
                 for gps in (True, False):
                     settings = {**(DEMO_TRAIN if task in VISION else {}), "task": task, "seed": seed,
-                                "global_policy": gps, "conditions": list(range(count)), "demos": demos}
+                                "global_policy": gps, "conditions": list(range(count))}
                     if args.iterations is not None:
                         settings["iterations"] = args.iterations
-                    if features is not None:
-                        settings["features"] = features
                     t0 = time.perf_counter()
-                    plan = stages.plan_train(settings)
+                    plan = stages.plan_train(stages.train_settings(settings, demos), demos, features)
                     run = cached_stage(plan, root)
                     spent = time.perf_counter() - t0
                     # a cached run costs nothing now: its time is the one measured when it was made
@@ -91,13 +91,13 @@ def main(argv: list[str] | None = None) -> int:
                     spent = timings.setdefault(str(run), spent)
                     write_json(timing_file, timings)
                     meta = read_json(run / "run.json")
-                    report_dir = cached_stage(stages.plan_eval({"run": run, "conditions": "random",
-                                                                "count": args.random, "seed": args.eval_seed,
-                                                                "rollouts": 3}), root)
+                    report_dir = cached_stage(stages.plan_eval(stage_settings("eval", {
+                        "conditions": "random", "count": args.random, "seed": args.eval_seed, "rollouts": 3}), run),
+                        root)
                     report = read_json(report_dir / "report.json")
                     key = "gps" if gps else "lg"
                     row[f"{key}_seconds_per_iteration"] = spent / max(1, int(meta["iterations"]))
-                    row[f"{key}_transfer"] = _success(report, "policy")
+                    row[f"{key}_transfer"] = _success(report, "controller")
                     if gps:
                         row["global"] = _success(report, "global")
                 rows.append(row)

@@ -110,7 +110,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     threads = torch.get_num_threads()
     from gcl.datasets import load_dataset
-    from gcl.perception import FeatureSettings, load_feature_encoder, read_features
+    from gcl.perception import load_feature_encoder, read_features
+    from gcl.pipelines.config import stage_settings
     from gcl.pipelines.features import extract_features
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -124,11 +125,11 @@ def main() -> None:
         def given(**values):  # a flag left out means the setting's own default
             return {k: v for k, v in values.items() if v is not None}
 
-        settings = FeatureSettings(
-            seed=args.seed,
-            autoencoder=given(points=args.points, decoder_scale=args.decoder_scale, temperature=args.temperature),
-            training=given(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                           slowness_weight=args.slowness_weight))
+        settings = stage_settings("features", {
+            "seed": args.seed,
+            "autoencoder": given(points=args.points, decoder_scale=args.decoder_scale, temperature=args.temperature),
+            "training": given(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                              slowness_weight=args.slowness_weight)})
         start = time.perf_counter()
         summary = extract_features(ds, Path(tmp) / "features", settings)
         seconds = time.perf_counter() - start

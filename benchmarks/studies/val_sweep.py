@@ -31,22 +31,23 @@ from gcl.files import read_json, write_json
 def run_job(job: dict) -> dict:
     """One (candidate, seed): its demos, its train run and the val scores of every variant."""
     from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
+    from gcl.pipelines.evaluate import canonical_variant
 
     t0 = time.perf_counter()
     root = Path(job["root"])
-    demos = cached_stage(stages.plan_ingest({"generate": job["task"], "episodes": job["episodes"],
-                                             "seed": job["seed"]}), root)
-    settings = config.merge(job["candidate"], {"task": job["task"], "seed": job["seed"], "demos": demos,
-                                               "workers": 1})
-    run = cached_stage(stages.plan_train(settings), root)
+    demos = cached_stage(stages.plan_ingest(stage_settings("ingest", {
+        "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"]})), root)
+    settings = config.merge(job["candidate"], {"task": job["task"], "seed": job["seed"], "workers": 1})
+    run = cached_stage(stages.plan_train(stages.train_settings(settings, demos), demos), root)
     # "val" unless a caller scores other draws (benchmarks/paper/bc_vs_global.py: random ones, its own seed)
-    ev = cached_stage(stages.plan_eval({"run": run, "conditions": job.get("conditions", "val"), "count": job["count"],
-                                        "seed": job.get("eval_seed", job["seed"]), "rollouts": job["rollouts"],
-                                        "workers": 1}), root)
-    report = read_json(ev / "report.json")
-    return {"success": {r["variant"]: float(r["success_rate"]) for r in report["records"]},
-            "final_distance": {r["variant"]: float(r["final_distance"]) for r in report["records"]},
-            "true_cost": {r["variant"]: float(r["true_cost"]) for r in report["records"] if "true_cost" in r},
+    ev = cached_stage(stages.plan_eval(stage_settings("eval", {
+        "conditions": job.get("conditions", "val"), "count": job["count"],
+        "seed": job.get("eval_seed", job["seed"]), "rollouts": job["rollouts"], "workers": 1}), run), root)
+    records = {canonical_variant(r): r for r in read_json(ev / "report.json")["records"]}
+    return {"success": {v: float(r["success_rate"]) for v, r in records.items()},
+            "final_distance": {v: float(r["final_distance"]) for v, r in records.items()},
+            "true_cost": {v: float(r["true_cost"]) for v, r in records.items() if "true_cost" in r},
             "train_seconds": build_seconds(run), "iterations": read_json(run / "run.json")["iterations"],
             "seconds": time.perf_counter() - t0}
 
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                                          "rows": rows})
     print(f"\n{args.task}: success on {args.count} val conditions, mean and 95 % CI over seeds {args.seeds}")
     variants = sorted({v for r in rows for v in r["success"]})
-    print("| candidate | " + " | ".join(variants) + " | per seed (global, else policy) |")
+    print("| candidate | " + " | ".join(variants) + " | per seed (global, else controller) |")
     print("|---|" + "---|" * (len(variants) + 1))
     for c in candidates:
         sel = [r for r in rows if r["candidate"] == c]
@@ -95,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         for v in variants:
             values = [r["success"][v] for r in sel if v in r["success"]]
             cells.append(format_interval(t_interval(values), scale=100, unit=" %", decimals=0) if values else "—")
-        main_variant = "global" if all("global" in r["success"] for r in sel) else "policy"
+        main_variant = "global" if all("global" in r["success"] for r in sel) else "controller"
         per_seed = ", ".join(f"{100 * r['success'][main_variant]:.0f}" for r in sel)
         print(f"| `{json.dumps(c)}` | " + " | ".join(cells) + f" | {per_seed} |")
     return 0

@@ -1,6 +1,6 @@
 """On reach_visual, some kept feature point sees the camera-only target disk (paper §6.2).
 
-Runs benchmarks/reach_visual_features.py with the demo config's feature settings (16 points,
+Runs benchmarks/studies/reach_visual_features.py with the demo config's feature settings (16 points,
 30 epochs, 4 demos at 64x64): at t = 0 the arm has the same pose in every condition, so a kept
 point whose x and y both follow the disk's pixel position across the conditions tracks the disk.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "reach_visual_features.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "studies" / "reach_visual_features.py"
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 """The trained autoencoder does not depend on torch's intra-op thread count (docs/design.md §5, determinism):
 with 2 threads, conv/batch-norm backward reductions are split differently and round differently, and
 on reach_visual that alone moved the best kept point's |corr| with the target disk from 0.998 to 0.82
-(benchmarks/reach_visual_features.py --threads 1 / 2)."""
+(benchmarks/studies/reach_visual_features.py --threads 1 / 2)."""
 
 from __future__ import annotations
 
