@@ -2,8 +2,11 @@
 
     .venv/bin/python scripts/make_robomimic_lift.py --output lift.hdf5 [--demos 12] [--valid 2]
         [--seed 0] [--image-size 84] [--camera agentview] [--no-images] [--max-steps 120]
+        [--schema robosuite|robomimic]
 
-Only robosuite's own API and h5py are used (no gcl writer). The env is
+The demos come from robosuite's own API; the file is written by ``gcl.pipelines.robomimic_export``
+(h5py + numpy, robomimic's layout, checked against the robosuite-1.4.1/robomimic-0.3 files in
+tests/data/robomimic/ by tests/pipelines/test_robomimic_export.py; no gcl dataset writer). The env is
 ``robosuite.make("Lift", robots="Panda", controller_configs=<the Panda's default composite
 controller, arm OSC_POSE>, control_freq=20, reward_shaping=True, use_object_obs=True,
 ignore_done=True, camera ...)``; robosuite places the cube itself, numpy's global RNG seeded
@@ -31,6 +34,14 @@ The file follows robomimic's schema (``robomimic/envs/env_robosuite.py`` and
   ``attrs["model_file"]`` (``env.sim.model.get_xml()`` right after reset);
 - ``mask/train``, ``mask/valid``: bytes demo names (the last ``--valid`` demos are valid).
 
+``--schema robomimic`` writes robomimic's own observation view instead, as robomimic's
+``dataset_states_to_obs.py`` would through its ``EnvRobosuite`` wrapper: ``obs/object``
+(= ``object-state``), every ``robot0_*`` key but ``robot0_proprio-state`` (the wrapper's
+``joint_pos``/``eef_vel`` observables switched on), ``<camera>_image`` upright; plus ``next_obs``
+(the observations after each action), ``env_args`` dumped with indent 4. Under robosuite 1.5.1 the
+keys differ from a robosuite 1.4.1 file only where robosuite's observables do: no
+``robot0_eef_vel_lin``/``robot0_eef_vel_ang``, an extra ``robot0_eef_quat_site``.
+
 Prints one line: the file, the demo count and the scripted expert's success rate.
 """
 
@@ -45,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+SCHEMAS = ("robosuite", "robomimic")
 TABLE_TOP = 0.8
 AFTER_SUCCESS = 5  # steps kept after the cube is first lifted
 CLOSE_STEPS = 8
@@ -105,14 +117,19 @@ def _seed(seed: int, attempt: int) -> None:
     np.random.seed(int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0]))
 
 
-def _record(env: Any, flip: bool, max_steps: int) -> dict[str, Any]:
-    """One expert episode from the env's current reset state."""
+def _record(env: Any, flip: bool, max_steps: int, robomimic: bool = False) -> dict[str, Any]:
+    """One expert episode from the env's current reset state; with ``robomimic`` the obs are robomimic's
+    view and hold one more row, the observations after the last action."""
+    from gcl.pipelines.robomimic_export import robomimic_observation
+
+    view = (lambda raw: robomimic_observation(observations(raw, flip))) if robomimic else \
+        (lambda raw: observations(raw, flip))
     raw = env._get_observations(force_update=True)
     expert = ScriptedLift()
     obs, states, actions, rewards, dones = [], [], [], [], []
     left = None
     for t in range(max_steps):
-        obs.append(observations(raw, flip))
+        obs.append(view(raw))
         states.append(np.array(env.sim.get_state().flatten()))
         u = expert(raw)
         _, reward, _, _ = env.step(u)
@@ -132,6 +149,8 @@ def _record(env: Any, flip: bool, max_steps: int) -> dict[str, Any]:
             if left <= 0:
                 break
     dones[-1] = 1
+    if robomimic:
+        obs.append(view(raw))
     return {"obs": {k: np.stack([o[k] for o in obs]) for k in obs[0]}, "states": np.stack(states),
             "actions": np.stack(actions), "rewards": np.asarray(rewards), "dones": np.asarray(dones, np.int64),
             "success": bool(env._check_success())}
@@ -139,10 +158,11 @@ def _record(env: Any, flip: bool, max_steps: int) -> dict[str, Any]:
 
 def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int = 0, image_size: int = 84,
                    camera: str = "agentview", images: bool = True, max_steps: int = 120,
-                   max_attempts: int | None = None) -> dict[str, Any]:
+                   max_attempts: int | None = None, schema: str = "robosuite") -> dict[str, Any]:
     """Write the file (atomically) and return ``{"path", "demos", "attempts", "success_rate",
-    "lengths", "flipped"}``. numpy's global RNG is restored afterwards."""
-    import h5py
+    "lengths", "flipped"}``. numpy's global RNG is restored afterwards. ``schema``: "robosuite"
+    (every key of robosuite's observation dict, no next_obs) or "robomimic" (robomimic's view)."""
+    from gcl.pipelines.robomimic_export import Demo, write_robomimic
 
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
@@ -151,6 +171,9 @@ def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int 
 
     if demos < 1 or not 0 <= valid <= demos or seed < 0:
         raise ValueError(f"demos {demos}, valid {valid}, seed {seed}: need demos >= 1, 0 <= valid <= demos, seed >= 0")
+    if schema not in SCHEMAS:
+        raise ValueError(f"schema {schema!r}: one of {', '.join(SCHEMAS)}")
+    robomimic = schema == "robomimic"
     path = Path(path)
     kwargs = env_kwargs(image_size, camera, images, max_steps)
     rng_state = np.random.get_state()
@@ -160,6 +183,10 @@ def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int 
         env = robosuite.make("Lift", **kwargs)
         # robosuite fixes the image convention of its camera observables when the env is built
         flip = images and macros.IMAGE_CONVENTION == "opengl"
+        if robomimic:  # as robomimic's EnvRobosuite does right after robosuite.make
+            for name in env.observation_names:
+                if "joint_pos" in name or "eef_vel" in name:
+                    env.modify_observable(observable_name=name, attribute="active", modifier=True)
         kept: list[dict[str, Any]] = []
         attempts = 0
         limit = max_attempts if max_attempts is not None else 3 * demos + 10
@@ -174,7 +201,7 @@ def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int 
             env.sim.reset()
             env.sim.set_state_from_flattened(state)
             env.sim.forward()
-            demo = _record(env, flip, max_steps)
+            demo = _record(env, flip, max_steps, robomimic)
             if demo["success"]:
                 demo["model_file"] = xml
                 kept.append(demo)
@@ -187,22 +214,12 @@ def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int 
                            f"{demos} demos wanted")
     env_args = {"env_name": "Lift", "env_version": robosuite.__version__, "type": 1, "env_kwargs": kwargs}
     names = [f"demo_{i}" for i in range(demos)]
-    tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w") as f:
-        data = f.create_group("data")
-        data.attrs["env_args"] = json.dumps(env_args)
-        for name, demo in zip(names, kept, strict=True):
-            g = data.create_group(name)
-            for key in ("actions", "states", "rewards", "dones"):
-                g.create_dataset(key, data=demo[key])
-            for key, arr in demo["obs"].items():
-                g.create_dataset(f"obs/{key}", data=arr)
-            g.attrs["num_samples"] = len(demo["actions"])
-            g.attrs["model_file"] = demo["model_file"]
-        data.attrs["total"] = sum(len(d["actions"]) for d in kept)
-        f.create_dataset("mask/train", data=np.array(names[: demos - valid], dtype="S"))
-        f.create_dataset("mask/valid", data=np.array(names[demos - valid:], dtype="S"))
-    os.replace(tmp, path)
+    write_robomimic(
+        path,
+        {name: Demo(actions=d["actions"], obs=d["obs"], states=d["states"], rewards=d["rewards"], dones=d["dones"],
+                    model_file=d["model_file"]) for name, d in zip(names, kept, strict=True)},
+        env_args if robomimic else json.dumps(env_args),
+        masks={"train": names[: demos - valid], "valid": names[demos - valid:]})
     return {"path": str(path), "demos": demos, "attempts": attempts, "success_rate": demos / attempts,
             "lengths": [len(d["actions"]) for d in kept], "flipped": flip}
 
@@ -217,12 +234,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", default="agentview")
     parser.add_argument("--no-images", action="store_true", help="low-dimensional observations only (fast)")
     parser.add_argument("--max-steps", type=int, default=120, help="longest demo (default 120 steps)")
+    parser.add_argument("--schema", choices=SCHEMAS, default="robosuite",
+                        help="obs keys: robosuite's observation dict (default) or robomimic's own view "
+                             "(obs/object, robot0_*, next_obs)")
     args = parser.parse_args(argv)
     if args.demos < 1 or not 0 <= args.valid <= args.demos or args.seed < 0:
         parser.error("need --demos >= 1, 0 <= --valid <= --demos and --seed >= 0")
     try:
         out = make_lift_file(args.output, args.demos, args.valid, args.seed, args.image_size, args.camera,
-                             not args.no_images, args.max_steps)
+                             not args.no_images, args.max_steps, schema=args.schema)
     except RuntimeError as exc:
         print(exc, file=sys.stderr)
         return 1
