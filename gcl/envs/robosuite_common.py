@@ -1,9 +1,9 @@
-"""What the robosuite tasks share: a quiet lazy import, Panda controller configs, the arm state,
-the task on one shared sim and its episode env.
+"""What the robosuite tasks share: Panda controller configs, the arm state, the task on one shared
+sim and its episode env.
 
-robosuite is imported only here, only when a robosuite task is built (its import is slow and
-logs warnings about optional extras; below ERROR they are dropped). Images follow the OpenCV
-convention (right side up); our own frames come from :class:`gcl.render.CameraRenderer`.
+robosuite is imported lazily (:func:`gcl.robosuite_compat.import_robosuite`, quiet below ERROR),
+only when a robosuite task is built. Images follow the OpenCV convention (right side up); our own
+frames come from :class:`gcl.render.CameraRenderer`.
 """
 
 from __future__ import annotations
@@ -11,10 +11,6 @@ from __future__ import annotations
 import abc
 import contextlib
 import copy
-import logging
-import warnings
-from functools import lru_cache
-from types import ModuleType
 from typing import Any, Iterator
 
 import mujoco
@@ -23,23 +19,7 @@ import numpy as np
 from gcl.envs.base import Condition, Task
 from gcl.errors import UserError
 from gcl.render import CameraRenderer
-
-
-def _below_error(record: logging.LogRecord) -> bool:
-    return record.levelno >= logging.ERROR
-
-
-@lru_cache(maxsize=1)
-def import_robosuite() -> ModuleType:
-    """``import robosuite`` with its console logging cut to errors and OpenCV image convention."""
-    logging.getLogger("robosuite_logs").addFilter(_below_error)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import robosuite
-        import robosuite.macros as macros
-    macros.IMAGE_CONVENTION = "opencv"
-    logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
-    return robosuite
+from gcl.robosuite_compat import import_robosuite
 
 
 def panda_controller_config(arm_type: str, **overrides: Any) -> dict:

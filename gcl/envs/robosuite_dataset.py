@@ -29,18 +29,18 @@ VELOCITY = "@vel"  # a state entry "<obs>@vel" is the finite-difference velocity
 _ENTRY = re.compile(r"^(?P<key>[^\[@]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?(?P<vel>@vel)?$")
 
 # x_t by default, per robosuite environment: the end effector's position and velocity, the gripper
-# joints and the objects' positions, the quantities the task's success depends on. "a|b": a if the
-# dataset has it, else b (robomimic's own files keep the object state as one "object" vector,
-# whose first three values are the first object's position).
+# joints, and what the task's success depends on: the objects' positions, Square's nut orientation
+# (the nut fits its peg only turned right), Door's hinge and latch angles and its handle. "a|b": a if
+# the dataset has it, else b: robomimic's files hold the objects as one "object" vector, whose
+# slices here are those of robosuite <= 1.4 (robomimic's v0.1/v0.3 files; the live env gives
+# "object" in the recording release's layout, gcl.robosuite_compat.OBJECT_LAYOUTS).
+_ROBOT = ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos")
 DEFAULT_STATES: dict[str, tuple[str, ...]] = {
-    "Lift": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "cube_pos|object[0:3]"),
-    "Stack": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "cubeA_pos|object[0:3]",
-              "cubeB_pos|object[7:10]"),
-    "PickPlaceCan": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "Can_pos|object[0:3]"),
-    "NutAssemblySquare": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos",
-                          "SquareNut_pos|object[0:3]"),
-    "Door": ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "door_pos", "handle_pos",
-             "hinge_qpos"),
+    "Lift": (*_ROBOT, "cube_pos|object[0:3]"),
+    "Stack": (*_ROBOT, "cubeA_pos|object[0:3]", "cubeB_pos|object[7:10]"),
+    "PickPlaceCan": (*_ROBOT, "Can_pos|object[0:3]"),
+    "NutAssemblySquare": (*_ROBOT, "SquareNut_pos|object[0:3]", "SquareNut_quat|object[3:7]"),
+    "Door": (*_ROBOT, "handle_pos|object[3:6]", "hinge_qpos|object[12:13]", "handle_qpos|object[13:14]"),
 }
 
 
@@ -52,7 +52,8 @@ def parse_entry(entry: str) -> tuple[str, slice | None, bool]:
         raise UserError(f"train.state: {entry!r}: expected KEY, KEY[a:b] or KEY@vel")
     part = slice(int(m["start"]), int(m["stop"])) if m["start"] is not None else None
     return m["key"], part, m["vel"] is not None
-OBJECT_JITTER = 0.02
+
+
 # constructor arguments of the recording machine that a rebuilt env must not take over
 _OVERRIDDEN = ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "ignore_done", "horizon", "hard_reset",
                "renderer", "render_camera", "render_gpu_device_id")
@@ -87,10 +88,13 @@ class StateMap:
         return observation if part is None else observation[..., part]
 
     def sequence(self, observations: dict[str, np.ndarray]) -> np.ndarray:
-        """(T, dX) from per-key arrays (T, width) of one episode."""
+        """(T, dX) from per-key arrays (T, width) of one episode; a key may be robomimic's name or
+        robosuite's (:data:`gcl.robosuite_compat.ALIASES`)."""
+        from gcl.robosuite_compat import observation
+
         parts = []
         for entry in self.entries:
-            values = np.asarray(observations[self.source_key(entry)], dtype=np.float64)
+            values = np.asarray(observation(observations, self.source_key(entry)), dtype=np.float64)
             values = self.values(entry, values.reshape(len(values), -1))
             if parse_entry(entry)[2]:
                 values = np.vstack([np.zeros((1, values.shape[1])), np.diff(values, axis=0) / self.dt])
@@ -116,9 +120,13 @@ class LiveStateMap:
     _previous: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __call__(self, obs: dict[str, Any], first: bool) -> np.ndarray:
+        """x_t of one observation dict; robomimic's names and robosuite's both resolve."""
+        from gcl.robosuite_compat import observation
+
         parts, current = [], {}
         for entry in self.map.entries:
-            values = self.map.values(entry, np.asarray(obs[self.map.source_key(entry)], dtype=np.float64).reshape(-1))
+            raw = observation(obs, self.map.source_key(entry))
+            values = self.map.values(entry, np.asarray(raw, dtype=np.float64).reshape(-1))
             current[entry] = values.copy()
             if parse_entry(entry)[2]:
                 prev = self._previous.get(entry)
@@ -179,18 +187,38 @@ class RobosuiteDatasetTask(Task):
 
     # -- the simulator -------------------------------------------------------------------------
     def robosuite(self) -> Any:
-        """The one robosuite env of this task, rebuilt from the file's description on first use."""
+        """The one robosuite env of this task, rebuilt from the file's description on first use: the
+        arguments of an older robosuite converted (:func:`gcl.robosuite_compat.convert_env_kwargs`),
+        its demos' model XMLs upgraded when restored (``accept_old_models``), robomimic's observations
+        added in the recording release's layout (``install_robomimic_view``)."""
         if self._env is None:
+            from gcl import robosuite_compat as compat
+
             rs = import_robosuite()
+            where = self.spec.source or "dataset"
             kwargs = {k: v for k, v in self.spec.env_kwargs.items() if k not in _OVERRIDDEN}
+            try:
+                kwargs, self.compat_notes = compat.convert_env_kwargs(self.spec.env_name, kwargs)
+            except UserError as exc:
+                raise UserError(f"{where}: {exc}") from None
             kwargs.update(has_renderer=False, has_offscreen_renderer=bool(self.cameras), use_camera_obs=False,
                           ignore_done=True, horizon=100_000, hard_reset=False)
             try:
                 with isolated_global_rng(0):
                     self._env = rs.make(self.spec.env_name, **kwargs)
             except Exception as exc:  # robosuite raises many kinds for a bad description
-                raise UserError(f"{self.spec.source or 'dataset'}: env_args: robosuite could not build "
+                raise UserError(f"{where}: env_args: robosuite could not build "
                                 f"{self.spec.env_name!r}: {type(exc).__name__}: {exc}") from None
+            layout = compat.recorded_layout(self.spec.env_kwargs)
+            if layout == compat.OLD_LAYOUT:
+                compat.accept_old_models(self._env, compat.robot_names(kwargs))
+            keys = tuple(dict.fromkeys(StateMap.source_key(e) for e in self.spec.state.entries))
+            try:
+                compat.install_robomimic_view(self._env, self.spec.env_name, layout, keys)
+            except UserError as exc:
+                self._env.close()
+                self._env = None
+                raise UserError(f"{where}: {exc}") from None
             low, high = self._env.action_spec
             if len(low) != len(self.action_names):
                 raise UserError(f"{self.spec.source}: action: the rebuilt env takes {len(low)} actions, the demos "
@@ -199,7 +227,15 @@ class RobosuiteDatasetTask(Task):
         return self._env
 
     def restore(self, condition: Condition) -> dict[str, Any]:
-        """Reset the env to the condition's demo start exactly; its observation dict."""
+        """Reset the env fully, then set the condition's demo start exactly; its observation dict.
+
+        Fully, because robosuite keeps state outside MuJoCo's (the gripper's integrated command, the
+        controllers' cached robot state, the ``recent_*`` buffers, the timestep) and MuJoCo keeps
+        its solver warm start: without the reset an episode inherits the last one's. A new model XML
+        loads as robomimic's ``reset_to`` does; the same XML gets the same deterministic reset
+        without rebuilding the sim (deterministic: objects keep the model's placement, which for
+        Door lives in the model itself).
+        """
         env = self.robosuite()
         params = condition.params
         xml = None
@@ -210,19 +246,22 @@ class RobosuiteDatasetTask(Task):
             xml = path.read_text()
         with isolated_global_rng(0):
             if xml is not None and xml != self._loaded_xml:
-                env.reset()
                 env.reset_from_xml_string(env.edit_model_xml(xml))  # asset paths of this machine
-                env.sim.reset()
                 self._loaded_xml = xml
-            elif self._loaded_xml is None and xml is None:
-                env.reset()
-                self._loaded_xml = ""
+            else:
+                env.deterministic_reset = True
+                try:
+                    env.reset()
+                finally:
+                    env.deterministic_reset = False
+            env.sim.reset()  # as robomimic's reset_to: MuJoCo's data back to the model's defaults
         state = np.asarray(params["initial_state"], dtype=np.float64)
         if state.shape != env.sim.get_state().flatten().shape:
             raise UserError(f"condition {condition.name}: initial_state: {state.size} values, the rebuilt env's "
                             f"MuJoCo state has {env.sim.get_state().flatten().size}")
-        # robomimic's reset_to: the state restored, then forward; the delta controllers take their
-        # reference pose from the sim at each step, so they follow the restored state
+        # robomimic's reset_to: the state restored, then forward. The controllers' first step still
+        # sees the robot state they cached at the reset (robosuite refreshes it after a control
+        # step), as when the demos were recorded and as robomimic replays them
         env.sim.set_state_from_flattened(state)
         env.sim.forward()
         return env._get_observations(force_update=True)
@@ -232,20 +271,41 @@ class RobosuiteDatasetTask(Task):
         return [Condition(self.name, split, i, dict(c)) for i, c in enumerate(self.spec.conditions.get(split, []))]
 
     def draw_condition(self, rng: np.random.Generator) -> dict[str, Any]:
-        """A training demo's initial state with every free object moved by up to ``OBJECT_JITTER`` (m)
-        in x and y on the table (the robot's joints, the object's height and orientation kept)."""
+        """A start from the env's own initializer, so random conditions are the env's distribution:
+        robosuite's non-deterministic reset (the robot's initialization noise, the placement sampler)
+        with numpy's global RNG seeded from ``rng``, on the model XML of a training demo ``rng`` picks.
+        The params hold the MuJoCo state it gives and that model file, so :meth:`restore` repeats it
+        exactly. An env whose initializer moves model bodies (Door's door) is refused: a condition is a
+        state on a demo's model and cannot carry them. A state equal to a fixed start is drawn again."""
         train = self.fixed_conditions("train")
         if not train:
-            raise UserError(f"task {self.name}: conditions: no training demos to draw conditions around")
-        base = train[int(rng.integers(len(train)))]
-        self.restore(base)
-        model = self.robosuite().sim.model._model
-        state = np.array(base.params["initial_state"], dtype=np.float64)
-        # MjSimState.flatten: [time, qpos (nq), qvel (nv)]; a free joint's qpos is (x, y, z, quaternion)
-        for j in np.flatnonzero(model.jnt_type == 0):  # mjJNT_FREE
-            adr = 1 + int(model.jnt_qposadr[j])
-            state[adr:adr + 2] += rng.uniform(-OBJECT_JITTER, OBJECT_JITTER, 2)
-        return {**base.params, "initial_state": [float(v) for v in state], "drawn_from": base.index}
+            raise UserError(f"task {self.name}: conditions: no training demos whose model to draw conditions on")
+        fixed = [np.asarray(c.params["initial_state"], dtype=np.float64)
+                 for split in ("train", "test") for c in self.fixed_conditions(split)]
+        while True:
+            base = train[int(rng.integers(len(train)))]
+            seed = int(rng.integers(2**32))
+            self.restore(base)  # the base's model loaded as its own condition loads it
+            self._owner = None  # an episode in progress refuses to step on the sim this draw resets
+            env = self.robosuite()
+            model = env.sim.model._model
+            placed = model.body_pos.copy(), model.body_quat.copy()
+            env.deterministic_reset = False
+            with isolated_global_rng(seed):
+                env.reset()  # sim.reset, then robosuite's _reset_internal: noise and placement
+            moved = np.flatnonzero((np.abs(model.body_pos - placed[0]).max(axis=1) > 1e-9)
+                                   | (np.abs(model.body_quat - placed[1]).max(axis=1) > 1e-9))
+            # the model back as its XML loads it (PickPlace's visual markers differ by the XML's round-off)
+            model.body_pos[:], model.body_quat[:] = placed
+            if moved.size:
+                bodies = ", ".join(str(env.sim.model.body_id2name(int(i))) for i in moved)
+                raise UserError(f"task {self.name}: random conditions: not supported for {self.spec.env_name}: "
+                                f"robosuite's initializer places {bodies} by moving model bodies, which a "
+                                "condition (a MuJoCo state on a demo's model XML) does not carry")
+            state = np.asarray(env.sim.get_state().flatten(), dtype=np.float64)
+            if not any(np.array_equal(state, s) for s in fixed):
+                return {"initial_state": [float(v) for v in state], "model_file": base.params.get("model_file"),
+                        "model_of": base.params.get("demo")}
 
     def make_env(self, condition: Condition) -> "DatasetEnv":
         self._check_condition(condition)
@@ -285,8 +345,12 @@ class DatasetEnv:
         self._reward = 0.0
 
     def reset(self) -> np.ndarray:
+        """The condition's start after a full reset (:meth:`RobosuiteDatasetTask.restore`); this
+        episode's own state (reward, velocity history) starts over too, so a reset env repeats."""
         obs = self.task.restore(self.condition)
         self.task._owner = self
+        self._map = self.task.spec.state.live()
+        self._reward = 0.0
         return self._map(obs, first=True)
 
     def step(self, u: np.ndarray) -> np.ndarray:

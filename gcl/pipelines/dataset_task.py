@@ -6,8 +6,10 @@
   that description; the state x_t from named observations (``train.state``, default per env family);
   one condition per demo, its initial MuJoCo state; the split from the file's masks (``train`` →
   training conditions, ``valid``/``test`` → test conditions; without masks every fifth demo is a
-  test condition); the horizon T the shortest training demo (``train.horizon``), longer demos
-  truncated to their first T steps.
+  test condition); the horizon T the longest one that keeps the most training demos whole up to
+  their first success (the recorded ``next.done``), a demo that cannot fit left out with a warning
+  naming it (``train.horizon`` as given, naming the demos it cuts before success); demos truncated
+  to their first T steps.
 - Anything else (a ROS bag, a real robot's LeRobot dataset) has no simulator to sample from: one
   line saying so and how to bind the data to a built-in task.
 """
@@ -21,8 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from gcl.console import log
 from gcl.datasets import load_dataset
 from gcl.datasets.reader import DemoDataset
+from gcl.datasets.schema import DONE_KEY, REWARD_KEY
 from gcl.envs import TASKS
 from gcl.envs.robosuite_dataset import (DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap,
                                         check_env_name, parse_entry)
@@ -146,31 +150,124 @@ def _split(episodes: list[dict[str, Any]], root: Path) -> tuple[list[int], list[
     return train, test, f"every {EVERY_NTH_TEST}th demo is a test condition (no masks in the file)"
 
 
+@dataclass(frozen=True)
+class HorizonChoice:
+    """The horizon T of a dataset task and what it means for each training demo.
+
+    ``first_success[i]``: the first step t whose action reaches success (the recorded ``next.done``
+    after action t), None when demo i never succeeds; the whole mapping is None when the dataset
+    records no success. ``kept`` are the training demos, ``left_out`` the ones the horizon rule
+    dropped (episode index → why)."""
+
+    T: int
+    kept: list[int]
+    first_success: dict[int, int | None] | None
+    left_out: dict[int, str]
+
+
+def first_successes(ds: DemoDataset, episodes: list[int],
+                    sparse_reward: bool = False) -> dict[int, int | None] | None:
+    """Each episode's first success step: with robosuite's sparse reward (``reward_shaping`` off, as
+    robomimic records its datasets) the first step rewarded, which is success itself; else the first
+    recorded ``next.done`` (robomimic's ``dones``: 1 once the task succeeds, and with its
+    ``done_mode`` 2 also at the last step whether or not it succeeded, which the reward tells
+    apart); None when the dataset records neither."""
+    key = REWARD_KEY if sparse_reward and all(REWARD_KEY in ds.episodes[i].extras for i in episodes) else DONE_KEY
+    if not all(key in ds.episodes[i].extras for i in episodes):
+        return None
+    out: dict[int, int | None] = {}
+    for i in episodes:
+        hit = np.flatnonzero(np.asarray(ds.episodes[i].extras[key]).reshape(-1) > 0)
+        out[i] = int(hit[0]) if hit.size else None
+    return out
+
+
+def _longest_keeping_most(lengths: dict[int, int], first: dict[int, int | None]) -> int:
+    """The horizon that keeps the most demos whole up to their first success (first[i] < T <= length),
+    the longest such one on a tie: the shortest training demo when every demo fits."""
+    def kept(T: int) -> int:
+        return sum(1 for i, n in lengths.items() if first[i] is not None and first[i] < T <= n)
+
+    return max(sorted(set(lengths.values())), key=lambda T: (kept(T), T))
+
+
+def choose_horizon(root: Path, lengths: dict[int, int], first: dict[int, int | None] | None,
+                   horizon: int | None, names: dict[int, str]) -> HorizonChoice:
+    """T for the training demos (``lengths``: episode → steps) so that none is used cut before its first
+    success: the longest horizon keeping the most demos, a demo that cannot fit left out with one
+    warning line naming it. An explicit ``horizon`` is kept as given, with one warning line naming the
+    demos it cuts before their first success. Without recorded success: the shortest demo, as before."""
+    if horizon is not None or first is None:
+        return _given_horizon(root, lengths, first, int(horizon) if horizon is not None else min(lengths.values()),
+                              names)
+    T = _longest_keeping_most(lengths, first)
+    left_out = {i: _why_left_out(first[i], n, T) for i, n in lengths.items()
+                if first[i] is None or not first[i] < T <= n}
+    if len(left_out) == len(lengths):
+        raise UserError(f"{root}: next.reward, next.done: no training demo succeeds in its recording; "
+                        "give --horizon T to use them anyway")
+    if T < 2:
+        raise UserError(f"{root}: train.horizon: {T}: need at least 2 steps")
+    for i, why in left_out.items():
+        log(f"warning: {root}: demo {names[i]}: left out of training: {why}; horizon T={T} keeps "
+            f"{len(lengths) - len(left_out)} of {len(lengths)} training demos whole up to their first success")
+    return HorizonChoice(T, [i for i in lengths if i not in left_out], first, left_out)
+
+
+def _given_horizon(root: Path, lengths: dict[int, int], first: dict[int, int | None] | None, T: int,
+                   names: dict[int, str]) -> HorizonChoice:
+    """``train.horizon`` as given (or the shortest demo when no success is recorded): every training
+    demo kept, the ones cut before their first success named in one warning line."""
+    if T < 2:
+        raise UserError(f"{root}: train.horizon: {T}: need at least 2 steps")
+    for i, n in lengths.items():
+        if n < T:
+            raise UserError(f"{root}: episode {i}: length: {n} steps, shorter than the horizon T={T} "
+                            "(train.horizon; default: the longest horizon that keeps the most demos whole up to "
+                            "their first success)")
+    if first is None:
+        log(f"warning: {root}: horizon T={T}: the dataset records no success (next.done), so T is not checked "
+            "against the demos' first successes")
+        return HorizonChoice(T, list(lengths), None, {})
+    late = {i: s for i, s in first.items() if s is None or s >= T}
+    if late:
+        log(f"warning: {root}: train.horizon T={T} cuts training demos before their first success: "
+            + ", ".join(f"{names[i]} ({_success_text(s)})" for i, s in late.items())
+            + "; they are still used as demonstrations")
+    return HorizonChoice(T, list(lengths), first, {})
+
+
+def _why_left_out(first: int | None, length: int, T: int) -> str:
+    if first is None:
+        return "it never succeeds in its recording (next.done)"
+    if length < T:
+        return f"it ends after {length} steps, before T"
+    return f"its first success is at step {first}"
+
+
+def _success_text(step: int | None) -> str:
+    return "never succeeds" if step is None else f"first success at step {step}"
+
+
 @dataclass
 class DatasetTask:
     """A dataset task and its demos, ready for training: the task, the spec written into the run,
-    and the episode indices of the training and test conditions."""
+    the episode indices of the training and test conditions, and the horizon's choice."""
 
     task: RobosuiteDatasetTask
     dataset: DemoDataset
     train_episodes: list[int]
     test_episodes: list[int]
     split_rule: str
+    horizon: HorizonChoice | None = None
 
 
-def build_dataset_task(root: Path, source: DatasetSource, state: tuple[str, ...], horizon: int | None,
-                       models_dir: Path) -> DatasetTask:
-    """The task of a robosuite demo dataset; model XMLs are copied into ``models_dir`` (in the run)."""
-    ds = load_dataset(root)
-    episodes_meta = list(source.meta.get("episodes") or [])
-    if len(episodes_meta) != len(ds.episodes):
-        raise UserError(f"{root}: meta/gcl_source.json: episodes: {len(episodes_meta)} records for "
-                        f"{len(ds.episodes)} episodes")
-    check_env_name(str(source.env_name), f"{root}: meta/gcl_source.json: env_args")
+def _state_map(root: Path, ds: DemoDataset, env_name: str, state: tuple[str, ...]) -> StateMap:
+    """x_t's entries (``train.state``, else the env's default; the first available of ``a|b``)."""
     names = list(ds.state_names)
-    entries = tuple(state) if state else DEFAULT_STATES.get(str(source.env_name), ())
+    entries = tuple(state) if state else DEFAULT_STATES.get(env_name, ())
     if not entries:
-        raise UserError(f"{root}: train.state: no default state for robosuite env {source.env_name!r}; choose "
+        raise UserError(f"{root}: train.state: no default state for robosuite env {env_name!r}; choose "
                         f"observations with --state NAME,... (available: {', '.join(observation_keys(names))})")
     chosen, widths = [], []
     for wanted in entries:
@@ -184,21 +281,16 @@ def build_dataset_task(root: Path, source: DatasetSource, state: tuple[str, ...]
         else:
             raise UserError(f"{root}: train.state: {wanted}: no such observation (available: "
                             f"{', '.join(observation_keys(names))})")
-    entries = tuple(chosen)
-    dt = 1.0 / float(ds.fps)
-    state_map = StateMap(entries, tuple(widths), dt)
-    train, test, rule = _split(episodes_meta, root)
-    shortest = min(ds.episodes[i].length for i in train)
-    T = int(horizon) if horizon is not None else shortest
-    if T < 2:
-        raise UserError(f"{root}: train.horizon: {T}: need at least 2 steps")
-    for i in train:
-        if ds.episodes[i].length < T:
-            raise UserError(f"{root}: episode {i}: length: {ds.episodes[i].length} steps, shorter than the "
-                            f"horizon T={T} (train.horizon; default: the shortest training demo)")
+    return StateMap(tuple(chosen), tuple(widths), 1.0 / float(ds.fps))
+
+
+def _conditions(root: Path, episodes_meta: list[dict[str, Any]], splits: dict[str, list[int]],
+                choice: HorizonChoice, models_dir: Path) -> dict[str, list[dict[str, Any]]]:
+    """The spec's conditions, model XMLs copied into ``models_dir``; a training demo records its first
+    success step (when the dataset records success), and ``excluded`` the demos the horizon left out."""
     models_dir.mkdir(parents=True, exist_ok=True)
     conditions: dict[str, list[dict[str, Any]]] = {"train": [], "test": []}
-    for split, members in (("train", train), ("test", test)):
+    for split, members in splits.items():
         for i in members:
             ep = episodes_meta[i]
             if "initial_sim_state" not in ep:
@@ -211,13 +303,48 @@ def build_dataset_task(root: Path, source: DatasetSource, state: tuple[str, ...]
                     raise UserError(f"{src}: model file of episode {i}: not found")
                 model = f"{MODELS_DIR}/{i}.xml"
                 (models_dir / f"{i}.xml").write_text(src.read_text())
-            conditions[split].append({"demo": str(ep.get("episode", i)), "episode": i,
-                                      "initial_state": [float(v) for v in ep["initial_sim_state"]],
-                                      "model_file": model})
+            record = {"demo": str(ep.get("episode", i)), "episode": i,
+                      "initial_state": [float(v) for v in ep["initial_sim_state"]], "model_file": model}
+            if split == "train" and choice.first_success is not None:
+                record["first_success"] = choice.first_success[i]
+            conditions[split].append(record)
+    if choice.left_out:
+        conditions["excluded"] = [{"demo": str(episodes_meta[i].get("episode", i)), "episode": i,
+                                   "first_success": choice.first_success[i], "why": why}
+                                  for i, why in choice.left_out.items()]
+    return conditions
+
+
+def build_dataset_task(root: Path, source: DatasetSource, state: tuple[str, ...], horizon: int | None,
+                       models_dir: Path) -> DatasetTask:
+    """The task of a robosuite demo dataset; model XMLs are copied into ``models_dir`` (in the run)."""
+    ds = load_dataset(root)
+    episodes_meta = list(source.meta.get("episodes") or [])
+    if len(episodes_meta) != len(ds.episodes):
+        raise UserError(f"{root}: meta/gcl_source.json: episodes: {len(episodes_meta)} records for "
+                        f"{len(ds.episodes)} episodes")
+    check_env_name(str(source.env_name), f"{root}: meta/gcl_source.json: env_args")
+    state_map = _state_map(root, ds, str(source.env_name), state)
+    train, test, rule = _split(episodes_meta, root)
+    sparse = not source.env_kwargs.get("reward_shaping", False)  # robosuite's default: sparse, 1 on success
+    choice = choose_horizon(root, {i: ds.episodes[i].length for i in train}, first_successes(ds, train, sparse),
+                            horizon, {i: str(episodes_meta[i].get("episode", i)) for i in train})
+    conditions = _conditions(root, episodes_meta, {"train": choice.kept, "test": test}, choice, models_dir)
     spec = DatasetTaskSpec(env_name=str(source.env_name), env_kwargs=source.env_kwargs, state=state_map,
-                           action_names=tuple(ds.action_names), horizon=T, cameras=tuple(ds.cameras),
+                           action_names=tuple(ds.action_names), horizon=choice.T, cameras=tuple(ds.cameras),
                            conditions=conditions, source=str(root))
-    return DatasetTask(RobosuiteDatasetTask(spec, models_dir.parent), ds, train, test, rule)
+    return DatasetTask(RobosuiteDatasetTask(spec, models_dir.parent), ds, choice.kept, test, rule, choice)
+
+
+def horizon_report(task: Any, training_demos: int | None) -> dict[str, Any]:
+    """report.json's account of the horizon: T, the training demos, and how many of them reach their
+    first success within T (None when unknown: a built-in task, or a dataset without recorded success)."""
+    train = task.spec.conditions.get("train", []) if isinstance(task, RobosuiteDatasetTask) else []
+    within = None
+    if train and all("first_success" in c for c in train):
+        within = sum(1 for c in train if c["first_success"] is not None and c["first_success"] < task.horizon)
+    return {"horizon": int(task.horizon), "training_demos": len(train) if train else training_demos,
+            "demos_succeeding_within_horizon": within}
 
 
 def dataset_demos(root: Path, dtask: DatasetTask, live: LiveFeatures | None, features: Path | None) -> DemoSet:

@@ -33,12 +33,14 @@ from tqdm import tqdm
 
 from gcl import config, files
 from gcl.envs import Condition
+from gcl.errors import UserError
 from gcl.pipelines.config import EvalSettings
 from gcl.algorithms.executor import Setup, open_executor
 from gcl.algorithms.policy_step import new_local_controller, random_initial_controller, update_controller
 from gcl.algorithms.robot_policy import RobotPolicy, policy_trajectory, sample_policy
 from gcl.algorithms.rollouts import (initial_state, mean_scores, nearest_condition, sample_condition,
                                     sample_trajectory, score, Trajectory)
+from gcl.pipelines.dataset_task import horizon_report
 from gcl.pipelines.run_dir import TrainedRun, load_run
 from gcl.plots import draw_pixels, plot_learning_curves, resize_nearest, with_inset
 from gcl.policy import LinearGaussianController
@@ -207,8 +209,15 @@ def _split_conditions(run: TrainedRun, settings: EvalSettings, split: Split) -> 
 
 
 def eval_conditions(run: TrainedRun, settings: EvalSettings) -> list[tuple[Split, Condition]]:
-    """(split, condition) for every condition of every split ``settings.conditions`` names."""
-    return [(split, c) for split in settings.conditions for c in _split_conditions(run, settings, split)]
+    """(split, condition) for every condition of every split ``settings.conditions`` names; a split
+    with none is one line (a dataset task without test demos, say)."""
+    out = []
+    for split in settings.conditions:
+        conditions = _split_conditions(run, settings, split)
+        if not conditions:
+            raise UserError(f"eval.conditions: {run.task.name} has no {split} conditions (run {run.path})")
+        out += [(split, c) for c in conditions]
+    return out
 
 
 def _evaluate_condition(run: TrainedRun, settings: EvalSettings, position: int, source: int,
@@ -336,6 +345,7 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
                              reference_label="initial controller")
         curves[metric] = path.name
     report = {"task": task.name, "run": str(Path(run_dir)), "split": ",".join(settings.conditions),
+              **horizon_report(task, run.meta.get("num_demos")),  # T, and the training demos succeeding within it
               "settings": config.to_dict(settings),
               "records": records, "curves": curves, "videos": videos,
               "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}

@@ -60,16 +60,24 @@ def _env(job: RenderJob) -> Any:
     """The worker's env for this job's description (built once per worker)."""
     key = (job.env_info,)
     if key not in _ENVS:
-        import robosuite
+        from gcl import robosuite_compat as compat
 
+        robosuite = compat.import_robosuite()
         info = json.loads(job.env_info)
+        name = info.pop("env_name", None)
+        try:  # a file of robosuite <= 1.4: its controller config in robosuite 1.5's composite form
+            kwargs, _ = compat.convert_env_kwargs(str(name), info)
+        except UserError as exc:
+            raise UserError(f"{job.path}: data: env_info: {exc}") from None
         try:
             env = robosuite.make(  # frames come from our CameraRenderer, not robosuite's observables
-                **info, has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
+                name, **kwargs, has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
                 ignore_done=True, hard_reset=False,
             )
         except Exception as exc:  # robosuite raises bare Exception/ValueError/KeyError for bad configs
             raise UserError(f"{job.path}: data: env_info: robosuite cannot build the env ({_first_line(exc)})") from None
+        if compat.recorded_layout(info) == compat.OLD_LAYOUT:
+            compat.accept_old_models(env, compat.robot_names(kwargs))  # its demos' 1.4 model XMLs
         _ENVS.clear()
         _ENVS[key] = env
         _unload()

@@ -1,0 +1,65 @@
+"""Files as robomimic 0.3 and robosuite 1.4.1 write them (tests/data/robomimic, made with those tools:
+its README says how) ingest, train and evaluate on robosuite 1.5 with no --task and the defaults:
+the old controller config converted, the demos' 1.4 model XMLs upgraded, robomimic's observation
+names (``object``) read live, the horizon covering every training demo's first success."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gcl.errors import UserError
+from gcl.pipelines import stages
+from gcl.pipelines.config import stage_settings
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "robomimic"
+SMALL = {"iterations": 1, "samples_per_iter": 2, "ioc_steps": 5}
+
+
+def _train_and_eval(source: Path, tmp_path: Path, raw: dict, features: dict | None = None,
+                    split: str = "test") -> dict:
+    ds = stages.ingest(stage_settings("ingest", {}), tmp_path / "ds", source=source).path
+    feat = None
+    if features is not None:
+        feat = stages.features(stage_settings("features", features), ds, tmp_path / "features").path
+    run = stages.train(stages.train_settings(raw, ds), ds, tmp_path / "run", features=feat).path
+    ev = stages.evaluate(stage_settings("eval", {"conditions": split, "rollouts": 1, "workers": 1}), run,
+                         tmp_path / "eval").path
+    return json.loads((ev / "report.json").read_text())
+
+
+def test_a_robomimic_v141_lift_file_trains_with_the_defaults(tmp_path: Path) -> None:
+    report = _train_and_eval(DATA / "lift" / "low_dim_v141.hdf5", tmp_path, dict(SMALL))
+    assert report["task"] == "dataset:Lift"
+    assert report["training_demos"] == 2 and report["demos_succeeding_within_horizon"] == 2
+    task = json.loads((tmp_path / "run" / "task" / "task.json").read_text())
+    assert all(c["first_success"] < task["horizon"] for c in task["conditions"]["train"])
+    assert {r["variant"] for r in report["records"]} >= {"initial", "controller"}
+
+
+@pytest.mark.parametrize("env", ["can", "square", "door"])
+def test_robomimic_v141_files_of_other_envs_train(env: str, tmp_path: Path) -> None:
+    # their scripted demos never succeed, so the horizon is given (the default refuses them)
+    report = _train_and_eval(DATA / env / "low_dim_v141.hdf5", tmp_path, SMALL | {"horizon": 30})
+    assert report["horizon"] == 30 and report["demos_succeeding_within_horizon"] == 0
+    assert all(0.0 <= r["success_rate"] <= 1.0 for r in report["records"])
+
+
+def test_a_robosuite_141_native_file_trains(tmp_path: Path) -> None:
+    # 3 demos and no masks: all are training demos (every fifth is a test one), scored on themselves
+    report = _train_and_eval(DATA / "lift" / "demo.hdf5", tmp_path, dict(SMALL), split="train")
+    assert report["task"] == "dataset:Lift" and len(report["records"][0]["per_condition"]) == 3
+    with pytest.raises(UserError, match="eval.conditions: dataset:Lift has no test conditions"):
+        stages.evaluate(stage_settings("eval", {"conditions": "test"}), tmp_path / "run", tmp_path / "ev2")
+    assert not (tmp_path / "ev2").exists()
+
+
+def test_a_robomimic_v141_image_file_trains_on_its_own_feature_points(tmp_path: Path) -> None:
+    features = {"autoencoder": {"points": 4, "channels": [8, 8], "image_size": [32, 32]}, "training": {"epochs": 1}}
+    report = _train_and_eval(DATA / "lift" / "image_v141.hdf5", tmp_path, dict(SMALL), features)
+    meta = json.loads((tmp_path / "run" / "run.json").read_text())
+    kept = len(json.loads((tmp_path / "features" / "config.json").read_text())["kept"])
+    assert meta["vision"] and meta["dZ"] == 11 + 4 * kept
+    assert report["records"]
