@@ -1,0 +1,145 @@
+"""GCL's global policy against behaviour cloning on a robomimic-format Lift file, scored on the env's
+own random starts, over seeds.
+
+Per seed s: a Lift file of scripted successful demos made with seed s (scripts/make_robomimic_lift.py,
+images off; the last ``--valid`` demos are its test conditions, the rest train), ingested, then GCL
+with the dataset task's defaults (gcl/configs/tasks/robosuite_Lift.toml; the global policy on) and BC
+on the same demos (``train --method bc``), both scored by ``eval --conditions random --count N
+--seed E`` (E = ``--eval-seed`` + s) on the same draws: starts from robosuite's own initializer (the
+cube's placement sampler and the robot's initialization noise, ``RobosuiteDatasetTask.draw_condition``),
+never a demo's start. Random draws are reported, never tuned on. Prints one row per seed with the
+success and the env reward of the ``global`` variant of each run, then the mean and 95 % t interval
+over the seeds; writes ``--output``/dataset_random_starts.json.
+
+    .venv/bin/python benchmarks/studies/dataset_random_starts.py [--seeds 0,1,2,3,4] [--demos 12] [--valid 2]
+        [--count 12] [--eval-seed 4242] [--iterations I] [--workers 2]
+        [--output benchmarks/results/dataset_random_starts]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import sys
+import time
+from pathlib import Path
+
+import gcl  # noqa: F401  (process defaults before mujoco)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import build_seconds, cached_stage, provenance, run_grid, write_report  # noqa: E402
+from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+# arm → (train settings on top of the dataset task's defaults); both are scored by their variant "global"
+ARMS = {"global": {}, "bc": {"ioc": {"method": "bc"}}}
+LABEL = {"global": "GCL global", "bc": "BC"}
+VARIANT = "global"
+
+
+def make_dataset(args: argparse.Namespace, seed: int, root: Path) -> tuple[Path, dict]:
+    """The seed's Lift file (reused when present) and its ingested dataset (the stage cache), with timings;
+    made in the calling process, so two arms of one seed never build the same input at once."""
+    from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
+
+    spec = importlib.util.spec_from_file_location("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    source = root / f"lift_{args.demos}_{args.valid}_{seed}.hdf5"
+    t0 = time.perf_counter()
+    made = None
+    if not source.is_file():
+        made = script.make_lift_file(source, demos=args.demos, valid=args.valid, seed=seed, images=False)
+    seconds = {"make_file": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+    dataset = cached_stage(stages.plan_ingest(stage_settings("ingest", {}), source), root)
+    seconds["ingest"] = time.perf_counter() - t0
+    return dataset, {"seconds": seconds, "expert_success_rate": made and made["success_rate"]}
+
+
+def run_job(job: dict) -> dict:
+    """One (seed, arm): its train run on the seed's dataset and its scores on the random draws."""
+    from gcl import config
+    from gcl.files import read_json
+    from gcl.pipelines import stages
+    from gcl.pipelines.config import stage_settings
+    from gcl.pipelines.evaluate import canonical_variant
+
+    t0 = time.perf_counter()
+    root, dataset = Path(job["root"]), Path(job["dataset"])
+    settings = config.merge(job["candidate"], {"seed": job["seed"], "workers": 1})
+    run = cached_stage(stages.plan_train(stages.train_settings(settings, dataset), dataset), root)
+    ev = cached_stage(stages.plan_eval(stage_settings("eval", {
+        "conditions": "random", "count": job["count"], "seed": job["eval_seed"], "rollouts": 1, "workers": 1}),
+        run), root)
+    records = {canonical_variant(r): r for r in read_json(ev / "report.json")["records"]}
+    task = read_json(run / "task" / "task.json")
+    return {"success": float(records[VARIANT]["success_rate"]), "reward": float(records[VARIANT]["reward"]),
+            "variants": {v: float(r["success_rate"]) for v, r in records.items()},
+            "train_seconds": build_seconds(run), "eval_seconds": build_seconds(ev),
+            "iterations": read_json(run / "run.json").get("iterations"), "horizon": task["horizon"],
+            "training_demos": len(task["conditions"]["train"]), "seconds": time.perf_counter() - t0}
+
+
+def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
+    seeds = [int(s) for s in args.seeds.split(",")]
+    inputs = {s: make_dataset(args, s, root) for s in seeds}
+    extra = {} if args.iterations is None else {"iterations": args.iterations}
+    jobs = [{"candidate": ARMS[arm] | (extra if arm == "global" else {}), "arm": arm, "seed": s,
+             "dataset": str(inputs[s][0]), "count": args.count, "eval_seed": args.eval_seed + s, "root": str(root),
+             "label": f"{LABEL[arm]} seed {s}"} for s in seeds for arm in ARMS]
+    print(f"dataset_random_starts: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
+    done = {(j["seed"], j["arm"]): r for j, r in zip(jobs, run_grid(run_job, jobs, workers), strict=True)}
+    per_seed = []
+    for s in seeds:
+        arms = {arm: done[(s, arm)] for arm in ARMS}
+        per_seed.append({"seed": s, "inputs": inputs[s][1], **arms,
+                         "at_least": arms["global"]["success"] >= arms["bc"]["success"]})
+    cells = {arm: {k: t_interval([p[arm][k] for p in per_seed]) for k in ("success", "reward")} for arm in ARMS}
+    return {"count": args.count, "eval_seed": args.eval_seed, "seeds": seeds, "variant": VARIANT,
+            "per_seed": per_seed, "cells": cells, "at_least": sum(p["at_least"] for p in per_seed)}
+
+
+def table(result: dict) -> list[str]:
+    """Markdown: one row per seed, then the mean ± 95 % CI over the seeds."""
+    lines = ["| seed | T | GCL global: success / env reward | BC: success / env reward | global's success ≥ BC's |",
+             "|---|---|---|---|---|"]
+    for p in result["per_seed"]:
+        cells = [f"{100 * p[arm]['success']:.0f} % / {p[arm]['reward']:.3g}" for arm in ARMS]
+        lines.append(f"| {p['seed']} | {p['global']['horizon']} | " + " | ".join(cells)
+                     + f" | {'yes' if p['at_least'] else 'no'} |")
+    cells = [format_interval(result["cells"][arm]["success"], scale=100, unit=" %", decimals=0) + " / "
+             + format_interval(result["cells"][arm]["reward"]) for arm in ARMS]
+    lines.append("| mean ± 95 % CI |  | " + " | ".join(cells)
+                 + f" | {result['at_least']} of {len(result['per_seed'])} seeds |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated; each its own demos, runs and draws")
+    p.add_argument("--demos", type=int, default=12, help="demos in each seed's file")
+    p.add_argument("--valid", type=int, default=2, help="of them, the file's valid (test) demos; the rest train")
+    p.add_argument("--count", type=int, default=12, help="random conditions scored per seed")
+    p.add_argument("--eval-seed", type=int, default=4242, help="the draws of seed s use eval seed E + s")
+    p.add_argument("--iterations", type=int, default=None, help="GCL iterations (default: train's)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="grid processes (1: this process)")
+    p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "dataset_random_starts")
+    args = p.parse_args(argv)
+    root = args.output.absolute()
+    root.mkdir(parents=True, exist_ok=True)
+    started, load = time.perf_counter(), os.getloadavg()
+    result = collect(args, root, args.workers)
+    print(f"\nLift file, {args.demos - args.valid} training demos per seed: success and env reward (sum over "
+          f"the horizon T) of variant {VARIANT!r} on {args.count} random starts per seed (eval seed "
+          f"{args.eval_seed} + seed)")
+    print("\n".join(table(result)))
+    result = {**provenance(), **result, "load_average_at_start": load}
+    write_report(root, "dataset_random_starts.json", args, result, time.perf_counter() - started, args.workers)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
