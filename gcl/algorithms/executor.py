@@ -19,6 +19,7 @@ The stage body opens an executor and makes it the *active* one (:func:`using`); 
 
 from __future__ import annotations
 
+import abc
 import atexit
 import contextlib
 import os
@@ -96,7 +97,7 @@ class Context:
     features: Any = None
 
 
-class Setup:
+class Setup(abc.ABC):
     """What every worker builds its context from, once, and keeps across jobs and iterations: the
     one worker-state mechanism of rollouts, evaluation and benchmarks. ``local`` is this process's
     own context (used as it is); a worker gets the setup pickled and calls :meth:`build`."""
@@ -105,8 +106,9 @@ class Setup:
         self.key = uuid.uuid4().hex
         self.local = local
 
+    @abc.abstractmethod
     def build(self) -> Any:
-        raise NotImplementedError
+        """The worker's context, built in the worker."""
 
 
 class WorkerSetup(Setup):

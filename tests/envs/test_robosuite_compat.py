@@ -218,7 +218,10 @@ def test_a_robosuite_14_model_xml_loads_on_robosuite_15(envs) -> None:
 FIXTURE_FILES = sorted([*FIXTURES.glob("*/low_dim_v141.hdf5"), *FIXTURES.glob("*/image_v141.hdf5")])
 
 
-@pytest.mark.skipif(not FIXTURE_FILES, reason="no robosuite-1.4.1 robomimic files in tests/data/robomimic")
+def test_the_robosuite_141_fixtures_are_there() -> None:
+    assert {p.parent.name for p in FIXTURE_FILES} == {"lift", "can", "square", "door"}
+
+
 @pytest.mark.parametrize("path", FIXTURE_FILES, ids=lambda p: p.parent.name + "/" + p.name)
 def test_robomimic_v141_observations_are_the_live_view(path) -> None:
     """At a demo's recorded states, the live 1.5 env's robomimic view equals the file's low-dim obs."""
@@ -252,7 +255,6 @@ def test_robomimic_v141_observations_are_the_live_view(path) -> None:
 LIFT_V141 = FIXTURES / "lift" / "low_dim_v141.hdf5"
 
 
-@pytest.mark.skipif(not LIFT_V141.is_file(), reason="no tests/data/robomimic/lift/low_dim_v141.hdf5")
 def test_a_robomimic_v141_lift_demo_replays_and_succeeds(tmp_path) -> None:
     """The task of a robosuite-1.4.1 file: its demo's 1.4 model restores, x_0 is the file's, and the
     demo's actions, replayed on robosuite 1.5, stay within 3 mm of the recorded gripper and succeed."""
