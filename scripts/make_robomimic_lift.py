@@ -113,10 +113,6 @@ def env_kwargs(image_size: int, camera: str, images: bool, max_steps: int) -> di
     }
 
 
-def _seed(seed: int, attempt: int) -> None:
-    np.random.seed(int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0]))
-
-
 def _record(env: Any, flip: bool, max_steps: int, robomimic: bool = False) -> dict[str, Any]:
     """One expert episode from the env's current reset state; with ``robomimic`` the obs are robomimic's
     view and hold one more row, the observations after the last action."""
@@ -163,6 +159,7 @@ def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int 
     "lengths", "flipped"}``. numpy's global RNG is restored afterwards. ``schema``: "robosuite"
     (every key of robosuite's observation dict, no next_obs) or "robomimic" (robomimic's view)."""
     from gcl.pipelines.robomimic_export import Demo, write_robomimic
+    from gcl.pipelines.scripted_demos import reset_recordable, seed_attempt, switch_on_robomimic_observables
 
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
@@ -179,28 +176,19 @@ def make_lift_file(path: Path | str, demos: int = 12, valid: int = 2, seed: int 
     rng_state = np.random.get_state()
     env = None
     try:
-        _seed(seed, 0)
+        seed_attempt(seed, 0)
         env = robosuite.make("Lift", **kwargs)
         # robosuite fixes the image convention of its camera observables when the env is built
         flip = images and macros.IMAGE_CONVENTION == "opengl"
         if robomimic:  # as robomimic's EnvRobosuite does right after robosuite.make
-            for name in env.observation_names:
-                if "joint_pos" in name or "eef_vel" in name:
-                    env.modify_observable(observable_name=name, attribute="active", modifier=True)
+            switch_on_robomimic_observables(env)
         kept: list[dict[str, Any]] = []
         attempts = 0
         limit = max_attempts if max_attempts is not None else 3 * demos + 10
         while len(kept) < demos and attempts < limit:
             attempts += 1
-            _seed(seed, attempts)
-            env.reset()
-            # DataCollectionWrapper's trick: replaying model_file + states[0] then gives this demo exactly
-            xml = env.sim.model.get_xml()
-            state = np.array(env.sim.get_state().flatten())
-            env.reset_from_xml_string(xml)
-            env.sim.reset()
-            env.sim.set_state_from_flattened(state)
-            env.sim.forward()
+            seed_attempt(seed, attempts)
+            xml = reset_recordable(env)  # replaying model_file + states[0] then gives this demo exactly
             demo = _record(env, flip, max_steps, robomimic)
             if demo["success"]:
                 demo["model_file"] = xml

@@ -166,7 +166,8 @@ def stack_env_kwargs(max_steps: int = 200) -> dict[str, Any]:
             "use_object_obs": True, "reward_shaping": False, "ignore_done": True, "horizon": max_steps}
 
 
-def _seed(seed: int, attempt: int) -> None:
+def seed_attempt(seed: int, attempt: int) -> None:
+    """Seed numpy's global RNG (robosuite's placement and noise) for attempt ``attempt`` of ``seed``."""
     np.random.seed(int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0]))
 
 
@@ -246,12 +247,12 @@ def make_demos(env_name: str, env_kwargs: Mapping[str, Any], expert: Callable[[]
     rng_state = np.random.get_state()
     env, kept, attempts = None, [], 0
     try:
-        _seed(seed, 0)
+        seed_attempt(seed, 0)
         env = rs.make(env_name, **env_kwargs)
         switch_on_robomimic_observables(env)
         while len(kept) < demos and attempts < limit:
             attempts += 1
-            _seed(seed, attempts)
+            seed_attempt(seed, attempts)
             xml = reset_recordable(env)
             episode = record_episode(env, expert(), max_steps, after_success)
             if episode.success:

@@ -6,11 +6,8 @@ straight from ``robosuite.make``."""
 
 from __future__ import annotations
 
-import importlib.util
-import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 
@@ -19,7 +16,6 @@ from gcl.envs.robosuite_common import import_robosuite, isolated_global_rng, pan
 from gcl.envs.robosuite_dataset import DatasetTaskSpec, RobosuiteDatasetTask, StateMap
 from gcl.errors import UserError
 
-ROOT = Path(__file__).resolve().parents[2]
 STATE = StateMap(("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "cube_pos"), (3, 3, 2, 3), 0.05)
 
 
@@ -29,21 +25,10 @@ def _spec(env_name: str, env_kwargs: dict, state: StateMap, train: list[dict], t
 
 
 @pytest.fixture(scope="module")
-def lift(tmp_path_factory) -> tuple[Path, DatasetTaskSpec]:
+def lift(tmp_path_factory, lift_demo_task) -> tuple[Path, DatasetTaskSpec]:
     """(the task folder, the spec) of a robomimic-format file of 3 scripted Lift demos: 2 train, 1 test."""
     base = tmp_path_factory.mktemp("draws")
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    script.make_lift_file(base / "lift.hdf5", demos=3, valid=1, seed=0, images=False, max_steps=80)
-    (base / "models").mkdir()
-    conditions = []
-    with h5py.File(base / "lift.hdf5") as f:
-        env_args = json.loads(f["data"].attrs["env_args"])
-        for name in ("demo_0", "demo_1", "demo_2"):
-            (base / "models" / f"{name}.xml").write_text(str(f["data"][name].attrs["model_file"]))
-            conditions.append({"demo": name, "initial_state": [float(v) for v in f["data"][name]["states"][0]],
-                               "model_file": f"models/{name}.xml"})
+    _, env_args, conditions = lift_demo_task(base, demos=3, valid=1)
     return base, _spec("Lift", env_args["env_kwargs"], STATE, conditions[:2], conditions[2:])
 
 

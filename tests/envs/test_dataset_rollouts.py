@@ -5,8 +5,6 @@ from its own ``env_args``, ``states[0]`` and ``model_file``, as ``train`` builds
 
 from __future__ import annotations
 
-import importlib.util
-import json
 from pathlib import Path
 
 import h5py
@@ -17,29 +15,17 @@ from gcl.envs import Condition
 from gcl.envs.robosuite_dataset import DatasetTaskSpec, RobosuiteDatasetTask, StateMap
 from gcl.errors import UserError
 
-ROOT = Path(__file__).resolve().parents[2]
 STATE = StateMap(("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos", "cube_pos"), (3, 3, 2, 3), 0.05)
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory) -> tuple[Path, Path, DatasetTaskSpec]:
+def demos(tmp_path_factory, lift_demo_task) -> tuple[Path, Path, DatasetTaskSpec]:
     """(the robomimic-format file of 2 scripted Lift demos, the task folder, the task's spec)."""
     base = tmp_path_factory.mktemp("rollouts")
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    script.make_lift_file(base / "lift.hdf5", demos=2, valid=0, seed=0, images=False, max_steps=80)
-    (base / "models").mkdir()
-    conditions = []
-    with h5py.File(base / "lift.hdf5") as f:
-        env_args = json.loads(f["data"].attrs["env_args"])
-        for name in ("demo_0", "demo_1"):
-            (base / "models" / f"{name}.xml").write_text(str(f["data"][name].attrs["model_file"]))
-            conditions.append({"demo": name, "initial_state": [float(v) for v in f["data"][name]["states"][0]],
-                               "model_file": f"models/{name}.xml"})
+    path, env_args, conditions = lift_demo_task(base, demos=2, valid=0)
     task_spec = DatasetTaskSpec("Lift", env_args["env_kwargs"], STATE, tuple(f"action_{i}" for i in range(7)), 20, (),
                                 {"train": conditions, "test": []})
-    return base / "lift.hdf5", base, task_spec
+    return path, base, task_spec
 
 
 def _actions(seed: int, steps: int = 25) -> np.ndarray:
