@@ -32,8 +32,9 @@ _ENTRY = re.compile(r"^(?P<key>[^\[@]+)(\[(?P<start>\d+):(?P<stop>\d+)\])?(?P<ve
 # joints, and what the task's success depends on: the objects' positions, Square's nut orientation
 # (the nut fits its peg only turned right), Door's hinge and latch angles and its handle. "a|b": a if
 # the dataset has it, else b: robomimic's files hold the objects as one "object" vector, whose
-# slices here are those of robosuite <= 1.4 (robomimic's v0.1/v0.3 files; the live env gives
-# "object" in the recording release's layout, gcl.robosuite_compat.OBJECT_LAYOUTS).
+# slices here are those of robosuite <= 1.4 (robomimic's v0.1/v0.3 files); :func:`default_state`
+# gives them in the recording release's layout (gcl.robosuite_compat.OBJECT_LAYOUTS), the layout
+# in which the live env gives "object" too.
 _ROBOT = ("robot0_eef_pos", "robot0_eef_pos@vel", "robot0_gripper_qpos")
 DEFAULT_STATES: dict[str, tuple[str, ...]] = {
     "Lift": (*_ROBOT, "cube_pos|object[0:3]"),
@@ -42,6 +43,19 @@ DEFAULT_STATES: dict[str, tuple[str, ...]] = {
     "NutAssemblySquare": (*_ROBOT, "SquareNut_pos|object[0:3]", "SquareNut_quat|object[3:7]"),
     "Door": (*_ROBOT, "handle_pos|object[3:6]", "hinge_qpos|object[12:13]", "handle_qpos|object[13:14]"),
 }
+
+
+def default_state(env_name: str, layout: str) -> tuple[str, ...]:
+    """The default x_t of ``env_name`` for a file recorded in ``layout``: each ``named|object[a:b]``
+    entry's slice is where that release's ``object`` holds the named observable (robosuite 1.5
+    reordered PickPlaceCan's, NutAssemblySquare's, Stack's and Door's)."""
+    from gcl import robosuite_compat as compat
+
+    out = []
+    for entry in DEFAULT_STATES.get(env_name, ()):
+        named, alternative, _ = entry.partition("|")
+        out.append(f"{named}|{compat.object_slice(env_name, named, layout)}" if alternative else entry)
+    return tuple(out)
 
 
 def parse_entry(entry: str) -> tuple[str, slice | None, bool]:

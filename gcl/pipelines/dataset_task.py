@@ -23,13 +23,14 @@ from typing import Any
 
 import numpy as np
 
+from gcl import robosuite_compat as compat
 from gcl.console import log
 from gcl.datasets import load_dataset
 from gcl.datasets.reader import DemoDataset
 from gcl.datasets.schema import DONE_KEY, REWARD_KEY
 from gcl.envs import TASKS
-from gcl.envs.robosuite_dataset import (DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap,
-                                        check_env_name, parse_entry)
+from gcl.envs.robosuite_dataset import (DatasetTaskSpec, RobosuiteDatasetTask, StateMap, check_env_name,
+                                        default_state, parse_entry)
 from gcl.errors import UserError
 from gcl.algorithms.demos import DemoSet
 from gcl.pipelines.demos import read_demo_features
@@ -262,10 +263,11 @@ class DatasetTask:
     horizon: HorizonChoice | None = None
 
 
-def _state_map(root: Path, ds: DemoDataset, env_name: str, state: tuple[str, ...]) -> StateMap:
-    """x_t's entries (``train.state``, else the env's default; the first available of ``a|b``)."""
+def _state_map(root: Path, ds: DemoDataset, env_name: str, state: tuple[str, ...], layout: str) -> StateMap:
+    """x_t's entries (``train.state``, else the env's default in the file's observation ``layout``;
+    the first available of ``a|b``)."""
     names = list(ds.state_names)
-    entries = tuple(state) if state else DEFAULT_STATES.get(env_name, ())
+    entries = tuple(state) if state else default_state(env_name, layout)
     if not entries:
         raise UserError(f"{root}: train.state: no default state for robosuite env {env_name!r}; choose "
                         f"observations with --state NAME,... (available: {', '.join(observation_keys(names))})")
@@ -324,7 +326,7 @@ def build_dataset_task(root: Path, source: DatasetSource, state: tuple[str, ...]
         raise UserError(f"{root}: meta/gcl_source.json: episodes: {len(episodes_meta)} records for "
                         f"{len(ds.episodes)} episodes")
     check_env_name(str(source.env_name), f"{root}: meta/gcl_source.json: env_args")
-    state_map = _state_map(root, ds, str(source.env_name), state)
+    state_map = _state_map(root, ds, str(source.env_name), state, compat.recorded_layout(source.env_kwargs))
     train, test, rule = _split(episodes_meta, root)
     sparse = not source.env_kwargs.get("reward_shaping", False)  # robosuite's default: sparse, 1 on success
     choice = choose_horizon(root, {i: ds.episodes[i].length for i in train}, first_successes(ds, train, sparse),

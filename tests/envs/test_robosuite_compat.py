@@ -15,7 +15,8 @@ import pytest
 
 from gcl import robosuite_compat as compat
 from gcl.envs.robosuite_common import import_robosuite
-from gcl.envs.robosuite_dataset import DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap, parse_entry
+from gcl.envs.robosuite_dataset import (DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap, default_state,
+                                        parse_entry)
 from gcl.errors import UserError
 
 FIXTURES = Path(__file__).resolve().parents[1] / "data" / "robomimic"
@@ -158,36 +159,46 @@ def test_object_resolves_live_by_either_name(envs) -> None:
 
 
 def _view(env, name: str, layout: str) -> dict:
+    """The live observations with robomimic's view in ``layout``; a view another test installed on
+    this shared env is taken off first (one env records in one layout)."""
+    for key in ("object",):
+        env._observables.pop(key, None)
     compat.install_robomimic_view(env, name, layout)
     return env._get_observations(force_update=True)
 
 
+@pytest.mark.parametrize("layout", [compat.OLD_LAYOUT, compat.NEW_LAYOUT])
 @pytest.mark.parametrize("name", list(DEFAULT_STATES))
-def test_each_default_state_resolves_live_by_both_names(envs, name) -> None:
-    """Each default entry "named|object[a:b]": the named observation and robomimic's slice of the live
-    "object" (robosuite <= 1.4's layout) are the same values, of the width the entry implies; the 1.5
-    layout of the table is the live object-state itself."""
+def test_each_default_state_resolves_live_by_both_names(envs, name, layout) -> None:
+    """Each default entry "named|object[a:b]" of a file recorded in ``layout`` (robomimic's v0.1/v0.3
+    files: robosuite <= 1.4's; its *_v15 files: 1.5's): the named observation and that layout's slice
+    of the live "object" are the same values, of the width the entry implies; the 1.5 layout of the
+    table is the live object-state itself."""
     env = envs[name]
     plain = env._get_observations(force_update=True)
     new = np.concatenate([compat._part_value(plain, n, how) for n, _, how in compat.OBJECT_LAYOUTS[name]["1.5"]
                           if n in plain])
     np.testing.assert_allclose(new, plain["object-state"], atol=1e-12)
-    obs = _view(env, name, compat.OLD_LAYOUT)
+    obs = _view(env, name, layout)
     assert {"object", "robot0_eef_vel_lin", "robot0_eef_vel_ang"} <= set(obs)
     assert obs["object"].size == plain["object-state"].size
-    for wanted in DEFAULT_STATES[name]:
+    entries = default_state(name, layout)
+    assert len(entries) == len(DEFAULT_STATES[name])
+    if layout == compat.OLD_LAYOUT:
+        assert entries == DEFAULT_STATES[name]
+    for wanted in entries:
         alternatives = wanted.split("|")
         values = []
         for entry in alternatives:
             key, part, _ = parse_entry(entry)
             raw = np.asarray(compat.observation(obs, key), dtype=np.float64).reshape(-1)
             values.append(raw if part is None else raw[part])
-        if len(alternatives) == 2:  # the object slice is where the table puts the named observation
-            assert alternatives[1] == compat.object_slice(name, alternatives[0], compat.OLD_LAYOUT)
+        if len(alternatives) == 2:  # the object slice is where the layout puts the named observation
+            assert alternatives[1] == compat.object_slice(name, alternatives[0], layout)
             np.testing.assert_allclose(values[1], values[0], atol=1e-12)
-    x = StateMap(tuple(e.split("|")[-1] for e in DEFAULT_STATES[name]),
+    x = StateMap(tuple(e.split("|")[-1] for e in entries),
                  tuple(int(np.asarray(compat.observation(obs, parse_entry(e.split("|")[0])[0])).size)
-                       for e in DEFAULT_STATES[name]), 0.05).live()(obs, first=True)
+                       for e in entries), 0.05).live()(obs, first=True)
     dX = {"Lift": 11, "Stack": 14, "PickPlaceCan": 11, "NutAssemblySquare": 15, "Door": 13}[name]
     assert x.shape == (dX,) and np.all(np.isfinite(x))
 
