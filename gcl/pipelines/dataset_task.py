@@ -276,6 +276,12 @@ def _state_map(root: Path, ds: DemoDataset, env_name: str, state: tuple[str, ...
         for entry in wanted.split("|"):  # alternatives: the first the dataset has
             key, part, _ = parse_entry(entry)
             cols = _columns(names, key)
+            if cols is None and compat.ALIASES.get(key) is not None:
+                # robosuite's live name for robomimic's (object-state for object) or the reverse: the
+                # entry takes the dataset's name, so the live env gives it as the file recorded it
+                alias = compat.ALIASES[key]
+                cols = _columns(names, alias)
+                entry = alias + entry[len(key):] if cols is not None else entry
             if cols is not None and (part is None or part.stop <= len(cols)):
                 chosen.append(entry)
                 widths.append(len(cols) if part is None else part.stop - part.start)

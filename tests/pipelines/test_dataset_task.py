@@ -230,3 +230,19 @@ def test_vision_on_the_demos_camera_runs_live(lift, tmp_path) -> None:
                          tmp_path / "eval").path
     report = json.loads((ev / "report.json").read_text())
     assert len(report["videos"]) == 1 and (ev / next(iter(report["videos"].values()))).stat().st_size > 0
+
+
+
+def test_a_state_may_name_robosuites_live_name_for_robomimics(tmp_path) -> None:
+    """``object-state[0:3]`` on a robomimic 0.3 file (robosuite 1.4.1; its column is ``object``) is
+    robomimic's ``object[0:3]``: the same x_t as the file's own name, offline and live."""
+    source = ROOT / "tests" / "data" / "robomimic" / "lift" / "low_dim_v141.hdf5"
+    ds = stages.ingest(stage_settings("ingest", {}), tmp_path / "ds", source=source).path
+    live_name = _task(ds, tmp_path / "a", state=("robot0_eef_pos", "object-state[0:3]"))
+    file_name = _task(ds, tmp_path / "b", state=("robot0_eef_pos", "object[0:3]"))
+    assert live_name.task.spec.state.entries == ("robot0_eef_pos", "object[0:3]")
+    np.testing.assert_array_equal(dataset_demos(ds, live_name, None, None).Z,
+                                  dataset_demos(ds, file_name, None, None).Z)
+    task = live_name.task
+    obs = task.restore(task.conditions("train")[0])
+    np.testing.assert_allclose(task.spec.state.live()(obs, first=True)[3:], obs["cube_pos"], atol=1e-12)
