@@ -1,5 +1,6 @@
-"""Run both paper reproductions (Fig. 2 and Table 1) and GCL's global policy against BC on random
-conditions, and write docs/results.md from what they measure.
+"""Run both paper reproductions (Fig. 2 and Table 1), GCL's global policy against BC on random
+conditions, and the same on a robomimic-schema Lift file's random starts, and write docs/results.md
+from what they measure.
 
 docs/results.md is generated only by this command, never edited by hand: its header holds the exact
 command, the commit (``-dirty`` when the working tree has changes), the date and the machine; then
@@ -9,6 +10,9 @@ run also refreshes the block of README.md between ``<!-- results:begin -->`` and
 ``<!-- results:end -->`` from the same text, so the README quotes this file.
 
     .venv/bin/python benchmarks/paper/results.py [--quick] [--workers 2] [--output benchmarks/results]
+
+``--only SECTION`` reruns one section and keeps the others as the file has them, each kept section
+marked with the command, commit and date that generated it.
 
 ``--quick`` is a smoke test of the whole pipeline (2 seeds; Fig. 2 on nav2d from demo init with 2
 iterations, Table 1 on reach_visual with the NN cost, one condition, one iteration of 2 samples and a
@@ -36,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, s
 from benchmarks.common.bench_common import REPO, commit  # noqa: E402
 from benchmarks.common.stats import format_interval  # noqa: E402
 from benchmarks.paper import bc_vs_global, paper_fig2, paper_table1  # noqa: E402
+from benchmarks.studies import dataset_random_starts  # noqa: E402
 
 SCRIPT = Path(__file__).resolve().relative_to(REPO).as_posix()  # this script, as the recorded command names it
 
@@ -48,8 +53,14 @@ QUICK_TABLE1 = ["--tasks", "reach_visual", "--costs", "nn", "--seeds", "0,1", "-
                 "--samples-per-iter", "2", "--ioc-steps", "20", "--epochs", "3", "--rollouts", "1",
                 "--reopt-iterations", "1", "--conditions", "0"]
 QUICK_RANDOM = ["--tasks", "nav2d", "--seeds", "0,1", "--iterations", "2", "--count", "2"]
-SECTIONS = ("fig2", "table1", "random")
-TITLES = {"fig2": "Fig. 2", "table1": "Table 1", "random": "GCL global against BC on random conditions"}
+QUICK_DATASET = ["--seeds", "0,1", "--demos", "4", "--valid", "1", "--iterations", "1", "--count", "2"]
+SECTIONS = ("fig2", "table1", "random", "dataset")
+TITLES = {"fig2": "Fig. 2", "table1": "Table 1", "random": "GCL global against BC on random conditions",
+          "dataset": "GCL global against BC on a robomimic-schema Lift file"}
+EXCEPTIONS_TITLE = "Where the paper's ordering does not hold, or BC is ahead"
+# the exceptions list's lines of each section start so (a kept section keeps its own)
+EXCEPTION_PREFIX = {"fig2": "- Fig. 2,", "table1": "- Table 1,", "random": "- Random conditions,",
+                    "dataset": "- Lift file,"}
 METRIC_TEXT = {"true_cost": "true cost", "final_distance": "final distance, m"}
 
 
@@ -97,9 +108,17 @@ def table1_table(result: dict) -> list[str]:
     return lines
 
 
-def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = None) -> list[str]:
+def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = None,
+               dataset: dict | None = None) -> list[str]:
     """Rows where the paper's ordering does not hold, and where BC is ahead of GCL."""
     lines = []
+    if dataset is not None:
+        bc = dataset["cells"]["bc"]["success"]
+        for arm in (a for a in dataset["arms"] if a != "bc"):
+            ours = dataset["cells"][arm]["success"]
+            if bc.mean > ours.mean:
+                lines.append(f"- Lift file, random starts: BC ({percent(bc)}) is ahead of GCL {arm} ({percent(ours)}) "
+                             "in mean success.")
     random = random or {"rows": []}
     fig2 = fig2 or {"rows": []}
     table1 = table1 or {"rows": []}
@@ -132,14 +151,22 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
         if behind:
             lines.append(f"- Random conditions, {row['task']}: BC is ahead of GCL global in mean "
                          f"{' and '.join(behind)}.")
-    return lines or ["- none: the paper's ordering holds in every row, and BC is behind GCL everywhere."]
+    return lines
 
 
-def run_costs(fig2: dict | None, table1: dict | None, random: dict | None = None) -> str:
+def dataset_build_seconds(dataset: dict) -> dict[str, list[float]]:
+    """Train + eval seconds per arm of the Lift-file section (stage manifests)."""
+    return {arm: [p[arm]["train_seconds"] + p[arm]["eval_seconds"] for p in dataset["per_seed"]]
+            for arm in dataset["arms"]}
+
+
+def run_costs(fig2: dict | None, table1: dict | None, random: dict | None = None,
+              dataset: dict | None = None) -> str:
     """Mean build time per run (train + eval, from the stage manifests, so cached runs count too;
     for the random-conditions comparison, train only)."""
     parts = []
-    for name, result in (("Fig. 2", fig2), ("Table 1", table1), ("random conditions", random)):
+    lift = None if dataset is None else {"build_seconds": dataset_build_seconds(dataset)}
+    for name, result in (("Fig. 2", fig2), ("Table 1", table1), ("random conditions", random), ("Lift file", lift)):
         if result is None:
             continue
         costs = ", ".join(f"{k} {sum(v) / len(v):.0f} s × {len(v)}" for k, v in result["build_seconds"].items() if v)
@@ -152,16 +179,52 @@ def not_run(title: str) -> list[str]:
             "runs every section.", ""]
 
 
+def earlier_sections(text: str) -> tuple[dict[str, list[str]], list[str]]:
+    """docs/results.md as it stands: each section's lines by its key (a section generated by an
+    earlier command gets a line saying which, unless it has one), and its exceptions list."""
+    lines = text.splitlines()
+    provenance = {k: next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith(f"- {k}:")), "unknown")
+                  for k in ("command", "commit", "date")}
+    kept: dict[str, list[str]] = {}
+    current: str | None = None
+    for line in lines:
+        if line.startswith("## "):
+            heading = line[3:]
+            current = "exceptions" if heading.startswith(EXCEPTIONS_TITLE) else next(
+                (k for k, t in TITLES.items() if heading.startswith(t)), heading)
+            kept[current] = []
+        if current is not None:
+            kept[current].append(line)
+    for key, section in kept.items():
+        if key != "exceptions" and not any(ln.startswith("_Kept from") for ln in section):
+            section[1:1] = ["", f"_Kept from an earlier generation of this file: commit {provenance['commit']}, "
+                                f"{provenance['date']}, {provenance['command']}._"]
+    exception_lines = [ln for ln in kept.pop("exceptions", []) if ln.startswith("- ")]
+    return {k: v for k, v in kept.items() if k in TITLES}, exception_lines
+
+
 def body(fig2: dict | None, table1: dict | None, fig2_args: argparse.Namespace,
-         table1_args: argparse.Namespace, random: dict | None = None) -> list[str]:
-    """The tables and the exceptions (what the README quotes); a section not run says so."""
-    return [
-        *(fig2_section(fig2, fig2_args) if fig2 is not None else not_run("Fig. 2")),
-        *(table1_section(table1, table1_args) if table1 is not None else not_run("Table 1")),
-        *(random_section(random) if random is not None else not_run("GCL global against BC on random conditions")),
-        "## Where the paper's ordering does not hold, or BC is ahead", "",
-        *exceptions(fig2, table1, random),
-    ]
+         table1_args: argparse.Namespace, random: dict | None = None, dataset: dict | None = None,
+         dataset_args: argparse.Namespace | None = None, earlier: str | None = None) -> list[str]:
+    """The tables and the exceptions (what the README quotes); a section not run is kept from
+    ``earlier`` (the file as it was) when it has one, else says it was not run."""
+    kept, kept_exceptions = earlier_sections(earlier) if earlier else ({}, [])
+    ran = {"fig2": fig2, "table1": table1, "random": random, "dataset": dataset}
+    built = {"fig2": lambda: fig2_section(fig2, fig2_args), "table1": lambda: table1_section(table1, table1_args),
+             "random": lambda: random_section(random), "dataset": lambda: dataset_section(dataset, dataset_args)}
+    out: list[str] = []
+    for key in SECTIONS:
+        if ran[key] is not None:
+            out += built[key]()
+        elif key in kept:
+            out += kept[key] if kept[key][-1] == "" else [*kept[key], ""]
+        else:
+            out += not_run(TITLES[key])
+    listed = exceptions(fig2, table1, random, dataset)
+    listed += [ln for ln in kept_exceptions
+               if any(ln.startswith(EXCEPTION_PREFIX[k]) for k in SECTIONS if ran[k] is None and k in kept)]
+    return [*out, f"## {EXCEPTIONS_TITLE}", "",
+            *(listed or ["- none: the paper's ordering holds in every row, and BC is behind GCL everywhere."])]
 
 
 def fig2_section(fig2: dict, fig2_args: argparse.Namespace) -> list[str]:
@@ -201,6 +264,21 @@ def random_section(random: dict) -> list[str]:
     ]
 
 
+def dataset_section(dataset: dict, args: argparse.Namespace) -> list[str]:
+    return [
+        f"## {TITLES['dataset']}", "",
+        "The user's own demonstrations, scored where no demo started. Per seed: a Lift file of "
+        f"{args.demos} scripted successful demos in robomimic's schema (its last {args.valid} the valid mask), "
+        "ingested, then GCL with the dataset task's defaults (`train --demos DS`, no `--task`; the global "
+        "policy on) and BC of the same demos, both scored by their global policy on the same "
+        f"{dataset['count']} starts drawn from robosuite's own initializer (the cube's placement sampler and the "
+        f"robot's initialization noise; eval seed {dataset['eval_seed']} + seed), one rollout each; seeds "
+        f"{dataset['seeds']}. Success, then the env's reward summed over the horizon T "
+        "(`benchmarks/studies/dataset_random_starts.py`).", "",
+        *dataset_random_starts.table(dataset), "",
+    ]
+
+
 def write_readme_block(lines: list[str], header: str) -> bool:
     """Replace README.md's block between the markers; False when the markers are missing."""
     text = README.read_text(encoding="utf-8")
@@ -220,8 +298,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results",
                    help="stage cache and JSON results (default benchmarks/results, gitignored)")
     p.add_argument("--only", choices=SECTIONS, default=None,
-                   help="run one section (random: GCL global against BC on random conditions); "
-                   "docs/results.md then says the others were not run")
+                   help="run one section (random: GCL global against BC on random conditions; dataset: the "
+                   "same on a robomimic-schema Lift file's random starts) and keep the others as docs/results.md "
+                   "has them, each marked with the commit that generated it")
     p.add_argument("--table1-seeds", default=None, metavar="S,S,...",
                    help="Table 1 on these seeds only (its default: 0-4); the header says so")
     args = p.parse_args(argv)
@@ -235,10 +314,13 @@ def main(argv: list[str] | None = None) -> int:
     paper_table1.add_arguments(table1_parser)
     bc_vs_global.add_arguments(random_parser)
     random_args = random_parser.parse_args(QUICK_RANDOM if args.quick else [])
+    dataset_parser = argparse.ArgumentParser()
+    dataset_random_starts.add_arguments(dataset_parser)
+    dataset_args = dataset_parser.parse_args(QUICK_DATASET if args.quick else [])
     fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
     table1_args = table1_parser.parse_args((QUICK_TABLE1 if args.quick else [])
                                            + (["--seeds", args.table1_seeds] if args.table1_seeds else []))
-    fig2 = table1 = random = None
+    fig2 = table1 = random = dataset = None
     if args.only in (None, "fig2"):
         fig2 = paper_fig2.collect(fig2_args, root, args.workers)
         paper_fig2.plot(fig2, root)
@@ -246,8 +328,11 @@ def main(argv: list[str] | None = None) -> int:
         table1 = paper_table1.collect(table1_args, root, args.workers)
     if args.only in (None, "random"):
         random = bc_vs_global.collect(random_args, root, args.workers)
+    if args.only in (None, "dataset"):  # its own folder: the study's cache and its seeds' Lift files
+        dataset = dataset_random_starts.collect(dataset_args, root / "dataset_random_starts", args.workers)
     seconds = time.perf_counter() - started
-    for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1), ("bc_vs_global.json", random)):
+    for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1), ("bc_vs_global.json", random),
+                         ("dataset_random_starts.json", dataset)):
         if result is not None:
             write_json(root / name, {"command": command, "commit": revision, "date": date, **result})
     mode = ("**QUICK mode: a smoke test of the pipeline, not a reproduction.** Fig. 2: nav2d from demo init "
@@ -256,11 +341,12 @@ def main(argv: list[str] | None = None) -> int:
             "nav2d, 2 seeds, 2 GCL iterations, 2 draws. The full run is "
             f"`.venv/bin/python {SCRIPT}`."
             if args.quick else "full: every benchmark with its defaults" if args.only is None else
-            f"full protocol, **{TITLES[args.only]} only** (`--only {args.only}`)")
+            f"full protocol, **{TITLES[args.only]} only** (`--only {args.only}`); the other sections are kept "
+            "from earlier generations of this file, each saying which")
     if args.table1_seeds and args.only in (None, "table1"):
         mode += f"; **Table 1 on seeds {args.table1_seeds} only** (`--table1-seeds`), fewer than its default 5"
     header = [
-        "# Results: paper Fig. 2 and Table 1, and GCL global against BC on random conditions",
+        "# Results: paper Fig. 2 and Table 1, GCL global against BC on random conditions and on a Lift file",
         "",
         f"<!-- generated by {SCRIPT}: never edit by hand, rerun the command -->",
         "",
@@ -274,10 +360,11 @@ def main(argv: list[str] | None = None) -> int:
         "- cells: mean ± half-width of the 95 % Student-t confidence interval over the seeds (n = seeds; each "
         "seed is its own demos, q_0, cost initialisation and samples, and its value is the mean over the test "
         "conditions, or the random draws, and rollouts); an interval is not clipped to the metric's range",
-        f"- mean build time per run (train + eval, stage manifests): {run_costs(fig2, table1, random)}",
+        f"- mean build time per run (train + eval, stage manifests): {run_costs(fig2, table1, random, dataset)}",
         "",
     ]
-    lines = body(fig2, table1, fig2_args, table1_args, random)
+    earlier = RESULTS_MD.read_text(encoding="utf-8") if args.only and RESULTS_MD.is_file() and not args.quick else None
+    lines = body(fig2, table1, fig2_args, table1_args, random, dataset, dataset_args, earlier)
     RESULTS_MD.parent.mkdir(parents=True, exist_ok=True)
     with replacing(RESULTS_MD) as tmp:
         tmp.write_text("\n".join(header + lines) + "\n", encoding="utf-8")

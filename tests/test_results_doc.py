@@ -1,0 +1,74 @@
+"""docs/results.md's generator (benchmarks/paper/results.py): ``--only`` reruns one section and
+keeps the others as the file has them, each saying which command generated it.
+
+The repository root goes on sys.path, as when a benchmark script runs by its path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.common.stats import t_interval  # noqa: E402
+from benchmarks.paper import results  # noqa: E402
+
+EARLIER = """# Results
+
+- command: `results.py --workers 2`
+- commit: `abc1234`
+- date: 2026-12-18 07:17 UTC
+
+## Fig. 2: final metric on test conditions [0, 1] (lower is better)
+
+| a fig2 row |
+
+## Table 1: success rate on test conditions [0, 1] (higher is better)
+
+| a table1 row |
+
+## GCL global against BC on random conditions
+
+| a random row |
+
+## Where the paper's ordering does not hold, or BC is ahead
+
+- Fig. 2, nav2d from demo init: BC (79.5) is ahead of GCL (96.4).
+- Table 1, lift (nn): BC (40 %) is ahead of GCL policy (0 %).
+"""
+
+
+def _arm(success: float) -> dict:
+    return {"success": success, "reward": 10.0, "horizon": 39}
+
+
+def _dataset(gcl: list[float], bc: list[float]) -> dict:
+    per_seed = [{"seed": s, "global": _arm(g), "bc": _arm(b), "at_least": {"global": g >= b, "bc": True}}
+                for s, (g, b) in enumerate(zip(gcl, bc, strict=True))]
+    return {"count": 12, "eval_seed": 4242, "conditions": "random", "seeds": list(range(len(gcl))),
+            "variant": "global", "arms": {"global": {}, "bc": {"ioc": {"method": "bc"}}}, "per_seed": per_seed,
+            "cells": {"global": {"success": t_interval(gcl), "reward": t_interval([10.0] * len(gcl))},
+                      "bc": {"success": t_interval(bc), "reward": t_interval([10.0] * len(bc))}},
+            "at_least": {"global": sum(g >= b for g, b in zip(gcl, bc, strict=True)), "bc": len(gcl)}}
+
+
+def test_only_one_section_keeps_the_others_with_their_provenance() -> None:
+    args = argparse.Namespace(demos=12, valid=2)
+    lines = results.body(None, None, None, None, None, _dataset([0.5, 0.6], [0.9, 0.8]), args, EARLIER)
+    text = "\n".join(lines)
+    for row in ("| a fig2 row |", "| a table1 row |", "| a random row |"):
+        assert text.count(row) == 1
+    assert text.count("_Kept from an earlier generation of this file: commit `abc1234`") == 3
+    assert "## GCL global against BC on a robomimic-schema Lift file" in text
+    assert "| mean ± 95 % CI |" in text
+    # the kept sections' exceptions stay, and the rerun section adds its own
+    assert "- Fig. 2, nav2d from demo init: BC (79.5) is ahead of GCL (96.4)." in text
+    assert "- Table 1, lift (nn): BC (40 %) is ahead of GCL policy (0 %)." in text
+    assert "- Lift file, random starts: BC (" in text
+    # a second --only run keeps the first one's provenance lines, not a second copy
+    again = "\n".join(results.body(None, None, None, None, None, _dataset([0.9, 0.9], [0.5, 0.6]), args,
+                                   "- commit: `def5678`\n" + text))
+    assert again.count("_Kept from") == 3 and "def5678" not in again.replace("- commit: `def5678`", "")
+    assert "- Lift file" not in again
