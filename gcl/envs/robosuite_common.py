@@ -88,6 +88,9 @@ class PandaSim:
         robot = env.robots[0]
         self.eef_site = int(robot.eef_site_id["right"])
         self._vel = np.zeros(6)
+        from gcl.envs.fast_osc import fast_step_for
+
+        self._fast_step = fast_step_for(env)
         self.owner: object | None = None
         self._renderers: dict[tuple[bool, str], CameraRenderer] = {}
 
@@ -167,8 +170,12 @@ class PandaSim:
             self.env.reset()
 
     def step(self, action: np.ndarray) -> None:
-        """One control step (control_freq) through robosuite's controller."""
-        self.env.step(action)
+        """One control step (control_freq): robosuite's OSC and physics through
+        :class:`gcl.envs.fast_osc.FastOSCStep` where it covers the env, else robosuite's ``env.step``."""
+        if self._fast_step is not None:
+            self._fast_step.step(action)
+        else:
+            self.env.step(action)
 
 
 class RobosuiteTask(Task):

@@ -182,6 +182,7 @@ class RobosuiteDatasetTask(Task):
         self.action_low = -np.ones(len(self.action_names))
         self.action_high = np.ones(len(self.action_names))
         self._env: Any = None
+        self._fast_step: Any = None
         self._loaded_xml: str | None = None
         self._owner: object | None = None
 
@@ -224,7 +225,19 @@ class RobosuiteDatasetTask(Task):
                 raise UserError(f"{self.spec.source}: action: the rebuilt env takes {len(low)} actions, the demos "
                                 f"have {len(self.action_names)}")
             self.action_low, self.action_high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+            from gcl.envs.fast_osc import fast_step_for
+
+            self._fast_step = fast_step_for(self._env)
         return self._env
+
+    def step(self, action: np.ndarray) -> float:
+        """One control step of the env; its reward. robosuite's OSC and physics through
+        :class:`gcl.envs.fast_osc.FastOSCStep` where it covers the env, else robosuite's ``env.step``."""
+        env = self.robosuite()
+        if self._fast_step is None:
+            return float(env.step(action)[1])
+        self._fast_step.step(action)
+        return float(env.reward(action))
 
     def restore(self, condition: Condition) -> dict[str, Any]:
         """Reset the env fully, then set the condition's demo start exactly; its observation dict.
@@ -329,7 +342,7 @@ class RobosuiteDatasetTask(Task):
     def close(self) -> None:
         if self._env is not None:
             self._env.close()
-            self._env, self._loaded_xml = None, None
+            self._env, self._loaded_xml, self._fast_step = None, None, None
 
     def describe(self) -> dict[str, Any]:
         """The spec as JSON, for the run directory."""
@@ -357,9 +370,8 @@ class DatasetEnv:
         if self.task._owner is not self:
             raise UserError(f"task {self.task.name}: episode: another episode was reset since this one; "
                             "robosuite tasks share one simulator, run their episodes one at a time")
+        self._reward = self.task.step(self.task.check_action(u))
         env = self.task.robosuite()
-        _, reward, _, _ = env.step(self.task.check_action(u))
-        self._reward = float(reward)
         # observations of the state reached, as robomimic extracts them from states: MuJoCo's step
         # leaves positions one substep behind qpos until the next forward pass
         env.sim.forward()
