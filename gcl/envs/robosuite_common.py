@@ -94,6 +94,11 @@ class PandaSim:
         self.owner: object | None = None
         self._renderers: dict[tuple[bool, str], CameraRenderer] = {}
 
+    @property
+    def step_path(self) -> str:
+        """``fast`` (:class:`gcl.envs.fast_osc.FastOSCStep`) or ``robosuite`` (its ``env.step``)."""
+        return "robosuite" if self._fast_step is None else "fast"
+
     def claim(self, episode: object) -> None:
         """Mark ``episode`` as the one using this shared simulator (called by its reset)."""
         self.owner = episode

@@ -230,6 +230,12 @@ class RobosuiteDatasetTask(Task):
             self._fast_step = fast_step_for(self._env)
         return self._env
 
+    @property
+    def step_path(self) -> str:
+        """``fast`` (:class:`gcl.envs.fast_osc.FastOSCStep`) or ``robosuite`` (its ``env.step``)."""
+        self.robosuite()
+        return "robosuite" if self._fast_step is None else "fast"
+
     def step(self, action: np.ndarray) -> float:
         """One control step of the env; its reward. robosuite's OSC and physics through
         :class:`gcl.envs.fast_osc.FastOSCStep` where it covers the env, else robosuite's ``env.step``."""

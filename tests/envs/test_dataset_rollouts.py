@@ -99,9 +99,11 @@ def test_every_reset_starts_from_a_clean_robot(demos) -> None:
 
 
 def test_a_demos_actions_replayed_from_its_start_give_its_states(demos) -> None:
-    """The restored start is the recording's exactly: open-loop replay of a demo reproduces it bit for bit."""
+    """The restored start is the recording's exactly: open-loop replay of a demo reproduces it bit for bit,
+    on the fast control step (the demos were recorded through robosuite's own env.step)."""
     path, root, spec = demos
     task = RobosuiteDatasetTask(spec, root)
+    assert task.step_path == "fast"
     with h5py.File(path) as f:
         for cond in task.conditions("train"):
             _episode(task, _moved(cond, 0.02), _actions(3))  # leftovers on the same model to clean
