@@ -5,15 +5,19 @@ robosuite's ``env.step`` runs, per physics substep (``control_timestep / model_t
 25 at 20 Hz): ``mj_step1`` (``mj_forward`` without ``lite_physics``), ``robot.control`` (the
 composite controller's parts, each refreshing its robot state by name lookups, the OSC law of
 ``OperationalSpaceController.run_controller``, the gripper's joint-velocity command), ``mj_step2``
-(``mj_step``) and an update of every observable. :class:`FastOSCStep` keeps the first substep
-exactly robosuite's (``robot.control(action, policy_step=True)``: the goals, the gripper's integrated
-command and the robot's ``recent_*`` buffers are set by robosuite itself) and replays, in the later
-substeps, only what changes there: the arm's torques of the OSC law (Khatib 1987) from the fresh
-Jacobian, mass matrix and bias forces, with robosuite's own compiled ``opspace_matrices``,
-``orientation_error`` and ``nullspace_torques``. The gripper's command is constant within a control
-step (no interpolator), so its actuators keep the value of the first substep. Observables are not
-updated (the tasks read MuJoCo's state, or force an update); the env's timestep, time and done flag
-advance as robosuite's do; the reward is left to the caller (``env.reward``).
+(``mj_step``) and an update of every observable. :class:`FastOSCStep` makes the same MuJoCo calls
+and, in the first substep, lets robosuite's own objects set the goals (the arm's OSC goal, the
+gripper's integrated command) and the gripper's command; the arm's torques of every substep (the OSC
+law, Khatib 1987; but the first substep after a reset, where robosuite's ``run_controller`` uses the
+robot state its new controller cached at the reset) come from one compiled kernel that reads the Jacobian, mass matrix and bias forces
+by index and calls robosuite's own compiled ``opspace_matrices``, ``orientation_error`` and
+``nullspace_torques`` on operands of the layouts robosuite gives them, so the states equal
+robosuite's to the last bit. The gripper's command is constant within a control step (no
+interpolator), so its actuators keep the first substep's value. Observables are not updated (the
+tasks read MuJoCo's state, or force an update), nor are the robot's ``recent_*`` buffers (Wipe
+alone reads them, and Wipe is not covered); the env's timestep, time and done flag advance as
+robosuite's do; the reward is left to the caller (``env.reward``). The kernel compiles on first use
+and numba keeps it in ``__pycache__`` (tens of seconds once per checkout, then a fraction of one).
 
 Where an env or controller is not covered (not one fixed-base single-arm robot with the BASIC
 composite controller, an arm controller other than OSC_POSE/OSC_POSITION, an interpolator, an env
@@ -105,6 +109,7 @@ class FastOSCStep:
         self.env = env
         self.model: mujoco.MjModel | None = None
         self.substeps = int(env.control_timestep / env.model_timestep)  # as robosuite's loop counts them
+        self.action_dim = int(env.action_dim)
         self.lite = bool(env.lite_physics)
 
     def _bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -122,6 +127,10 @@ class FastOSCStep:
         self.actuators = np.asarray(robot._ref_actuators_indexes_dict[part], dtype=np.intp)
         self.ctrl_low = m.actuator_ctrlrange[self.actuators, 0].copy()
         self.ctrl_high = m.actuator_ctrlrange[self.actuators, 1].copy()
+        self.parts = {}
+        for name in robot.composite_controller.part_controllers:
+            index = np.asarray(robot._ref_actuators_indexes_dict[name], dtype=np.intp)
+            self.parts[name] = index, m.actuator_ctrlrange[index, 0].copy(), m.actuator_ctrlrange[index, 1].copy()
         self._jacp, self._jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         self._jacp_c, self._jacr_c = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         self._full_m = np.zeros((m.nv, m.nv))
@@ -133,8 +142,8 @@ class FastOSCStep:
         if env.done:
             raise ValueError("executing action in terminated episode")
         action = np.asarray(action)
-        assert len(action) == env.action_dim, (
-            f"environment got invalid action dimension -- expected {env.action_dim}, got {len(action)}")
+        assert len(action) == self.action_dim, (
+            f"environment got invalid action dimension -- expected {self.action_dim}, got {len(action)}")
         self.robot = env.robots[0]
         self.arm = self.robot.composite_controller.part_controllers[self.robot.arms[0]]
         model, data = env.sim.model._model, env.sim.data._data
@@ -144,15 +153,36 @@ class FastOSCStep:
         first = mujoco.mj_step1 if self.lite else mujoco.mj_forward
         second = mujoco.mj_step2 if self.lite else mujoco.mj_step
         first(model, data)
-        self.robot.control(action[: self.robot.action_dim], policy_step=True)
+        self._policy_substep(action)
         second(model, data)
-        self._hold_goal()
         for _ in range(1, self.substeps):
             first(model, data)
             self._substep_torques()
             second(model, data)
         env.cur_time += env.control_timestep
         env.done = (env.timestep >= env.horizon) and not env.ignore_done
+
+    def _policy_substep(self, action: np.ndarray) -> None:
+        """The first substep's ``robot.control(action, policy_step=True)``: the goals set by robosuite's
+        own ``set_goal`` (the arm's goal, the gripper's integrated command), the gripper's command by its
+        own controller, the arm's torques by the kernel where the arm's robot state is the current one;
+        else (the first step after a reset, whose state the controller cached then and still uses) by
+        robosuite's ``run_controller``. The robot's ``recent_*`` buffers, read by Wipe alone, stay as
+        the reset left them."""
+        composite, arm, data = self.robot.composite_controller, self.arm, self.data
+        composite.update_state()
+        fresh = arm.new_update
+        composite.set_goal(action)
+        for part, controller in composite.part_controllers.items():
+            if controller is not arm:
+                index, low, high = self.parts[part]
+                data.ctrl[index] = np.clip(controller.run_controller(), low, high)
+        self._hold_goal()
+        if fresh:
+            self._substep_torques()
+            arm.new_update = True
+        else:
+            data.ctrl[self.actuators] = np.clip(arm.run_controller(), self.ctrl_low, self.ctrl_high)
 
     def _hold_goal(self) -> None:
         """The arm's goal and gains the first substep set, for the later ones, as the kernel takes them."""
