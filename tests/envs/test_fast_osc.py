@@ -91,11 +91,12 @@ def test_reach_visual_episodes_equal_robosuites_step() -> None:
 
 
 def _grasp_action(env: Any, script: Any, t: int) -> np.ndarray:
-    """Lift's scripted grasp (above the cube, down, close, up) as an OSC_POSITION action (dx, dy, dz, grip)."""
+    """Lift's scripted grasp (above the cube, down, close, up) as an OSC_POSE action, or as an
+    OSC_POSITION one (dx, dy, dz, grip)."""
     d = env.sim.data
     eef = d.site_xpos[env.robots[0].eef_site_id["right"]]
     u = script.act(t, np.concatenate([eef, np.zeros(5), d.body_xpos[env.cube_body_id]]))
-    return np.concatenate([u[:3], u[6:]])
+    return u if env.action_dim == 7 else np.concatenate([u[:3], u[6:]])
 
 
 def _raw_episode(env: Any, step: Callable[[np.ndarray], None], steps: int) -> dict[str, np.ndarray]:
@@ -115,10 +116,15 @@ def _raw_episode(env: Any, step: Callable[[np.ndarray], None], steps: int) -> di
     return {k: np.array(v) for k, v in rows.items()}
 
 
-@pytest.mark.parametrize("lite", [True, False])
-def test_osc_position_grasp_equals_robosuites_step(lite: bool) -> None:
-    """OSC_POSITION and the gripper on robosuite's own Lift, with MuJoCo's split step and without."""
-    env = _raw_lift("OSC_POSITION", lite_physics=lite)
+@pytest.mark.parametrize("arm_type, arm, lite", [
+    ("OSC_POSITION", {}, True),
+    ("OSC_POSITION", {}, False),  # MuJoCo's mj_forward + mj_step instead of the split step
+    ("OSC_POSE", {"uncouple_pos_ori": False, "input_ref_frame": "world"}, True),  # the kernel's other branches
+])
+def test_scripted_grasps_equal_robosuites_step(arm_type: str, arm: dict, lite: bool) -> None:
+    """OSC_POSITION and OSC_POSE with the gripper on robosuite's own Lift: qpos, qvel and robosuite's
+    observations after every step of a grasp and lift."""
+    env = _raw_lift(arm_type, arm, lite_physics=lite)
     assert uncovered(env) is None
     fast = FastOSCStep(env)
     steps = 50 if lite else 36  # without lite_physics: up to the closed grasp
