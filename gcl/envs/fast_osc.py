@@ -196,8 +196,8 @@ class FastOSCStep:
         self._initial_joint = np.ascontiguousarray(arm.initial_joint, dtype=np.float64)
 
     def _substep_torques(self) -> None:
-        """The arm's actuator controls of one later substep, written into ``data.ctrl``."""
-        m, d, arm = self.model, self.data, self.arm
+        """The arm's actuator controls of this substep, written into ``data.ctrl``."""
+        m, d = self.model, self.data
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.site)
         mujoco.mj_fullM(m, self._full_m, d.qM)
         if self.centre_moves:
