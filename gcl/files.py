@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import errno
+import functools
 import json
 import os
 import re
@@ -116,9 +118,12 @@ def fsync_dir(path: Path | str) -> None:
 # complete. Every leftover of a run that died (kill -9, power loss) is recognisable by its name,
 # ``.<target>.partial-<tag>`` (being built) or ``.<target>.old-<tag>`` (the artifact being
 # replaced), and is removed by the next run on the same target. The per-target ``fcntl`` lock
-# ``.<target>.lock`` tells whether a live process holds it: a leftover is swept only under it.
+# tells whether a live process holds it: a leftover is swept only under it. Lock files live in
+# :func:`lock_dir`, never beside an output, and go when released.
 STAGING_KINDS = ("partial", "old")
 _TAG = re.compile(r"^[A-Za-z0-9_]+$")
+LOCK_DIR_ENV = "GCL_LOCK_DIR"  # where the per-target lock files live (default: lock_dir())
+FAULT_ENV = "GCL_FAULT_POINT"  # a fault_point name: the process SIGKILLs itself there (tests only)
 
 
 def staging_path(target: Path | str, kind: str, tag: str) -> Path:
@@ -129,10 +134,30 @@ def staging_path(target: Path | str, kind: str, tag: str) -> Path:
     return target.parent / f".{target.name}.{kind}-{tag}"
 
 
+def lock_dir() -> Path:
+    """The folder of lock files: ``$GCL_LOCK_DIR``, else ``/tmp/gcl-locks-<uid>`` (one fixed place, so
+    every process of the user on this machine finds the same lock whatever its ``TMPDIR``)."""
+    folder = Path(os.environ.get(LOCK_DIR_ENV) or f"/tmp/gcl-locks-{os.getuid()}")
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    return folder
+
+
 def lock_path(target: Path | str) -> Path:
-    """The lock file of ``target``: ``.<name>.lock`` beside it."""
+    """The lock file of ``target``: named by the sha256 of its real path, in :func:`lock_dir`."""
+    import hashlib
+
     target = Path(target)
-    return target.parent / f".{target.name}.lock"
+    real = os.path.join(os.path.realpath(target.parent), target.name)
+    return lock_dir() / f"{hashlib.sha256(real.encode()).hexdigest()[:32]}.lock"
+
+
+def fault_point(name: str) -> None:
+    """Kill this process with SIGKILL here when ``$GCL_FAULT_POINT`` is ``name`` (crash-safety tests
+    inject a kill -9 at a named step this way; unset, it does nothing)."""
+    if os.environ.get(FAULT_ENV) == name:
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def staging_owner(path: Path | str) -> tuple[str, str, str] | None:
@@ -167,20 +192,105 @@ def target_lock(target: Path | str, *, blocking: bool = True) -> Iterator[bool]:
     """Hold the exclusive ``fcntl`` lock of ``target`` (its parent must exist).
 
     Yields True once held; with ``blocking=False`` yields False at once if a live process holds
-    it. The kernel drops the lock when its holder dies, however it dies.
+    it. The kernel drops the lock when its holder dies, however it dies. The holder removes the
+    lock file before it lets go, so a process that locked the removed file retries on a new one.
     """
     import fcntl
 
-    with open(lock_path(target), "a+") as fh:
+    path = lock_path(target)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
         try:
-            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
         except BlockingIOError:
+            os.close(fd)
             yield False
             return
         try:
-            yield True
+            current = os.stat(path).st_ino
+        except FileNotFoundError:
+            current = None
+        if current == os.fstat(fd).st_ino:
+            break
+        os.close(fd)  # its holder removed it meanwhile: lock the file that is there now
+    try:
+        yield True
+    finally:
+        try:
+            os.unlink(path)
         finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            os.close(fd)
+
+
+_RENAME_EXCHANGE = 2  # renameat2's flag (linux/fs.h): swap two paths atomically
+
+
+@functools.lru_cache(maxsize=1)
+def _renameat2() -> Any:
+    import ctypes
+
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return None
+    fn.argtypes = (ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint)
+    return fn
+
+
+def exchange_paths(a: Path | str, b: Path | str) -> bool:
+    """Swap ``a`` and ``b`` in one atomic step (Linux ``renameat2(RENAME_EXCHANGE)``); False where
+    the system or file system cannot, nothing changed."""
+    import ctypes
+
+    fn = _renameat2() if EXCHANGE else None
+    if fn is None:
+        return False
+    at_cwd = -100  # AT_FDCWD
+    if fn(at_cwd, os.fsencode(a), at_cwd, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(a), None, str(b))
+
+
+EXCHANGE = True  # use exchange_paths where it works (a test turns it off to try the two-rename path)
+
+
+def replace_directory(new: Path | str, target: Path | str, aside: Path | str) -> None:
+    """Put the complete folder ``new`` at ``target``, an existing artifact there replaced, so that a
+    kill -9 at any moment leaves the old artifact or the new one at ``target`` (or, between the two
+    renames where the system cannot swap, the old one at ``aside``, which :func:`recover_aside`
+    puts back). ``aside`` is a staging name (an ``old`` leftover); it is removed at the end."""
+    new, target, aside = Path(new), Path(target), Path(aside)
+    remove_path(aside)
+    if exchange_paths(new, target):  # target is the new artifact now, ``new`` the old one
+        fault_point("replace:swapped")
+        os.rename(new, aside)
+    else:
+        os.rename(target, aside)
+        fault_point("replace:aside")
+        os.rename(new, target)
+    fsync_dir(target.parent)
+    fault_point("replace:installed")
+    remove_path(aside)
+
+
+def recover_aside(target: Path | str, marker: str) -> Path | None:
+    """Where ``target`` is missing and a replacement's ``old`` leftover of it holding the file
+    ``marker`` exists (a run killed between the two renames of :func:`replace_directory`), rename it
+    back; the caller holds :func:`target_lock`. Returns what was restored."""
+    target = Path(target)
+    if target.exists() or target.is_symlink():
+        return None
+    olds = [p for p in staging_leftovers(target, ("old",))
+            if p.is_dir() and not p.is_symlink() and (p / marker).is_file()]
+    if not olds:
+        return None
+    newest = max(olds, key=lambda p: p.stat().st_mtime)
+    os.rename(newest, target)
+    log(f"recovered: {target} (an interrupted replacement left it as {newest.name})")
+    return newest
 
 
 def remove_path(path: Path | str) -> None:

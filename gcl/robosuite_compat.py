@@ -175,6 +175,47 @@ def convert_env_kwargs(env_name: str, env_kwargs: Mapping[str, Any],
     return kwargs, notes
 
 
+def check_env_name(name: str, where: str) -> None:
+    """A UserError unless robosuite has an environment called ``name``."""
+    import_robosuite()
+    from robosuite.environments.base import REGISTERED_ENVS
+
+    if name not in REGISTERED_ENVS:
+        known = ", ".join(sorted(n for n in REGISTERED_ENVS if not n.startswith("_")))
+        raise UserError(f"{where}: env_name: {name!r} is not a robosuite environment (robosuite has: {known})")
+
+
+def action_dimension(env_name: str, env_kwargs: Mapping[str, Any]) -> int:
+    """How many actions the env that robosuite builds from ``env_kwargs`` (converted, as a task
+    rebuilds it) takes; robosuite's own failure is a UserError naming ``env_args``."""
+    import json
+
+    kwargs, _ = convert_env_kwargs(env_name, env_kwargs)
+    return _action_dimension(env_name, json.dumps(kwargs, sort_keys=True, default=str))
+
+
+@lru_cache(maxsize=16)
+def _action_dimension(env_name: str, kwargs_json: str) -> int:
+    import json
+
+    rs = import_robosuite()
+    kwargs = json.loads(kwargs_json)
+    kwargs.update(has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, ignore_done=True)
+    state = np.random.get_state()  # robosuite places objects from the global RNG; the caller's stays as it was
+    try:
+        env = rs.make(env_name, **kwargs)
+    except Exception as exc:  # robosuite raises many kinds for a bad description
+        text = str(exc).strip().splitlines()
+        raise UserError(f"env_args: robosuite could not build {env_name!r}: {type(exc).__name__}"
+                        f"{': ' + text[0] if text else ''}") from None
+    finally:
+        np.random.set_state(state)
+    try:
+        return len(env.action_spec[0])
+    finally:
+        env.close()
+
+
 def robot_names(kwargs: Mapping[str, Any]) -> list[str]:
     """The ``robots`` argument as a list (robosuite takes one name or a list)."""
     robots = kwargs.get("robots", "Panda")

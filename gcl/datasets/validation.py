@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from gcl.errors import UserError
@@ -66,3 +69,105 @@ def check_images(frames: np.ndarray, source: str, episode: str | int | None, fie
             f"{where(source, episode, field)}: frame size {arr.shape[1]}x{arr.shape[2]} must be even for h264"
         )
     return arr
+
+
+# -- robomimic files: checked once, before any demo is read in full or written -----------------
+ROBOSUITE_ENV_TYPE = 1  # robomimic's EnvType.ROBOSUITE_TYPE (2: gym, 3: iGibson), env_args["type"]
+PER_STEP = ("actions", "states", "rewards", "dones")  # a demo's per-step datasets besides obs/*
+
+
+def check_robomimic_file(f: Any, path: Path, names: list[str], env_args: Any) -> None:
+    """Refuse a robomimic file whose metadata or low-dimensional data cannot make a task, in one
+    line naming the file, the demo and the field: per demo its lengths (every per-step dataset and
+    ``num_samples``), action width, finite actions and states, and ``model_file`` parsing as MJCF;
+    for a robosuite env its ``env_args`` (a known env name, a controller config robosuite 1.5
+    takes or :func:`gcl.robosuite_compat.convert_env_kwargs` converts) and the built env's action
+    dimension against the demos'. Images are checked as they stream (:func:`check_images`)."""
+    env = _robosuite_env(path, env_args)
+    width = None
+    for name in names:
+        grp = f["data"][name]
+        steps = check_demo_steps(grp, path, name)
+        actions = grp["actions"]
+        cols = actions.shape[1] if actions.ndim == 2 else 1
+        if width is not None and cols != width[1]:
+            raise UserError(f"{where(path, name, 'actions')}: {cols} columns, {width[0]} has {width[1]}")
+        width = width or (name, cols)
+        for key in ("actions", "states"):
+            if key in grp:
+                check_finite(_read(grp, key, path, name), str(path), name, key)
+        if "num_samples" in grp.attrs and int(grp.attrs["num_samples"]) != steps:
+            raise UserError(f"{where(path, name, 'num_samples')}: {int(grp.attrs['num_samples'])}, "
+                            f"the demo has {steps} steps")
+        if "model_file" in grp.attrs:
+            check_mjcf(grp.attrs["model_file"], path, name)
+    if env is not None and width is not None:
+        from gcl import robosuite_compat as compat
+
+        try:
+            expected = compat.action_dimension(*env)
+        except UserError as exc:
+            raise UserError(f"{path}: data: {exc}") from None
+        if width[1] != expected:
+            raise UserError(f"{where(path, width[0], 'actions')}: {width[1]} columns, but the {env[0]} env "
+                            f"built from env_args takes {expected} actions")
+
+
+def _robosuite_env(path: Path, env_args: Any) -> tuple[str, dict[str, Any]] | None:
+    """(env name, constructor arguments) of a robosuite ``env_args``, checked; None for another kind
+    of env or a file that names none (ingest keeps such a file for learners without a simulator)."""
+    if env_args is None:
+        return None
+    if not isinstance(env_args, dict):
+        raise UserError(f"{path}: data: env_args: expected a JSON object, got {type(env_args).__name__}")
+    if env_args.get("type", ROBOSUITE_ENV_TYPE) != ROBOSUITE_ENV_TYPE or "env_name" not in env_args:
+        return None
+    from gcl import robosuite_compat as compat
+
+    name, kwargs = env_args["env_name"], env_args.get("env_kwargs", {})
+    if not isinstance(name, str):
+        raise UserError(f"{path}: data: env_args.env_name: expected a string, got {name!r}")
+    if not isinstance(kwargs, dict):
+        raise UserError(f"{path}: data: env_args.env_kwargs: expected a JSON object, got {type(kwargs).__name__}")
+    compat.check_env_name(name, f"{path}: data: env_args")
+    try:
+        compat.convert_env_kwargs(name, kwargs, env_args.get("env_version"))
+    except UserError as exc:
+        raise UserError(f"{path}: data: {exc}") from None
+    return name, kwargs
+
+
+def check_demo_steps(grp: Any, path: Path, name: str) -> int:
+    """A demo's step count T: every per-step dataset (``actions``, ``states``, ``rewards``, ``dones``,
+    ``obs/*``) has T rows, read from the file's shapes alone."""
+    if "actions" not in grp:
+        raise UserError(f"{where(path, name, 'actions')}: dataset missing")
+    lengths = {k: _rows(grp[k]) for k in PER_STEP if k in grp}
+    if "obs" in grp:
+        lengths.update({f"obs/{k}": _rows(ds) for k, ds in grp["obs"].items() if hasattr(ds, "shape")})
+    return check_lengths(lengths, str(path), name)
+
+
+def _rows(ds: Any) -> int:
+    return int(ds.shape[0]) if ds.shape else 0
+
+
+def _read(grp: Any, key: str, path: Path, name: str) -> np.ndarray:
+    try:
+        return grp[key][()]
+    except (OSError, KeyError, ValueError) as exc:
+        raise UserError(f"{where(path, name, key)}: unreadable ({str(exc).splitlines()[0]})") from None
+
+
+def check_mjcf(xml: Any, path: Path, name: str) -> None:
+    """A demo's ``model_file`` must be an MJCF document (a ``<mujoco>`` root with a worldbody)."""
+    import xml.etree.ElementTree as ET
+
+    text = xml.decode() if isinstance(xml, bytes) else str(xml)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise UserError(f"{where(path, name, 'model_file')}: not MJCF: XML does not parse ({exc})") from None
+    if root.tag != "mujoco" or root.find("worldbody") is None:
+        raise UserError(f"{where(path, name, 'model_file')}: not MJCF: root <{root.tag}>"
+                        f"{'' if root.tag != 'mujoco' else ' has no <worldbody>'} (expected <mujoco>)")

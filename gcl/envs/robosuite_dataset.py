@@ -383,13 +383,3 @@ class DatasetEnv:
 
     def close(self) -> None:
         """Ends the episode; the env stays with the task."""
-
-
-def check_env_name(name: str, where: str) -> None:
-    """A UserError unless robosuite has an environment called ``name``."""
-    import_robosuite()
-    from robosuite.environments.base import REGISTERED_ENVS
-
-    if name not in REGISTERED_ENVS:
-        known = ", ".join(sorted(n for n in REGISTERED_ENVS if not n.startswith("_")))
-        raise UserError(f"{where}: env_name: {name!r} is not a robosuite environment (robosuite has: {known})")

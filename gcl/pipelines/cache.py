@@ -7,7 +7,8 @@ file or folder), the package version and :func:`code_fingerprint`. An artifact i
 
 Crash safety: the artifact is built in a hidden sibling ``.<name>.partial-<key16>`` and renamed into
 place only when complete, so a crash or Ctrl-C never leaves a half artifact at the target; a
-replaced artifact is moved aside as ``.<name>.old-<key16>`` for the swap. Those are the staging
+replaced artifact is swapped out atomically and removed (:func:`gcl.files.replace_directory`; a
+kill -9 at any moment leaves the old artifact or the new one). Those are the staging
 names of :mod:`gcl.files`: whatever a killed run left is swept by the next run on the same target.
 The manifest records every file's size, modification time and sha256: a cache hit checks sizes
 and times (hashing a file whose time moved) and rebuilds an artifact that no longer matches, and an
@@ -37,8 +38,8 @@ from typing import Any
 
 import gcl
 from gcl.errors import UserError, check_terminated
-from gcl.files import (jsonable, log, read_json, remove_path, staging_leftovers, staging_owner, staging_path,
-                       sweep_leftovers, target_lock, write_json)
+from gcl.files import (jsonable, log, read_json, recover_aside, remove_path, replace_directory, staging_leftovers,
+                       staging_owner, staging_path, sweep_leftovers, target_lock, write_json)
 
 MANIFEST = "manifest.json"
 _CHUNK = 1 << 20
@@ -261,8 +262,8 @@ def _adopt_partial(target: Path, work: Path, check: ResumeCheck, siblings: bool,
     accepted: list[tuple[float, Path, str]] = []
     for name in names:
         for cand in staging_leftovers(target.parent / name, ("partial",)):
-            if not cand.is_dir():
-                continue
+            if not cand.is_dir() or (cand / MANIFEST).is_file():
+                continue  # a finished artifact (see _sweep_finished), not a build
             verdict = check(cand)
             if verdict is True:
                 accepted.append((cand.stat().st_mtime, cand, name))
@@ -353,15 +354,20 @@ def _manifest(spec: StageSpec, key: str, work: Path, summary: Mapping[str, Any] 
 
 
 def _install(work: Path, target: Path, key: str) -> None:
-    """Rename the complete ``work`` to ``target``; a replaced artifact is moved aside first, then removed."""
+    """Rename the complete ``work`` to ``target``; a replaced artifact is swapped out atomically
+    (:func:`gcl.files.replace_directory`), then removed."""
     if target.exists() or target.is_symlink():
-        trash = staging_path(target, "old", key[:16])
-        remove_path(trash)
-        os.rename(target, trash)
-        os.rename(work, target)
-        remove_path(trash)
+        replace_directory(work, target, staging_path(target, "old", key[:16]))
     else:
         os.rename(work, target)
+
+
+def _sweep_finished(target: Path) -> None:
+    """Remove ``target``'s partial folders that hold a manifest: finished artifacts (an old one a kill
+    left after the swap, a new one a kill kept from its rename), never a build to resume."""
+    for cand in staging_leftovers(target, ("partial",)):
+        if (cand / MANIFEST).is_file():
+            remove_path(cand)
 
 
 def run_stage(
@@ -393,6 +399,8 @@ def run_stage(
     key = spec.key()
     target.parent.mkdir(parents=True, exist_ok=True)
     with target_lock(target):
+        recover_aside(target, MANIFEST)
+        _sweep_finished(target)
         hit = _cached(spec, target, key, force, resumable, log)
         if hit is not None:
             return hit

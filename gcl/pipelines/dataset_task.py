@@ -28,9 +28,9 @@ from gcl.datasets import load_dataset
 from gcl.datasets.reader import DemoDataset
 from gcl.datasets.schema import DONE_KEY, REWARD_KEY
 from gcl.envs import TASKS
-from gcl.envs.robosuite_dataset import (DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap,
-                                        check_env_name, parse_entry)
+from gcl.envs.robosuite_dataset import DEFAULT_STATES, DatasetTaskSpec, RobosuiteDatasetTask, StateMap, parse_entry
 from gcl.errors import UserError
+from gcl.robosuite_compat import check_env_name
 from gcl.algorithms.demos import DemoSet
 from gcl.pipelines.demos import read_demo_features
 from gcl.algorithms.rollouts import LiveFeatures

@@ -42,7 +42,7 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tiny_disk) -> None:
     errors = [line for line in lines if "gcl-pipeline: error" in line]
     assert errors == ["gcl-pipeline: error: ingest: no space left on the device; nothing half-written was left in place"]
     assert "Traceback" not in done.stderr
-    assert sorted(p.name for p in tiny_disk.iterdir()) in ([], [".ds.lock"])  # no partial folder
+    assert sorted(p.name for p in tiny_disk.iterdir()) == []  # no partial folder, no lock file
 
 
 def _children(pid: int) -> list[int]:

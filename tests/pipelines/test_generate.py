@@ -69,7 +69,7 @@ def test_a_source_failing_midway_leaves_nothing(tmp_path, monkeypatch, door):
         monkeypatch.setattr(gcl.pipelines.generate, "open_generate", _failing_source)
         with pytest.raises(UserError, match="broken"):
             stages.ingest(IngestSettings(generate="nav2d", episodes=2), tmp_path / "x")
-        assert [p.name for p in tmp_path.iterdir()] == [".x.lock"]  # the stage's lock file, no artifact
+        assert [p.name for p in tmp_path.iterdir()] == []  # no artifact, no lock file
     else:
         options = IngestSettings(generate="nav2d", episodes=2)
         with pytest.raises(UserError, match="broken"), staged_directory(tmp_path / "x") as target:

@@ -174,7 +174,7 @@ def test_an_output_overlapping_an_input_is_refused_before_any_work(demos: Path, 
         line = _one_line(out.stderr)
         assert "the input" in line and "choose an output folder apart from the inputs" in line, line
     assert content_hash(demos) == before and _snapshot(demos) == files
-    assert sorted(p.name for p in demos.parent.iterdir()) == [".nav2d.lock", "nav2d"]  # the ingest's own lock
+    assert sorted(p.name for p in demos.parent.iterdir()) == ["nav2d"]  # no lock file, no staging left
 
 
 # --- 3. what killed runs leave is swept; SIGTERM is handled like Ctrl-C ------------------------------------------
@@ -283,7 +283,7 @@ def test_a_sigterm_python_drops_in_a_del_still_stops_every_commit(tmp_path: Path
 
     with pytest.raises(Terminated):
         run_stage(StageSpec("demo", {"a": 1}), tmp_path / "art", build)
-    assert [p.name for p in tmp_path.iterdir()] == [".art.lock"]  # the cache's lock file, no artifact
+    assert [p.name for p in tmp_path.iterdir()] == []  # no artifact, no lock file
     clear_terminated()
     write_json(tmp_path / "report.json", {"a": 1})  # forgotten: commits go through again
     assert (tmp_path / "report.json").is_file()
@@ -428,7 +428,7 @@ def test_the_final_link_step_of_many_runs_at_once_never_fails(tmp_path: Path) ->
     tag = Path(record["ingest"]["path"]).name
     assert all(Path(entry["path"]).name == tag for entry in record.values())  # one run's record, whole
     assert all((root / name).resolve().name == tag for name in record)  # and the links that go with it
-    assert sorted(p.name for p in root.iterdir()) == [".run.json.lock", "cache", "eval", "ingest", "run.json", "train"]
+    assert sorted(p.name for p in root.iterdir()) == ["cache", "eval", "ingest", "run.json", "train"]
 
 
 # --- 6. paths from metadata stay inside the dataset; repo ids are owner/name ------------------------------------

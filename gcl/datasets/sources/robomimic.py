@@ -28,7 +28,7 @@ from gcl.datasets.options import IngestSettings
 from gcl.datasets.schema import DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.sources.base import SourceData, resize_frames, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
-from gcl.datasets.validation import check_lengths, check_matrix
+from gcl.datasets.validation import check_lengths, check_matrix, check_robomimic_file
 from gcl.errors import UserError
 
 DEFAULT_FPS = 20.0
@@ -88,6 +88,7 @@ def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
         names = demo_names(f, path)
         env_args = json_attr(f["data"], "env_args", path, "data") or {}
         problem = json_attr(f["data"], "problem_info", path, "data") or {}
+        check_robomimic_file(f, path, names, json_attr(f["data"], "env_args", path, "data"))
         low, cams, state_names, skipped = _schema(f, path, names[0])
         first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
         masks = _masks(f)
