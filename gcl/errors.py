@@ -38,3 +38,32 @@ def clear_terminated() -> None:
     """Forget a recorded SIGTERM: the CLI's ``main`` returns, and a caller in the same process goes on."""
     global _terminated
     _terminated = False
+
+
+FAULT_ENV = "GCL_FAULT_POINT"  # a fault_point name: the process SIGKILLs itself there (tests only)
+FAULT_AFTER_ENV = "GCL_FAULT_AFTER"  # how many times the process passes the point first (default 0)
+FAULT_ONCE_ENV = "GCL_FAULT_ONCE"  # a file path: only the first process to create it is killed
+_PASSED: dict[str, int] = {}
+
+
+def fault_point(name: str) -> None:
+    """Kill this process with SIGKILL here when ``$GCL_FAULT_POINT`` is ``name``, once it has passed
+    here ``$GCL_FAULT_AFTER`` times; with ``$GCL_FAULT_ONCE`` set to a path, only the process that
+    creates that file first. Crash-safety tests inject a kill -9 at a named step this way; unset,
+    it does nothing."""
+    import os
+
+    if os.environ.get(FAULT_ENV) != name:
+        return
+    _PASSED[name] = _PASSED.get(name, 0) + 1
+    if _PASSED[name] <= int(os.environ.get(FAULT_AFTER_ENV) or 0):
+        return
+    once = os.environ.get(FAULT_ONCE_ENV)
+    if once:
+        try:
+            os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        except FileExistsError:
+            return
+    import signal
+
+    os.kill(os.getpid(), signal.SIGKILL)

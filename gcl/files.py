@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from gcl.console import log
-from gcl.errors import UserError, check_terminated
+from gcl.errors import UserError, check_terminated, fault_point
 
 
 def jsonable(value: Any) -> Any:
@@ -123,7 +123,6 @@ def fsync_dir(path: Path | str) -> None:
 STAGING_KINDS = ("partial", "old")
 _TAG = re.compile(r"^[A-Za-z0-9_]+$")
 LOCK_DIR_ENV = "GCL_LOCK_DIR"  # where the per-target lock files live (default: lock_dir())
-FAULT_ENV = "GCL_FAULT_POINT"  # a fault_point name: the process SIGKILLs itself there (tests only)
 
 
 def staging_path(target: Path | str, kind: str, tag: str) -> Path:
@@ -149,15 +148,6 @@ def lock_path(target: Path | str) -> Path:
     target = Path(target)
     real = os.path.join(os.path.realpath(target.parent), target.name)
     return lock_dir() / f"{hashlib.sha256(real.encode()).hexdigest()[:32]}.lock"
-
-
-def fault_point(name: str) -> None:
-    """Kill this process with SIGKILL here when ``$GCL_FAULT_POINT`` is ``name`` (crash-safety tests
-    inject a kill -9 at a named step this way; unset, it does nothing)."""
-    if os.environ.get(FAULT_ENV) == name:
-        import signal
-
-        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def staging_owner(path: Path | str) -> tuple[str, str, str] | None:

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from gcl.errors import UserError
+from gcl.errors import UserError, fault_point
 
 PARENT_POLL_SECONDS = 0.5
 CLOSE_SECONDS = 5.0
@@ -106,6 +106,7 @@ def _serve(conn: Any, parent: int) -> None:
             if message is None:
                 return
             fn, args = message
+            fault_point("worker:job")
             reply: tuple = ("ok", fn(*args))
         except BaseException as exc:  # noqa: BLE001 - every failure goes back to the parent
             reply = ("error", _portable(exc), traceback.format_exc())

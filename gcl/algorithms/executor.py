@@ -33,12 +33,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcl.console import log
 from gcl.envs import TASKS, Task, get_task
-from gcl.errors import UserError
+from gcl.errors import UserError, fault_point
 from gcl.processes import WorkerProcess, wait_any, worker_init
 
 RAY_LOCAL = "local"
+RETRIES = 2  # times a job is sent again after its worker ended while holding it
 OnResult = Callable[[int, Any], None]
+_FAILED = object()  # a job's result slot when the job raised
 
 
 # -- what a worker holds -------------------------------------------------------------------------
@@ -232,6 +235,7 @@ class _Workers(Executor):
         self._handles: list[Any] = []
         self._installed: list[set[str]] = []
         self._pending: dict[int, int] = {}  # worker → jobs sent and not yet received (warm-ups)
+        self._losses: dict[int, int] = {}  # job → workers it lost in this map
 
     # what a kind of worker provides
     def _submit(self, w: int, args: tuple) -> None:
@@ -261,19 +265,55 @@ class _Workers(Executor):
 
     def prepare(self, setup: Setup, warm: Callable[[Context], Any] | None = None) -> None:
         for w in range(len(self._handles)):
-            self._send(w, _warm, (warm,), setup)
+            try:
+                self._send(w, _warm, (warm,), setup)
+            except _Lost as exc:  # its replacement gets the setup with its first job
+                self._replace(w, exc.error, ())
+
+    def _respawn(self, w: int) -> None:
+        """Replace worker ``w``, whose process or actor ended, by a fresh one (sent the setup again)."""
+        raise NotImplementedError
+
+    def _replace(self, w: int, error: BaseException, jobs: Sequence[int]) -> None:
+        """Worker ``w`` is lost: a fresh one takes its place; ``jobs`` (the ones it held) are counted
+        as having lost a worker, and the error raised for one that lost :data:`RETRIES` + 1."""
+        self._pending.pop(w, None)
+        self._installed[w] = set()
+        self._respawn(w)
+        for i in jobs:
+            self._losses[i] = self._losses.get(i, 0) + 1
+            if self._losses[i] > RETRIES:
+                raise type(error)(f"{error}; job {i} lost {self._losses[i]} workers, so it is not tried again") \
+                    from None
+        then = "its job runs again on a fresh worker" if jobs else "a fresh worker takes its place"
+        log(f"warning: {error}; {then}")
 
     def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: Setup | None = None,
             on_result: OnResult | None = None) -> list[Any]:
+        """Every job's result, in job order. A job whose worker ends while it holds it (killed, out of
+        memory, a crash in C code) runs again on a fresh worker, up to :data:`RETRIES` times: a job's
+        outcome depends only on its arguments, so the results are those of an undisturbed run."""
         results: list[Any] = [None] * len(jobs)
         queue = deque(range(len(jobs)))
         running: dict[int, deque[int | None]] = {w: deque([None] * n) for w, n in self._pending.items()}
         failure: BaseException | None = None
+        self._losses = {}
 
         def feed(w: int) -> None:
             i = queue.popleft()
-            self._send(w, fn, jobs[i], setup)
             running.setdefault(w, deque()).append(i)
+            try:
+                self._send(w, fn, jobs[i], setup)
+            except _Lost as exc:  # it ended between jobs: its replacement takes the job
+                lost(w, exc)
+
+        def lost(w: int, exc: _Lost) -> None:
+            held = [j for j in running.pop(w, ()) if j is not None]
+            self._replace(w, exc.error, held if failure is None else ())
+            if failure is None:
+                queue.extendleft(reversed(held))
+            if queue:
+                feed(w)
 
         def done(i: int, value: Any) -> None:
             results[i] = value
@@ -294,18 +334,18 @@ class _Workers(Executor):
                 if not running:
                     continue
             for w in self._ready(list(running), block=not (self.shares and queue)):
+                try:
+                    value = self._collect(w)
+                except _Lost as exc:
+                    lost(w, exc)
+                    continue
+                except BaseException as exc:  # noqa: BLE001 - raised once every worker is drained
+                    failure, value = failure or exc, _FAILED
+                    queue.clear()
                 i = running[w].popleft()
                 if not running[w]:
                     del running[w]
-                try:
-                    value = self._collect(w)
-                except BaseException as exc:  # noqa: BLE001 - raised once every worker is drained
-                    failure = failure or exc
-                    queue.clear()
-                    if isinstance(exc, _Lost):
-                        raise exc.error from None
-                    continue
-                if i is not None:
+                if i is not None and value is not _FAILED:
                     done(i, value)
                 if queue and w not in running:
                     feed(w)
@@ -337,7 +377,16 @@ class LocalPool(_Workers):
         self._installed = [set() for _ in self._handles]
 
     def _submit(self, w: int, args: tuple) -> None:
-        self._handles[w].send(_call, *args)
+        from gcl.processes import WorkerDied
+
+        try:
+            self._handles[w].send(_call, *args)
+        except WorkerDied as exc:
+            raise _Lost(exc) from None
+
+    def _respawn(self, w: int) -> None:
+        self._handles[w].close(wait=False)
+        self._handles[w] = WorkerProcess()
 
     def _ready(self, busy: Sequence[int], block: bool = True) -> list[int]:
         ready = wait_any([self._handles[w] for w in busy], None if block else 0)
@@ -375,6 +424,7 @@ class _RayWorker:
         worker_init(None)  # Ray ends its actors with the driver
 
     def run(self, fn: Callable[..., Any], args: tuple, key: str | None, setup: Setup | None) -> Any:
+        fault_point("worker:job")
         return _call(fn, args, key, setup)
 
 
@@ -406,13 +456,19 @@ class RayPool(_Workers):
             cpus = int(ray.cluster_resources().get("CPU", 1))
             workers = max(1, min(cpus, jobs) if jobs else cpus)
         self.workers = int(workers)
-        actor = ray.remote(num_cpus=1)(_RayWorker)
-        self._handles = [actor.remote() for _ in range(self.workers)]
+        self._actor = ray.remote(num_cpus=1)(_RayWorker)
+        self._handles = [self._actor.remote() for _ in range(self.workers)]
         self._installed = [set() for _ in self._handles]
         self._refs: dict[int, deque[Any]] = {}
 
     def _submit(self, w: int, args: tuple) -> None:
         self._refs.setdefault(w, deque()).append(self._handles[w].run.remote(*args))
+
+    def _respawn(self, w: int) -> None:
+        with contextlib.suppress(Exception):
+            self._ray.kill(self._handles[w])
+        self._handles[w] = self._actor.remote()
+        self._refs[w] = deque()
 
     def _ready(self, busy: Sequence[int], block: bool = True) -> list[int]:
         heads = {self._refs[w][0]: w for w in busy}

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from gcl.files import FAULT_ENV, lock_path
+from gcl.errors import FAULT_ENV
+from gcl.files import lock_path
 
 # builds the stage "demo" with settings {"value": N} into TARGET; EXCHANGE=0 takes the two-rename path
 SCRIPT = """

@@ -8,7 +8,6 @@ import json
 import os
 import shutil
 import signal
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,6 @@ from gcl.pipelines.evaluate import evaluate
 from gcl.algorithms.executor import LocalPool, open_executor
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
-from gcl.processes import WorkerDied
 
 ROOT = Path(__file__).resolve().parents[2]
 # nav2d, two conditions sharing one cost, two iterations
@@ -151,12 +149,12 @@ def test_a_failure_in_a_worker_is_the_same_one_line_error_here() -> None:
         assert len(set(pids)) == 2 and os.getpid() not in pids
 
 
-def test_a_worker_killed_during_a_job_is_reported() -> None:
+def test_a_killed_worker_is_replaced() -> None:
     with LocalPool(1) as pool:
         (pid,) = pool.map(os.getpid, [()])
         os.kill(pid, signal.SIGKILL)
-        with pytest.raises(WorkerDied, match=f"worker process {pid} ended while it held a job"):
-            pool.map(time.sleep, [(0.1,)])
+        (again,) = pool.map(os.getpid, [()])  # a fresh worker runs the job (tests/pipelines/test_worker_faults.py)
+        assert again != pid
 
 
 def test_a_sharing_pool_runs_jobs_here_and_on_its_workers() -> None:
