@@ -483,7 +483,8 @@ class RayPool(_Workers):
             cause = getattr(exc, "cause", None)
             raise (cause if isinstance(cause, BaseException) else exc) from None
         except self._ray.exceptions.RayActorError as exc:
-            raise _Lost(RuntimeError(f"Ray worker {w} ended while it held a job: {exc}")) from None
+            why = (str(exc).strip().splitlines() or [type(exc).__name__])[0].split(" Worker exit detail")[0]
+            raise _Lost(RuntimeError(f"Ray worker {w} ended while it held a job: {why}")) from None
 
     def close(self) -> None:
         for handle in self._handles:

@@ -145,3 +145,22 @@ def test_a_scoring_worker_killed_changes_no_score(reference: Path, tmp_path: Pat
     assert hit.returncode == 0, hit.stderr
     assert (tmp_path / "killed-once").exists() and "its job runs again on a fresh worker" in hit.stderr
     assert _report(tmp_path / "e1") == _report(tmp_path / "e2")
+
+
+def test_a_ray_actor_killed_is_replaced() -> None:
+    ray = pytest.importorskip("ray")
+    from gcl.algorithms.executor import RayPool
+
+    pool = RayPool("local", 2)
+    try:
+        pids = pool.map(os.getpid, [()] * 4)
+        os.kill(pids[0], signal.SIGKILL)  # the actor's process, as the OOM killer ends it
+        again = pool.map(os.getpid, [()] * 4)
+        assert len(again) == 4 and pids[0] not in again
+        with pytest.raises(RuntimeError, match=r"^Ray worker \d ended while it held a job: .*job 0 lost 3 workers, "
+                                               r"so it is not tried again$") as err:
+            pool.map(os.abort, [()])  # jobs go to actors by reference: a function they can import
+        assert "\n" not in str(err.value)
+    finally:
+        pool.close()
+        assert not ray.is_initialized()
