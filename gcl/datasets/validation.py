@@ -102,15 +102,37 @@ def check_robomimic_file(f: Any, path: Path, names: list[str], env_args: Any) ->
         if "model_file" in grp.attrs:
             check_mjcf(grp.attrs["model_file"], path, name)
     if env is not None and width is not None:
-        from gcl import robosuite_compat as compat
+        check_action_width(path, "data: env_args", env, width)
 
-        try:
-            expected = compat.action_dimension(*env)
-        except UserError as exc:
-            raise UserError(f"{path}: data: {exc}") from None
-        if width[1] != expected:
-            raise UserError(f"{where(path, width[0], 'actions')}: {width[1]} columns, but the {env[0]} env "
-                            f"built from env_args takes {expected} actions")
+
+def check_action_width(path: Path, field: str, env: tuple[str, dict[str, Any]], width: tuple[str, int]) -> None:
+    """The demos' action width (``width``: a demo and its column count) against the env's that
+    robosuite builds from the file's description ``env`` (name, constructor arguments)."""
+    from gcl import robosuite_compat as compat
+
+    try:
+        expected = compat.action_dimension(*env)
+    except UserError as exc:
+        raise UserError(f"{path}: {field}: {exc}") from None
+    if width[1] != expected:
+        what = field.rsplit(": ", 1)[-1]
+        raise UserError(f"{where(path, width[0], 'actions')}: {width[1]} columns, but the {env[0]} env "
+                        f"built from {what} takes {expected} actions")
+
+
+def check_env_info(path: Path, env_info: dict[str, Any], width: tuple[str, int]) -> None:
+    """A robosuite native file's ``env_info``: a known env name, a controller config robosuite 1.5
+    takes or converts, and the demos' action width against the built env's."""
+    from gcl import robosuite_compat as compat
+
+    name = str(env_info["env_name"])
+    kwargs = {k: v for k, v in env_info.items() if k not in ("env_name", "type")}
+    compat.check_env_name(name, f"{path}: data: env_info")
+    try:
+        compat.convert_env_kwargs(name, kwargs)
+    except UserError as exc:
+        raise UserError(f"{path}: data: env_info: {exc}") from None
+    check_action_width(path, "data: env_info", (name, kwargs), width)
 
 
 def _robosuite_env(path: Path, env_args: Any) -> tuple[str, dict[str, Any]] | None:

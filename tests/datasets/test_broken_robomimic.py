@@ -89,3 +89,40 @@ def test_intact_file_passes_the_checks() -> None:
 
     with h5py.File(LIFT, "r") as f:
         check_robomimic_file(f, LIFT, demo_names(f, LIFT), json_attr(f["data"], "env_args", LIFT, "data"))
+
+
+def _native_short_actions(f: h5py.File) -> None:
+    _short_actions(f)
+
+
+def _native_unknown_env(f: h5py.File) -> None:
+    info = json.loads(f["data"].attrs["env_info"])
+    info["env_name"] = "LiftTheMoon"
+    f["data"].attrs["env_info"] = json.dumps(info)
+
+
+def _native_truncated_model(f: h5py.File) -> None:
+    name = sorted(f["data"])[0]
+    xml = f[f"data/{name}"].attrs["model_file"]
+    f[f"data/{name}"].attrs["model_file"] = xml[: len(xml) // 3]
+
+
+@pytest.mark.parametrize(("corrupt", "expected"), [
+    (_native_short_actions, r"episode demo_?\d+: actions: 6 columns, but the Lift env built from env_info takes 7 actions"),
+    (_native_unknown_env, r"data: env_info: env_name: 'LiftTheMoon' is not a robosuite environment"),
+    (_native_truncated_model, r"episode demo_?\d+: model_file: not MJCF: XML does not parse"),
+])
+def test_broken_robosuite_native_file_is_refused_before_rendering(tmp_path: Path, robosuite_demo, corrupt,
+                                                                   expected) -> None:
+    from gcl.datasets import IngestSettings, ingest
+    from gcl.errors import UserError
+    from gcl.files import staged_directory
+
+    src = tmp_path / "native.hdf5"
+    shutil.copyfile(robosuite_demo[0], src)
+    with h5py.File(src, "r+") as f:
+        corrupt(f)
+    with pytest.raises(UserError) as err, staged_directory(tmp_path / "out") as target:
+        ingest(src, target, IngestSettings(format="robosuite", workers=1))
+    assert re.match(f"{re.escape(str(src))}: {expected}", str(err.value)), str(err.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["native.hdf5"]

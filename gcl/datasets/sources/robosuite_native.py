@@ -31,7 +31,7 @@ from gcl.datasets.options import DEFAULT_IMAGE_SIZE, IngestSettings
 from gcl.datasets.schema import SIM_STATE_KEY, Episode, model_path
 from gcl.datasets.sources.base import SourceData, vector_names
 from gcl.datasets.sources.hdf5 import demo_names, json_attr, open_hdf5, read_array
-from gcl.datasets.validation import check_lengths, check_matrix
+from gcl.datasets.validation import check_env_info, check_lengths, check_matrix, check_mjcf
 from gcl.errors import UserError
 from gcl.processes import spawn_pool
 
@@ -169,6 +169,7 @@ def open_robosuite(path: Path, options: IngestSettings) -> SourceData:
                 raise UserError(f"{path}: episode {name}: model_file: attribute missing")
             xml = grp.attrs["model_file"]
             xml = xml.decode() if isinstance(xml, bytes) else str(xml)
+            check_mjcf(xml, path, name)
             have = model_cameras(xml, path, name)
             for cam in options.cameras or [DEFAULT_CAMERA]:
                 if cam not in have:
@@ -178,6 +179,7 @@ def open_robosuite(path: Path, options: IngestSettings) -> SourceData:
             check_lengths({"states": len(states), "actions": len(acts)}, str(path), name)
             actions[name] = acts
             demos[name] = (states, xml)
+        check_env_info(path, env_info, (names[0], actions[names[0]].shape[1]))
         attrs = {k: (v.decode() if isinstance(v, bytes) else str(v)) for k, v in f["data"].attrs.items()
                  if k in ("env", "repository_version", "date", "time")}
     cameras = tuple(options.cameras or [DEFAULT_CAMERA])
