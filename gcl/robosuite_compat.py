@@ -194,6 +194,20 @@ def action_dimension(env_name: str, env_kwargs: Mapping[str, Any]) -> int:
     return _action_dimension(env_name, json.dumps(kwargs, sort_keys=True, default=str))
 
 
+def describe_env(env_name: str, env_kwargs: Mapping[str, Any], env_version: Any, field: str) -> int:
+    """Check a file's env description as robosuite sees it (a known env name, constructor arguments
+    robosuite 1.5 takes or converts) and return the built env's action dimension; each failure is a
+    UserError starting ``<field>: `` (e.g. ``demos.hdf5: data: env_args``). Ingest runs it in a worker
+    process, so robosuite and the built model never weigh on the ingest's own memory."""
+    check_env_name(env_name, field)
+    head = field.rsplit(": ", 1)[0]
+    try:
+        convert_env_kwargs(env_name, env_kwargs, env_version)
+        return action_dimension(env_name, env_kwargs)
+    except UserError as exc:
+        raise UserError(f"{head}: {exc}") from None
+
+
 @lru_cache(maxsize=16)
 def _action_dimension(env_name: str, kwargs_json: str) -> int:
     import json

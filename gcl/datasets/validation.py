@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -84,36 +86,71 @@ def check_robomimic_file(f: Any, path: Path, names: list[str], env_args: Any) ->
     takes or :func:`gcl.robosuite_compat.convert_env_kwargs` converts) and the built env's action
     dimension against the demos'. Images are checked as they stream (:func:`check_images`)."""
     env = _robosuite_env(path, env_args)
-    width = None
-    for name in names:
-        grp = f["data"][name]
-        steps = check_demo_steps(grp, path, name)
-        actions = grp["actions"]
-        cols = actions.shape[1] if actions.ndim == 2 else 1
-        if width is not None and cols != width[1]:
-            raise UserError(f"{where(path, name, 'actions')}: {cols} columns, {width[0]} has {width[1]}")
-        width = width or (name, cols)
-        for key in ("actions", "states"):
-            if key in grp:
-                check_finite(_read(grp, key, path, name), str(path), name, key)
-        if "num_samples" in grp.attrs and int(grp.attrs["num_samples"]) != steps:
-            raise UserError(f"{where(path, name, 'num_samples')}: {int(grp.attrs['num_samples'])}, "
-                            f"the demo has {steps} steps")
-        if "model_file" in grp.attrs:
-            check_mjcf(grp.attrs["model_file"], path, name)
-    if env is not None and width is not None:
-        check_action_width(path, "data: env_args", env, width)
+    with env_dimension(path, "data: env_args", env) as dimension:  # robosuite works while the demos are read
+        width = None
+        for name in names:
+            width = _check_demo(f["data"][name], path, name, width)
+        if env is not None and width is not None:
+            check_action_width(path, "data: env_args", env, width, dimension())
 
 
-def check_action_width(path: Path, field: str, env: tuple[str, dict[str, Any]], width: tuple[str, int]) -> None:
-    """The demos' action width (``width``: a demo and its column count) against the env's that
-    robosuite builds from the file's description ``env`` (name, constructor arguments)."""
-    from gcl import robosuite_compat as compat
+def _check_demo(grp: Any, path: Path, name: str, width: tuple[str, int] | None) -> tuple[str, int]:
+    """One demo's lengths, finite actions and states, ``model_file``, and its action width against
+    ``width`` (the first demo's); returns the width to hold the next demos to."""
+    steps = check_demo_steps(grp, path, name)
+    actions = grp["actions"]
+    cols = actions.shape[1] if actions.ndim == 2 else 1
+    if width is not None and cols != width[1]:
+        raise UserError(f"{where(path, name, 'actions')}: {cols} columns, {width[0]} has {width[1]}")
+    for key in ("actions", "states"):
+        if key in grp:
+            check_finite(_read(grp, key, path, name), str(path), name, key)
+    if "num_samples" in grp.attrs and int(grp.attrs["num_samples"]) != steps:
+        raise UserError(f"{where(path, name, 'num_samples')}: {int(grp.attrs['num_samples'])}, "
+                        f"the demo has {steps} steps")
+    if "model_file" in grp.attrs:
+        check_mjcf(grp.attrs["model_file"], path, name)
+    return width or (name, cols)
+
+
+_DIMENSIONS: dict[str, int] = {}  # an env description's action dimension, found once per process
+
+
+@contextmanager
+def env_dimension(path: Path, field: str, env: tuple[str, dict[str, Any], Any] | None) -> Iterator[Callable[[], int]]:
+    """Have robosuite check the file's env description ``env`` (name, constructor arguments,
+    recording version) and build the env in a worker process
+    (:func:`gcl.robosuite_compat.describe_env`), so neither weighs on this process's memory; yields
+    the call that waits for the env's action dimension (a UserError naming ``field`` if robosuite
+    refuses the description)."""
+    import json
+
+    key = json.dumps([field, env], sort_keys=True, default=str)
+    worker = None
+    if env is not None and key not in _DIMENSIONS:
+        from gcl import robosuite_compat as compat
+        from gcl.processes import WorkerProcess
+
+        worker = WorkerProcess()
+        worker.send(compat.describe_env, *env, f"{path}: {field}")
+
+    def dimension() -> int:
+        if key not in _DIMENSIONS:
+            assert worker is not None, "no env description to build"
+            _DIMENSIONS[key] = int(worker.receive())
+        return _DIMENSIONS[key]
 
     try:
-        expected = compat.action_dimension(*env)
-    except UserError as exc:
-        raise UserError(f"{path}: {field}: {exc}") from None
+        yield dimension
+    finally:
+        if worker is not None:
+            worker.close(wait=key in _DIMENSIONS)
+
+
+def check_action_width(path: Path, field: str, env: tuple[str, dict[str, Any], Any], width: tuple[str, int],
+                       expected: int) -> None:
+    """The demos' action width (``width``: a demo and its column count) against the ``expected``
+    action dimension of the env built from the file's description."""
     if width[1] != expected:
         what = field.rsplit(": ", 1)[-1]
         raise UserError(f"{where(path, width[0], 'actions')}: {width[1]} columns, but the {env[0]} env "
@@ -123,40 +160,27 @@ def check_action_width(path: Path, field: str, env: tuple[str, dict[str, Any]], 
 def check_env_info(path: Path, env_info: dict[str, Any], width: tuple[str, int]) -> None:
     """A robosuite native file's ``env_info``: a known env name, a controller config robosuite 1.5
     takes or converts, and the demos' action width against the built env's."""
-    from gcl import robosuite_compat as compat
-
-    name = str(env_info["env_name"])
-    kwargs = {k: v for k, v in env_info.items() if k not in ("env_name", "type")}
-    compat.check_env_name(name, f"{path}: data: env_info")
-    try:
-        compat.convert_env_kwargs(name, kwargs)
-    except UserError as exc:
-        raise UserError(f"{path}: data: env_info: {exc}") from None
-    check_action_width(path, "data: env_info", (name, kwargs), width)
+    env = (str(env_info["env_name"]), {k: v for k, v in env_info.items() if k not in ("env_name", "type")}, None)
+    with env_dimension(path, "data: env_info", env) as dimension:
+        check_action_width(path, "data: env_info", env, width, dimension())
 
 
-def _robosuite_env(path: Path, env_args: Any) -> tuple[str, dict[str, Any]] | None:
-    """(env name, constructor arguments) of a robosuite ``env_args``, checked; None for another kind
-    of env or a file that names none (ingest keeps such a file for learners without a simulator)."""
+def _robosuite_env(path: Path, env_args: Any) -> tuple[str, dict[str, Any], Any] | None:
+    """(env name, constructor arguments, recording version) of a robosuite ``env_args``; None for
+    another kind of env or a file that names none (ingest keeps such a file for learners without a
+    simulator)."""
     if env_args is None:
         return None
     if not isinstance(env_args, dict):
         raise UserError(f"{path}: data: env_args: expected a JSON object, got {type(env_args).__name__}")
     if env_args.get("type", ROBOSUITE_ENV_TYPE) != ROBOSUITE_ENV_TYPE or "env_name" not in env_args:
         return None
-    from gcl import robosuite_compat as compat
-
     name, kwargs = env_args["env_name"], env_args.get("env_kwargs", {})
     if not isinstance(name, str):
         raise UserError(f"{path}: data: env_args.env_name: expected a string, got {name!r}")
     if not isinstance(kwargs, dict):
         raise UserError(f"{path}: data: env_args.env_kwargs: expected a JSON object, got {type(kwargs).__name__}")
-    compat.check_env_name(name, f"{path}: data: env_args")
-    try:
-        compat.convert_env_kwargs(name, kwargs, env_args.get("env_version"))
-    except UserError as exc:
-        raise UserError(f"{path}: data: {exc}") from None
-    return name, kwargs
+    return name, kwargs, env_args.get("env_version")
 
 
 def check_demo_steps(grp: Any, path: Path, name: str) -> int:
