@@ -149,7 +149,7 @@ def main() -> None:
             rows.append(run_case(work, demos, args.steps, size, args.features, env))
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    if len(rows) > 1:
+    if len(episodes) > 1:
         a, b = rows[0], rows[len(episodes) - 1]
         print(f"peak ratio {b['episodes']} / {a['episodes']} episodes: {b['ingest_peak_mib'] / a['ingest_peak_mib']:.2f} "
               f"(episodes ratio {b['episodes'] / a['episodes']:.0f})")
