@@ -213,6 +213,7 @@ def target_lock(target: Path | str, *, blocking: bool = True) -> Iterator[bool]:
 
 
 _RENAME_EXCHANGE = 2  # renameat2's flag (linux/fs.h): swap two paths atomically
+EXCHANGE = True  # use exchange_paths where it works (a test turns it off to try the two-rename path)
 
 
 @functools.lru_cache(maxsize=1)
@@ -243,8 +244,6 @@ def exchange_paths(a: Path | str, b: Path | str) -> bool:
         return False
     raise OSError(err, os.strerror(err), str(a), None, str(b))
 
-
-EXCHANGE = True  # use exchange_paths where it works (a test turns it off to try the two-rename path)
 
 
 def replace_directory(new: Path | str, target: Path | str, aside: Path | str) -> None:
