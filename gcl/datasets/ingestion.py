@@ -67,6 +67,9 @@ def open_source(input: Path | str | None, options: IngestSettings) -> SourceData
     if input is None:
         raise UserError("ingest: input: give an INPUT file or folder, or --generate TASK")
     fmt = detect_format(input) if options.format == "auto" else options.format
+    if options.filter_key is not None and fmt != "robomimic":
+        raise UserError(f"{input}: filter_key: {options.filter_key!r}: filter keys are robomimic masks "
+                        f"(mask/NAME); this input is {fmt}")
     if fmt == "robomimic":
         from gcl.datasets.sources.robomimic import open_robomimic
 

@@ -27,6 +27,9 @@ class IngestSettings:
     image_size: tuple[int, int] | None = setting(None, parse=parse_image_size, metavar="HxW",
                                                  help=f"rendered or stored image size (none: "
                                                  f"{DEFAULT_IMAGE_SIZE[0]}x{DEFAULT_IMAGE_SIZE[1]} when rendering)")
+    filter_key: str | None = setting(None, metavar="NAME",
+                                     help="robomimic: keep only the demos of the file's mask NAME (mask/NAME: "
+                                     "train, valid, 20_percent, ...)")
     state_topic: str | None = setting(None, metavar="T", help="bag topic with sensor_msgs/JointState")
     action_topic: str | None = setting(None, metavar="T",
                                        help="bag topic with Float64MultiArray, JointState or Twist actions")
@@ -51,6 +54,8 @@ class IngestSettings:
 
     def __post_init__(self) -> None:
         check(self)
+        if self.filter_key is not None and self.generate:
+            raise SettingError("filter_key", "selects demos of a robomimic file; generated demos have no masks")
         if self.image_size is not None and (self.image_size[0] % 2 or self.image_size[1] % 2):
             h, w = self.image_size
             raise SettingError("image_size", f"{h}x{w}: height and width must be even (h264)")

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 from conftest import assert_frames_match, write_robomimic
 
+from gcl.cli.main import main
+from gcl.config import SettingError
 from gcl.datasets import IngestSettings, detect_format, ingest, load_dataset
 from gcl.errors import UserError
 from gcl.files import staged_directory
@@ -99,3 +102,35 @@ def test_task_text_from_the_file(tmp_path):
     assert load_dataset(tmp_path / "out2").episodes[0].task == "put the bowl on the plate"
     ingest(src, tmp_path / "out3", IngestSettings(task="lift the cube"))
     assert load_dataset(tmp_path / "out3").episodes[0].task == "lift the cube"
+
+
+ROBOMIMIC_LIFT = Path(__file__).resolve().parents[1] / "data/robomimic/lift/low_dim_v141.hdf5"
+
+
+def _mask(path: Path, key: str) -> list[str]:
+    with h5py.File(path, "r") as f:
+        return [v.decode() for v in f["mask"][key][()]]
+
+
+@pytest.mark.parametrize("key", ["valid", "train"])
+def test_filter_key_keeps_exactly_the_mask(tmp_path, key):
+    want = _mask(ROBOMIMIC_LIFT, key)
+    ingest(ROBOMIMIC_LIFT, tmp_path / "out", IngestSettings(filter_key=key))
+    meta = json.loads((tmp_path / "out/meta/gcl_source.json").read_text())
+    assert [e["episode"] for e in meta["episodes"]] == want
+    assert meta["filter_key"] == key and meta["demos"] == want
+    assert all(key in e["masks"] for e in meta["episodes"])
+    with h5py.File(ROBOMIMIC_LIFT, "r") as f:
+        lengths = [len(f["data"][name]["actions"]) for name in want]
+    assert [len(ep.actions) for ep in load_dataset(tmp_path / "out").episodes] == lengths
+
+
+def test_unknown_filter_key_lists_the_masks(tmp_path):
+    out = tmp_path / "out"
+    code = main(["ingest", str(ROBOMIMIC_LIFT), "--filter-key", "20_percent", "--output", str(out)])
+    assert code == 1 and [p.name for p in tmp_path.iterdir()] == [".out.lock"]  # the stage's lock, no artifact
+    with pytest.raises(UserError) as err:
+        ingest(ROBOMIMIC_LIFT, out, IngestSettings(filter_key="20_percent"))
+    assert str(err.value) == f"{ROBOMIMIC_LIFT}: mask/20_percent: no such filter key (the file has: train, valid)"
+    with pytest.raises(SettingError, match="filter_key"):
+        IngestSettings(filter_key="train", generate="nav2d")

@@ -71,6 +71,20 @@ def _masks(f: h5py.File) -> dict[str, list[str]]:
     return out
 
 
+def _filtered(names: list[str], masks: dict[str, list[str]], key: str, path: Path) -> list[str]:
+    """The demos of ``mask/<key>`` in file order, as robomimic's ``filter_key`` selects them."""
+    if key not in masks:
+        raise UserError(f"{path}: mask/{key}: no such filter key (the file has: "
+                        f"{', '.join(sorted(masks)) or 'no masks'})")
+    members = set(masks[key])
+    missing = sorted(members - set(names))
+    if missing:
+        raise UserError(f"{path}: mask/{key}: names {missing[0]}, which is not a data/demo_N group")
+    if not members:
+        raise UserError(f"{path}: mask/{key}: the mask is empty")
+    return [n for n in names if n in members]
+
+
 def task_text(env_args: Any, problem: Any) -> str:
     """The file's own task text: ``problem_info`` ``language_instruction``, else ``env_args``
     ``env_name``, else "" (none)."""
@@ -91,6 +105,8 @@ def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
         low, cams, state_names, skipped = _schema(f, path, names[0])
         first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
         masks = _masks(f)
+        if options.filter_key is not None:
+            names = _filtered(names, masks, options.filter_key, path)
     except BaseException:
         f.close()
         raise
@@ -107,6 +123,7 @@ def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
     meta: dict[str, Any] = {
         "format": "robomimic", "source_file": str(path), "env_args": env_args, "masks": masks,
         **({"problem_info": problem} if problem else {}),
+        **({"filter_key": options.filter_key} if options.filter_key is not None else {}),
         "low_dim_keys": low, "camera_keys": dict(cams), "skipped_obs_keys": skipped, "demos": names,
     }
     return SourceData(
