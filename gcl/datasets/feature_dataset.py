@@ -1,12 +1,15 @@
-"""A copy of a LeRobot v3.0 dataset with per-frame feature points added as two state features,
-``observation.feature_points`` and ``observation.feature_velocities`` (float32, one value per
-kept coordinate), written with lerobot's own dataset tools (``dataset_tools.add_features``), so
-lerobot's loaders, tools and policies see them as state inputs (any ``observation.*`` vector is a
-STATE feature to a lerobot policy; their statistics are in ``meta/stats.json`` for normalisation).
+"""A copy of a LeRobot v3.0 dataset with per-frame feature points added as lerobot's
+``observation.environment_state`` (float32: the kept points, then their velocities, each coordinate
+named in the feature's ``names``), written with lerobot's own dataset tools
+(``dataset_tools.add_features``). lerobot types that key ENV (``dataset_to_policy_features``) and its
+policies read it beside ``observation.state`` (ACT, Diffusion: ``config.env_state_feature``); any
+other ``observation.*`` vector would be a STATE feature those policies ignore. Its statistics are in
+``meta/stats.json`` for normalisation.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,8 +20,7 @@ import pyarrow.parquet as pq
 from gcl.errors import UserError
 from gcl.files import staged_directory
 
-POINTS_KEY = "observation.feature_points"
-VELOCITIES_KEY = "observation.feature_velocities"
+ENV_STATE_KEY = "observation.environment_state"  # lerobot's OBS_ENV_STATE
 
 
 def check_target(source: Path | str, output: Path | str, features: Path | str | None = None) -> None:
@@ -45,12 +47,23 @@ def _episode_rows(root: Path) -> dict[int, int]:
     return {int(e): int(n) for e, n in zip(values, counts)}
 
 
+def _check_no_env_state(root: Path) -> None:
+    info = root / "meta" / "info.json"
+    try:
+        features = json.loads(info.read_text()).get("features", {})
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{info}: unreadable ({exc})") from None
+    if ENV_STATE_KEY in features:
+        raise UserError(f"{root}: {ENV_STATE_KEY}: the dataset has this feature already; --write-dataset "
+                        "writes the feature points there")
+
+
 def write_feature_dataset(source: Path | str, output: Path | str,
                           episodes: dict[int, tuple[np.ndarray, np.ndarray]],
                           point_names: Sequence[str], velocity_names: Sequence[str]) -> Path:
-    """Write ``output``: the dataset at ``source`` plus ``observation.feature_points`` and
-    ``observation.feature_velocities``, whose rows come from ``episodes`` (episode_index ->
-    (points (T, D), velocities (T, D)), frames in order). Staged: ``output`` appears complete or
+    """Write ``output``: the dataset at ``source`` plus ``observation.environment_state``, whose rows
+    are [points, velocities] from ``episodes`` (episode_index -> (points (T, D), velocities (T, D)),
+    frames in order), named ``point_names + velocity_names``. Staged: ``output`` appears complete or
     not at all. The ``meta/gcl_*`` files (ingest's provenance) are copied as they are."""
     from lerobot.datasets.compute_stats import aggregate_stats, get_feature_stats
     from lerobot.datasets.dataset_tools import add_features
@@ -64,6 +77,7 @@ def write_feature_dataset(source: Path | str, output: Path | str,
         raise ValueError(f"{len(point_names)} point names but {len(velocity_names)} velocity names")
     if d == 0:
         raise UserError(f"{output}: --write-dataset: no kept feature points to write")
+    _check_no_env_state(source)
     for e, n in _episode_rows(source).items():
         if e not in episodes:
             raise UserError(f"{source}: episode {e}: no feature points for it")
@@ -71,24 +85,21 @@ def write_feature_dataset(source: Path | str, output: Path | str,
             if np.shape(which) != (n, d):
                 raise UserError(f"{source}: episode {e}: features: shape {np.shape(which)}, the dataset has "
                                 f"{n} frames of {d} kept coordinates")
-    tables = {e: tuple(np.asarray(a, dtype=np.float32) for a in pv) for e, pv in episodes.items()}
+    tables = {e: np.concatenate([np.asarray(a, dtype=np.float32) for a in pv], axis=1)
+              for e, pv in episodes.items()}
 
-    def column(which: int):
+    def value(row, episode, frame):
         # lerobot's add_features calls this per row (episode_index, frame_index in the episode)
-        return lambda row, episode, frame: tables[int(episode)][which][int(frame)]
+        return tables[int(episode)][int(frame)]
 
-    infos = {POINTS_KEY: {"dtype": "float32", "shape": [d], "names": list(point_names)},
-             VELOCITIES_KEY: {"dtype": "float32", "shape": [d], "names": list(velocity_names)}}
-    values = {POINTS_KEY: column(0), VELOCITIES_KEY: column(1)}
+    info = {"dtype": "float32", "shape": [2 * d], "names": [*point_names, *velocity_names]}
     with staged_directory(output) as target:
         dataset = LeRobotDataset(repo_id=f"local/{source.name}", root=source, video_backend="pyav")
-        add_features(dataset, {k: (values[k], infos[k]) for k in infos}, output_dir=target,
-                     repo_id=f"local/{output.name}")
-        # add_features keeps the statistics of the features that were there; those of the new ones
+        add_features(dataset, {ENV_STATE_KEY: (value, info)}, output_dir=target, repo_id=f"local/{output.name}")
+        # add_features keeps the statistics of the features that were there; those of the new one
         # come from lerobot's own per-episode statistics, aggregated as lerobot does.
         stats = load_stats(target) or {}
-        per_episode = [{key: get_feature_stats(tables[e][which], axis=0, keepdims=False)
-                        for which, key in enumerate(infos)} for e in sorted(tables)]
+        per_episode = [{ENV_STATE_KEY: get_feature_stats(tables[e], axis=0, keepdims=False)} for e in sorted(tables)]
         stats |= aggregate_stats(per_episode)
         write_stats(stats, target)
         for extra in sorted((source / "meta").glob("gcl_*")):

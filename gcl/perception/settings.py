@@ -170,8 +170,8 @@ class FeatureSettings:
                                         "order given; none: the dataset's first)")
     encoder: Path | None = setting(None, metavar="DIR", help="apply the encoder of this features folder, no training")
     write_dataset: Path | None = setting(None, metavar="OUT", help="also write a copy of the dataset with "
-                                         "observation.feature_points and observation.feature_velocities (kept "
-                                         "points) added, with lerobot's dataset tools")
+                                         "the kept points and their velocities as observation.environment_state "
+                                         "(lerobot's ENV feature), with lerobot's dataset tools")
     seed: int = setting(0, help="random seed of the autoencoder's weights and batches")
     overlay_max_frames: int = setting(600, low=1, high=1_000_000, help="frames in overlay.mp4")
     autoencoder: AutoencoderSettings = table(AutoencoderSettings, help="the autoencoder")

@@ -17,7 +17,7 @@ from gcl import config
 from gcl.datasets.reader import DemoDataset, load_dataset
 from gcl.datasets.schema import IMAGE_PREFIX
 from gcl.errors import UserError
-from gcl.datasets.feature_dataset import POINTS_KEY, VELOCITIES_KEY
+from gcl.datasets.feature_dataset import ENV_STATE_KEY
 from gcl.files import log
 from gcl.perception.artifacts import (
     CURVE_FILE,
@@ -264,9 +264,9 @@ def _write_outputs(directory: Path, ds: Any, frames: dict[str, list[np.ndarray]]
 
 def write_feature_dataset(dataset: Path | str, features: Path | str, output: Path | str) -> Path:
     """``features --write-dataset OUT``: a copy of ``dataset`` with the kept points and velocities
-    of the features folder as ``observation.feature_points`` / ``observation.feature_velocities``,
-    their coordinates named ``p0_x, p0_y, p1_x, …`` and ``p0_vx, p0_vy, …`` (p<n> the n-th kept
-    point, in the order of config.json ``kept``: camera by camera, as in ``--camera``)."""
+    of the features folder as ``observation.environment_state``, its coordinates named
+    ``p0_x, p0_y, p1_x, …`` then ``p0_vx, p0_vy, …`` (p<n> the n-th kept point, in the order of
+    config.json ``kept``: camera by camera, as in ``--camera``)."""
     from gcl.datasets.feature_dataset import write_feature_dataset as write
     from gcl.perception.artifacts import read_features
 
@@ -275,5 +275,5 @@ def write_feature_dataset(dataset: Path | str, features: Path | str, output: Pat
     points = [f"p{n}_{a}" for n in range(kept) for a in ("x", "y")]
     velocities = [f"p{n}_{a}" for n in range(kept) for a in ("vx", "vy")]
     out = write(dataset, output, episodes, points, velocities)
-    log(f"features: wrote {out} ({POINTS_KEY}, {VELOCITIES_KEY}: {2 * kept} values each)")
+    log(f"features: wrote {out} ({ENV_STATE_KEY}: {2 * kept} points and {2 * kept} velocities)")
     return out

@@ -121,7 +121,10 @@ def test_live_features_render_each_camera(two_camera_run) -> None:
     np.testing.assert_array_equal(traj.frames[0], shots[0])  # videos show the first camera
 
 
-def test_write_dataset_adds_the_points_as_lerobot_state_features(two_camera_run, tmp_path) -> None:
+ENV = "observation.environment_state"
+
+
+def test_write_dataset_adds_the_points_as_lerobot_env_state(two_camera_run, tmp_path) -> None:
     from lerobot.configs.types import FeatureType
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.datasets.utils import dataset_to_policy_features
@@ -130,21 +133,23 @@ def test_write_dataset_adds_the_points_as_lerobot_state_features(two_camera_run,
     target = write_feature_dataset(root, out, tmp_path / "with_points")
     ds = LeRobotDataset("local/with_points", root=target, video_backend="pyav")
     kept = len(json.loads((out / "config.json").read_text())["kept"])
-    info = ds.meta.features["observation.feature_points"]
-    assert info["dtype"] == "float32" and list(info["shape"]) == [2 * kept]
-    assert info["names"][:4] == ["p0_x", "p0_y", "p1_x", "p1_y"][: min(4, 2 * kept)]
-    assert ds.meta.features["observation.feature_velocities"]["names"][:2] == ["p0_vx", "p0_vy"]
+    d = 2 * kept
+    info = ds.meta.features[ENV]
+    assert info["dtype"] == "float32" and list(info["shape"]) == [2 * d]
+    assert info["names"][:2] == ["p0_x", "p0_y"] and info["names"][d : d + 2] == ["p0_vx", "p0_vy"]
+    assert info["names"][d - 1] == f"p{kept - 1}_y" and info["names"][-1] == f"p{kept - 1}_vy"
+    assert not any(k.startswith("observation.feature") for k in ds.meta.features)
     features = read_features(out)
     item = ds[45]  # episode 1, frame 5
     assert int(item["episode_index"]) == 1 and int(item["frame_index"]) == 5
-    np.testing.assert_allclose(item["observation.feature_points"].numpy(), features[1][0][5], rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(item["observation.feature_velocities"].numpy(), features[1][1][5], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(item[ENV].numpy()[:d], features[1][0][5], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(item[ENV].numpy()[d:], features[1][1][5], rtol=1e-6, atol=1e-6)
     assert tuple(item["observation.images.agentview"].shape) == (3, SIZE, SIZE)
     policy = dataset_to_policy_features(ds.meta.features)
-    assert policy["observation.feature_points"].type == FeatureType.STATE
-    stats = ds.meta.stats["observation.feature_points"]
+    assert policy[ENV].type == FeatureType.ENV and policy["observation.state"].type == FeatureType.STATE
+    stats = ds.meta.stats[ENV]
     all_points = np.concatenate([features[e][0] for e in sorted(features)])
-    np.testing.assert_allclose(stats["mean"], all_points.mean(axis=0), atol=1e-5)
+    np.testing.assert_allclose(stats["mean"][:d], all_points.mean(axis=0), atol=1e-5)
     assert (root / "meta" / "info.json").is_file() and len(ds) == 80
     from gcl.errors import UserError
 
@@ -153,3 +158,65 @@ def test_write_dataset_adds_the_points_as_lerobot_state_features(two_camera_run,
     with pytest.raises(UserError, match="apart from the dataset"):
         write_feature_dataset(root, out, root / "inside")
     assert not (root / "inside").exists()
+    with pytest.raises(UserError, match="has this feature already"):
+        write_feature_dataset(target, out, tmp_path / "twice")
+    assert not (tmp_path / "twice").exists()
+
+
+def _lerobot_policy(kind: str, inputs: dict):
+    """A small ACT or Diffusion config of lerobot's own classes (sizes cut so a step takes a second)."""
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+
+    if kind == "act":
+        return ACTConfig(device="cpu", input_features=inputs, chunk_size=4, n_action_steps=4, dim_model=32,
+                         n_heads=2, dim_feedforward=64, n_encoder_layers=1, n_decoder_layers=1,
+                         n_vae_encoder_layers=1, latent_dim=4, push_to_hub=False)
+    return DiffusionConfig(device="cpu", input_features=inputs, n_obs_steps=2, horizon=8, n_action_steps=4,
+                           drop_n_last_frames=3, down_dims=(16, 32), n_groups=4, kernel_size=3,
+                           diffusion_step_embed_dim=16, num_train_timesteps=10, push_to_hub=False)
+
+
+@pytest.mark.parametrize("kind", ["act", "diffusion"])
+def test_lerobot_act_and_diffusion_train_on_the_feature_points(two_camera_run, tmp_path, kind) -> None:
+    """lerobot's own training step (policy.forward → loss, Adam) and select_action on a
+    --write-dataset output: the points reach the policy as its env_state_feature."""
+    import torch
+    from lerobot.configs.types import FeatureType
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.datasets.utils import dataset_to_policy_features
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    root, out, task, _ = two_camera_run
+    target = write_feature_dataset(root, out, tmp_path / "with_points")
+    meta = LeRobotDatasetMetadata("local/with_points", root=target)
+    features = dataset_to_policy_features(meta.features)
+    # the vectors only: the point is the ENV input, and the image backbones would dominate the time
+    inputs = {k: f for k, f in features.items() if f.type in (FeatureType.STATE, FeatureType.ENV)}
+    cfg = _lerobot_policy(kind, inputs)
+    policy = make_policy(cfg, ds_meta=meta)
+    assert cfg.env_state_feature is not None and cfg.env_state_feature.shape == meta.features[ENV]["shape"]
+    assert tuple(cfg.robot_state_feature.shape) == (task.dX,)
+    preprocess, postprocess = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    ds = LeRobotDataset("local/with_points", root=target, video_backend="pyav",
+                        delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    torch.manual_seed(0)
+    loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True, generator=torch.Generator().manual_seed(0))
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    before = [p.detach().clone() for p in policy.parameters()]
+    policy.train()
+    for _, batch in zip(range(2), loader, strict=False):
+        loss, _ = policy.forward(preprocess(batch))
+        assert torch.isfinite(loss)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert any(not torch.equal(a, b) for a, b in zip(before, policy.parameters(), strict=True))
+    policy.eval()
+    policy.reset()
+    frame = LeRobotDataset("local/with_points", root=target, video_backend="pyav")[0]
+    obs = {k: frame[k].unsqueeze(0) for k in inputs}
+    with torch.no_grad():
+        action = postprocess(policy.select_action(preprocess(obs)))
+    assert tuple(action.shape) == (1, task.dU) and torch.isfinite(action).all()
