@@ -352,6 +352,19 @@ def add_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "", tabl
         add_flags(parser, cls_, f"{prefix}{f.name}.", name)
 
 
+def path_leaves(cls: type) -> list[tuple[str, ...]]:
+    """The dotted names (as tuples) of the path-typed leaves of ``cls``, tables recursively."""
+    hints = _hints(cls)
+    out: list[tuple[str, ...]] = []
+    for f in dataclasses.fields(cls):
+        hint = _strip_optional(hints[f.name])[0]
+        if _is_table(f):
+            out += [(f.name, *rest) for rest in path_leaves(hint)]
+        elif _leaf(f) is not None and hint is Path:
+            out.append((f.name,))
+    return out
+
+
 def given_flags(namespace: argparse.Namespace, cls: type) -> dict[str, Any]:
     """The flags of ``cls`` that were given, as a nested mapping ready for :func:`merge`."""
     out: dict[str, Any] = {}

@@ -21,7 +21,14 @@ from typing import Any
 
 from gcl import __version__, config
 from gcl.errors import Terminated, UserError, check_terminated, clear_terminated, terminate
-from gcl.pipelines.config import METHODS, STAGE_INPUTS, STAGE_SETTINGS, check_settings, stage_settings
+from gcl.pipelines.config import (
+    METHODS,
+    STAGE_INPUTS,
+    STAGE_SETTINGS,
+    check_settings,
+    resolve_config_paths,
+    stage_settings,
+)
 
 PROG = "gcl-pipeline"
 
@@ -109,19 +116,26 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, "evaluation folder to write")
 
     p = sub.add_parser("run", help="ingest -> features -> train -> eval from one config",
-                       description="Run every stage from one TOML config with tables [ingest], [features], [train], "
+                       usage=f"{PROG} run --config FILE [--STAGE.NAME VALUE ...] [options]", description="Run every stage from one TOML config with tables [ingest], [features], [train], "
                        "[eval] (and their nested tables; an optional top-level seed). Unchanged stages come from "
-                       "the cache under OUTPUT/cache; OUTPUT/<stage> links to each stage's artifact.")
+                       "the cache under OUTPUT/cache; OUTPUT/<stage> links to each stage's artifact. Every "
+                       "setting of the config is also a flag --STAGE.NAME (--train.iterations 2, "
+                       "--train.ioc.method relent, --eval.count 3), which overrides the file.")
     p.add_argument("--seed", type=int, default=argparse.SUPPRESS,
                    help="seed of every stage that does not set one (default: each stage's, 0)")
     p.add_argument("--resume", action="store_true",
                    help="continue the train stage an interrupted run left under OUTPUT/cache/train "
                    "(its settings must match; iterations may grow)")
     _common(p, "run root (default: ./gcl_output)")
+    p.add_argument("--ingest.input", dest="ingest.input", default=argparse.SUPPRESS, metavar="INPUT",
+                   help="the demonstrations to ingest (file, folder or repo id; [ingest] input)")
+    for stage, cls in STAGE_SETTINGS.items():
+        config.add_flags(p, cls, prefix=f"{stage}.", table_name=stage)
     return parser
 
 
 def _load_config(path: Path, command: str) -> dict[str, Any]:
+    """The command's settings from ``path``; relative paths in it are resolved against its folder."""
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
@@ -129,15 +143,32 @@ def _load_config(path: Path, command: str) -> dict[str, Any]:
         raise UserError(f"{path}: config file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: {exc}") from None
+    base = path.absolute().parent
     if command == "run":
-        return data
+        return {k: resolve_config_paths(k, v, base) if k in STAGE_SETTINGS and isinstance(v, dict) else v
+                for k, v in data.items()}
     table = data.get(command)
     if isinstance(table, dict):
-        return dict(table) | ({"seed": data["seed"]} if "seed" in data and "seed" not in table else {})
+        table = resolve_config_paths(command, table, base)
+        return table | ({"seed": data["seed"]} if "seed" in data and "seed" not in table else {})
     others = sorted(set(data) & set(STAGE_SETTINGS))
     if others:
         raise UserError(f"{path}: no [{command}] table (it has [{'], ['.join(others)}])")
-    return data
+    return resolve_config_paths(command, data, base)
+
+
+def _run_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--STAGE.NAME`` flags given to ``run``, as config tables ready for :func:`config.merge`."""
+    given = vars(args)
+    out: dict[str, Any] = {}
+    for stage, cls in STAGE_SETTINGS.items():
+        mine = argparse.Namespace(**{k[len(stage) + 1:]: v for k, v in given.items() if k.startswith(f"{stage}.")})
+        flags = config.given_flags(mine, cls)
+        if stage == "ingest" and "input" in vars(mine):
+            flags["input"] = mine.input
+        if flags:
+            out[stage] = flags
+    return out
 
 
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -145,6 +176,7 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     try:
         settings = _load_config(args.config, args.command) if args.config else {}
         if args.command == "run":
+            settings = config.merge(settings, _run_flags(args))
             settings |= {"seed": args.seed} if "seed" in vars(args) else {}
             check_settings(args.command, settings)  # every table, before any input is read
         else:

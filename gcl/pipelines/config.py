@@ -18,6 +18,7 @@ order is: field default < task file < config file < flag.
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ from gcl.algorithms.executor import parse_ray_address
 from gcl.algorithms.settings import TrainSettings
 from gcl.config import check, setting
 from gcl.datasets.options import IngestSettings
+from gcl.datasets.sources.lerobot_source import REPO_ID
 from gcl.errors import UserError
 from gcl.ioc.settings import METHODS
 from gcl.perception.settings import FeatureSettings
@@ -125,6 +127,36 @@ def stage_settings(stage: str, raw: Mapping[str, Any], defaults: str | None = No
 
 
 STAGE_INPUTS = {"ingest": ("input",), "features": ("dataset",), "train": ("demos", "features"), "eval": ("run",)}
+
+
+def _relative_to(value: Any, base: Path, repo_id_ok: bool) -> Any:
+    """``value`` (a path written in a config file) resolved against the file's folder ``base``; a
+    non-path value is left for the settings check to refuse, and with ``repo_id_ok`` an ``owner/name``
+    that names no file beside the config stays a hub repo id."""
+    if not isinstance(value, (str, Path)) or not str(value):
+        return value
+    path = Path(value).expanduser()
+    if path.is_absolute():
+        return str(path)
+    if repo_id_ok and not (base / path).exists() and REPO_ID.match(str(value)):
+        return value
+    return str(base / path)
+
+
+def resolve_config_paths(stage: str, table: Mapping[str, Any], base: Path) -> dict[str, Any]:
+    """``stage``'s config table with its relative input paths and path settings resolved against
+    ``base``, the config file's folder, so a config means the same from any working folder."""
+    out = copy.deepcopy(dict(table))
+    for key in STAGE_INPUTS[stage]:
+        if key in out:
+            out[key] = _relative_to(out[key], base, repo_id_ok=stage == "ingest")
+    for parts in config.path_leaves(STAGE_SETTINGS[stage]):
+        node: Any = out
+        for part in parts[:-1]:
+            node = node.get(part) if isinstance(node, Mapping) else None
+        if isinstance(node, dict) and parts[-1] in node:
+            node[parts[-1]] = _relative_to(node[parts[-1]], base, repo_id_ok=False)
+    return out
 
 
 def check_settings(command: str, raw: Mapping[str, Any]) -> None:
