@@ -120,12 +120,28 @@ def with_inset(frames: np.ndarray, inset: np.ndarray) -> np.ndarray:
     return out
 
 
+def moving_band(ys: Sequence[float], window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Centred moving mean and standard deviation of ``ys`` over ``window`` points (fewer at the ends)."""
+    y = np.asarray(ys, dtype=np.float64)
+    half = max(0, int(window) // 2)
+    mean = np.array([y[max(0, i - half): i + half + 1].mean() for i in range(len(y))])
+    std = np.array([y[max(0, i - half): i + half + 1].std() for i in range(len(y))])
+    return mean, std
+
+
+def smoothing_window(n: int) -> int:
+    """The moving window of a noisy curve of ``n`` points: about a tenth of them, odd, at least 3."""
+    return max(3, (n // 10) | 1)
+
+
 def plot_learning_curves(curves: Mapping[str, Sequence[tuple[float, float]]], path: Path | str, ylabel: str,
                          title: str, reference: float | None = None, reference_label: str = "", *,
-                         xlabel: str = "samples", log_y: bool = False) -> Path:
+                         xlabel: str = "samples", log_y: bool = False, smooth: Sequence[str] = ()) -> Path:
     """One line per label of (x, y) points, like paper Fig. 2; a PNG written atomically.
 
     ``reference`` adds a dashed horizontal line; ``log_y`` a log scale when every value is positive.
+    The labels in ``smooth`` are noisy estimates (a few samples each): their points are drawn faint,
+    with a centred moving mean and a ±1 standard deviation band over :func:`smoothing_window` points.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -139,7 +155,13 @@ def plot_learning_curves(curves: Mapping[str, Sequence[tuple[float, float]]], pa
             continue
         xs, ys = zip(*points, strict=True)
         values += ys
-        ax.plot(xs, ys, marker="o" if len(xs) < 40 else None, markersize=3, label=label)
+        if label in smooth and len(xs) > 2:
+            mean, std = moving_band(ys, smoothing_window(len(ys)))
+            (line,) = ax.plot(xs, mean, label=f"{label} (moving mean ± sd)")
+            ax.fill_between(xs, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+            ax.plot(xs, ys, linestyle="none", marker="o", markersize=2, alpha=0.35, color=line.get_color())
+        else:
+            ax.plot(xs, ys, marker="o" if len(xs) < 40 else None, markersize=3, label=label)
     if reference is not None:
         ax.axhline(reference, color="k", linestyle="--", linewidth=1, label=reference_label or None)
     if log_y and values and min(values) > 0:

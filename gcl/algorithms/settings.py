@@ -16,6 +16,23 @@ from gcl.policy.optimizer import TrajOptSettings
 from gcl.splits import FIXED, Split
 
 COSTS = ("nn", "affine")
+WANDB_MODES = ("offline", "online")
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    """What a run logs per iteration besides history.json (``[train.log]``); none of it changes what
+    is learned."""
+
+    tensorboard: bool = setting(True, help="TensorBoard event files under RUN/tensorboard, one point per iteration")
+    global_rollouts: bool = setting(True, help="score π_θ's mean on the training conditions after every iteration "
+                                    "for the logs and curves (one rollout per condition; no effect on learning)")
+    wandb: bool = setting(False, help="also log to Weights & Biases (files under RUN/wandb)")
+    wandb_mode: str = setting("offline", choices=WANDB_MODES, help="wandb: offline (default: no network) or online")
+    wandb_project: str = setting("gcl-pipeline", metavar="NAME", help="wandb project name")
+
+    def __post_init__(self) -> None:
+        check(self)
 
 
 @dataclass(frozen=True)
@@ -59,6 +76,7 @@ class TrainSettings:
     traj_opt: TrajOptSettings = table(TrajOptSettings, help="the trajectory update")
     dynamics_prior: DynamicsPriorSettings = table(DynamicsPriorSettings, help="the dynamics prior")
     gps: GlobalPolicySettings = table(GlobalPolicySettings, help="the global policy and its S-step")
+    log: LogSettings = table(LogSettings, help="TensorBoard and wandb logs of the run")
 
     def __post_init__(self) -> None:
         check(self)

@@ -166,7 +166,41 @@ def _policy_input(vision: Any, frames: np.ndarray, points: np.ndarray, video_siz
                        outline=_POINT_OUTLINE)
 
 
-_METRIC_LABELS = {"true_cost": "true cost", "final_distance": "final distance", "reward": "env reward"}
+_METRIC_LABELS = {"success_rate": "success rate", "true_cost": "true cost", "final_distance": "final distance",
+                  "reward": "env reward"}
+
+
+def global_curve(points: list[dict[str, Any]], metric: str) -> list[tuple[float, float]]:
+    """(samples, metric) of π_θ's mean on the training conditions after each iteration, from the run's
+    logs (``train/global_<metric>``; an env reward is −true cost); empty where they have none."""
+    key = "true_cost" if metric == "reward" else metric
+    sign = -1.0 if metric == "reward" else 1.0
+    return [(float(p["scalars"]["train/samples"]), sign * float(p["scalars"][f"train/global_{key}"]))
+            for p in points if f"train/global_{key}" in p["scalars"] and "train/samples" in p["scalars"]]
+
+
+def _write_curves(run: TrainedRun, output: Path, initial: dict[str, float] | None) -> dict[str, str]:
+    """curve_<metric>.png per metric of the training conditions: the controllers' samples (noisy:
+    smoothed, with a band), the final controllers, π_θ where the logs have it, q_0's score."""
+    label = f"{run.method} ({run.settings.init.source} init)"
+    scored = initial or {}
+    history = [h for h in run.history if h.get("controller") != "final"]
+    final = [h for h in run.history if h.get("controller") == "final"]
+    curves = {}
+    for metric, ylabel in _METRIC_LABELS.items():
+        if not run.history or not all(metric in h for h in run.history):
+            continue
+        if metric == "true_cost" and all("reward" in h for h in run.history):
+            continue  # an env-scored task: its curve is the reward
+        lines = {f"{label}: controllers' samples": learning_curves(history, metric),
+                 f"{label}: final controllers": learning_curves(final, metric),
+                 f"{label}: global policy (mean)": global_curve(run.log_points, metric)}
+        path = output / f"curve_{metric}.png"
+        plot_learning_curves(lines, path, ylabel, f"{run.task.name}: training conditions",
+                             reference=scored.get(metric), reference_label="initial controller",
+                             smooth=[f"{label}: controllers' samples"])
+        curves[metric] = path.name
+    return curves
 
 
 def learning_curves(history: list[dict[str, Any]], metric: str) -> list[tuple[float, float]]:
@@ -329,21 +363,9 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
                 "action": "mean of π_θ, one rollout per condition" if VARIANTS[v].global_policy else
                 f"sampled from the controller, {settings.rollouts} rollouts per condition",
                 "per_condition": per[split, v]} for split in splits for v in variants]
-    label = f"{run.method} ({run.settings.init.source} init)"
-    curves = {}
     # the curves are of the training conditions: q_0's line is drawn when they are scored
     initial = mean_scores(per.get((Split.TRAIN if Split.TRAIN in splits else splits[0], "initial"), []))
-    for metric, ylabel in _METRIC_LABELS.items():
-        if metric not in initial or not all(metric in h for h in run.history):
-            continue
-        if metric == "true_cost" and "reward" in initial:
-            continue  # an env-scored task: its curve is the reward
-        path = output / f"curve_{metric}.png"
-        plot_learning_curves({label: learning_curves(run.history, metric)}, path, ylabel,
-                             f"{task.name}: training conditions",
-                             reference=initial[metric] if Split.TRAIN in splits else None,
-                             reference_label="initial controller")
-        curves[metric] = path.name
+    curves = _write_curves(run, output, initial if Split.TRAIN in splits else None)
     report = {"task": task.name, "run": str(Path(run_dir)), "split": ",".join(settings.conditions),
               **horizon_report(task, run.meta.get("num_demos")),  # T, and the training demos succeeding within it
               "settings": config.to_dict(settings),

@@ -7,6 +7,8 @@
   optimised under (the same shared cost on training conditions), weights and ``Cost.spec``;
 - ``features/``: a copy of the encoder when the run used vision;
 - ``history.json``: one record per iteration;
+- ``tensorboard/``: TensorBoard event files and ``scalars.json``, one point per iteration
+  (:mod:`gcl.pipelines.train_log`);
 - ``global_policy.safetensors`` + ``global_policy.json``: the global policy π_θ (with
   ``train.global_policy``; :func:`load_robot_policy` loads it as ``act(t, x, frame)``);
 - ``task/``: for a task built from the demos, ``task.json`` (env, state map, horizon, conditions)
@@ -64,6 +66,8 @@ def load_global_policy(run_dir: Path) -> Any | None:
     return GlobalPolicy.restore(files.read_arrays(run_dir / POLICY_WEIGHTS), files.read_json(run_dir / POLICY_JSON))
 RUN_JSON = "run.json"
 HISTORY_JSON = "history.json"
+LOG_DIR = "tensorboard"  # TensorBoard event files, and the points in LOG_SCALARS (gcl.pipelines.train_log)
+LOG_SCALARS = "scalars.json"
 CONTROLLERS = "controllers.safetensors"
 FEATURES_DIR = "features"
 COSTS_DIR = "costs"
@@ -175,6 +179,10 @@ class TrainedRun:
     initial: dict[int, LinearGaussianController]
     history: list[dict[str, Any]]
     global_policy: Any = None  # gcl.policy.global_policy.GlobalPolicy, when the run trained one
+    log_points: list[dict[str, Any]] = None  # tensorboard/scalars.json: {step, wall_time, scalars}, [] without
+
+    def __post_init__(self) -> None:
+        self.log_points = self.log_points or []
 
     @property
     def split(self) -> str:
@@ -213,14 +221,23 @@ def load_run(run_dir: Path) -> TrainedRun:
     features = load_live_features(run_dir / FEATURES_DIR, task) if meta.get("vision") else None
     if not settings.ioc.kind.learns_cost:  # behaviour cloning: the cloned π_θ only
         return TrainedRun(run_dir, meta, settings, task, features, {}, {}, {},
-                          files.read_json(run_dir / HISTORY_JSON), load_global_policy(run_dir))
+                          files.read_json(run_dir / HISTORY_JSON), load_global_policy(run_dir), _log_points(run_dir))
     arrays = files.read_arrays(run_dir / CONTROLLERS)
     final = {c: LinearGaussianController.from_arrays(unprefixed(f"final/{c}", arrays)) for c in trained}
     initial = {c: LinearGaussianController.from_arrays(unprefixed(f"initial/{c}", arrays)) for c in trained}
     history = files.read_json(run_dir / HISTORY_JSON)
     costs = {c: load_cost(run_dir / COSTS_DIR, str(c)) for c in trained}
     return TrainedRun(run_dir, meta, settings, task, features, costs, final, initial, history,
-                      load_global_policy(run_dir))
+                      load_global_policy(run_dir), _log_points(run_dir))
+
+
+def _log_points(run_dir: Path) -> list[dict[str, Any]]:
+    """The run's logged points (none for a run written before the logs or with none)."""
+    path = run_dir / LOG_DIR / LOG_SCALARS
+    points = files.read_json(path) if path.is_file() else []
+    if not isinstance(points, list) or not all(isinstance(p, dict) and "scalars" in p for p in points):
+        raise UserError(f"{path}: expected a list of {{step, wall_time, scalars}} points")
+    return points
 
 
 def load_robot_policy(run_dir: Path, task: Task | None = None, features: LiveFeatures | None = None) -> RobotPolicy:

@@ -31,6 +31,7 @@ from gcl.pipelines import checkpoint as ckpt
 from gcl.pipelines import run_dir
 from gcl.pipelines.dataset_task import MODELS_DIR, DatasetSource, build_dataset_task, dataset_demos
 from gcl.pipelines.demos import load_demos, load_live_features, parse_state_map
+from gcl.pipelines.train_log import TrainLog
 
 Callback = Callable[[Any, Any], None]  # (the algorithm, its iteration's record: gcl.algorithms.records)
 
@@ -155,7 +156,11 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         raise
     if not settings.ioc.kind.learns_cost:  # behaviour cloning: no rollouts, so no workers
         bc = BehaviourCloning(problem.task, settings, problem.demos)
-        _loop(bc, work_dir, callbacks, f"train {problem.task.name} bc", checkpoints=False)
+        log = TrainLog(work_dir, settings, done=0)
+        try:
+            _loop(bc, work_dir, callbacks, f"train {problem.task.name} bc", checkpoints=False, log=log)
+        finally:
+            log.close()
         return run_dir.write_bc_run(work_dir, bc, features)
     # with local workers this process samples too: it holds a simulator (and the encoder) already
     workers = settings.workers
@@ -190,13 +195,16 @@ def _progress(alg: Any, record: IterationRecord | CloningRecord, bar: tqdm) -> N
                         kl=f"{record.means['kl']:.3g}", success=f"{record.means['success_rate']:.0%}")
 
 
-def _loop(alg: Any, work_dir: Path, callbacks: Sequence[Callback], desc: str, checkpoints: bool = True) -> None:
-    """Iterate ``alg`` to ``settings.iterations``, calling the checkpointer (GCL), ``callbacks`` and the
-    progress bar after each iteration."""
+def _loop(alg: Any, work_dir: Path, callbacks: Sequence[Callback], desc: str, checkpoints: bool = True,
+          log: TrainLog | None = None) -> None:
+    """Iterate ``alg`` to ``settings.iterations``, calling the logger, the checkpointer (GCL),
+    ``callbacks`` and the progress bar after each iteration (the logger first: a checkpointed
+    iteration always has its point in the logs)."""
     total = alg.settings.iterations
     bar = tqdm(total=total, initial=alg.iteration, desc=desc, file=sys.stderr, unit="it", dynamic_ncols=True,
                disable=None)
-    steps = [*([checkpointer(work_dir)] if checkpoints else []), *callbacks, partial(_progress, bar=bar)]
+    steps = [*([log] if log is not None else []), *([checkpointer(work_dir)] if checkpoints else []), *callbacks,
+             partial(_progress, bar=bar)]
     try:
         while alg.iteration < total:
             record = alg.iterate()
@@ -212,9 +220,14 @@ def _run_gcl(problem: Problem, features: Path | None, work_dir: Path, resume: bo
     if alg is None:
         ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
         alg = GuidedCostLearning.start(problem)
-    _loop(alg, work_dir, callbacks, f"train {problem.task.name} {problem.settings.ioc.method}")
-    if not alg.history or alg.history[-1].controller != FINAL:
-        alg.score_final()  # the history ends with the controller the run returns
+    log = TrainLog(work_dir, problem.settings, done=alg.iteration)
+    try:
+        _loop(alg, work_dir, callbacks, f"train {problem.task.name} {problem.settings.ioc.method}", log=log)
+        if not alg.history or alg.history[-1].controller != FINAL:
+            alg.score_final()  # the history ends with the controller the run returns
+        log(alg, alg.history[-1])
+    finally:
+        log.close()
     summary = run_dir.write_run(work_dir, alg, problem.demos, features)
     ckpt.remove_checkpoints(work_dir)
     return summary
