@@ -88,7 +88,7 @@ class TrainLog:
     """The callback ``(algorithm, record)`` that logs each iteration; :meth:`close` at the end."""
 
     def __init__(self, work_dir: Path, settings: TrainSettings, done: int) -> None:
-        self.settings, self.dir = settings, Path(work_dir) / LOG_DIR
+        self.settings, self.work_dir, self.dir = settings, Path(work_dir), Path(work_dir) / LOG_DIR
         kept = []
         if done and (self.dir / SCALARS).is_file():  # a resumed run: the checkpointed iterations' points
             kept = [p for p in files.read_json(self.dir / SCALARS) if p["step"] <= done and not p.get("final")]
@@ -114,7 +114,7 @@ class TrainLog:
                 self.writer.add_scalar(tag, value, global_step=point["step"], walltime=point["wall_time"])
             self.writer.flush()
         if self.wandb is not None:
-            self.wandb.log(point["scalars"], step=point["step"])
+            self.wandb.log(point["scalars"], step=point["step"])  # wandb creates RUN/wandb itself
 
     def __call__(self, alg: Any, record: IterationRecord | CloningRecord) -> None:
         scalars = iteration_scalars(alg, record, self.settings.log.global_rollouts)
@@ -127,6 +127,11 @@ class TrainLog:
             self.writer.close()
         if self.wandb is not None:
             self.wandb.finish()
+            self.wandb = None
+            # wandb links its latest run and its logs, some outside the run folder: an artifact holds files only
+            for path in sorted((self.work_dir / WANDB_DIR).rglob("*")):
+                if path.is_symlink():
+                    path.unlink()
 
 
 def _wandb_run(work_dir: Path, settings: TrainSettings) -> Any:
@@ -134,7 +139,6 @@ def _wandb_run(work_dir: Path, settings: TrainSettings) -> Any:
     the run's settings, as lerobot's WandBLogger starts one."""
     import wandb
 
-    (work_dir / WANDB_DIR).mkdir(exist_ok=True)
-    return wandb.init(project=settings.log.wandb_project, dir=str(work_dir / WANDB_DIR), mode=settings.log.wandb_mode,
+    return wandb.init(project=settings.log.wandb_project, dir=str(work_dir), mode=settings.log.wandb_mode,
                       config=config.to_dict(settings), job_type="train", save_code=False,
                       name=f"{settings.task or 'dataset'}-{settings.ioc.method}-seed{settings.seed}")

@@ -128,3 +128,30 @@ def test_eval_curves_show_success_and_the_global_policy_from_the_logs(logged_run
     mean, std = moving_band([0.0, 1.0, 2.0, 3.0, 10.0], 3)
     np.testing.assert_allclose(mean, [0.5, 1.0, 2.0, 5.0, 6.5])
     np.testing.assert_allclose(std, [0.5, np.std([0, 1, 2]), np.std([1, 2, 3]), np.std([2, 3, 10]), 3.5])
+
+
+def test_wandb_logs_offline_into_the_run_folder(demos: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path / "elsewhere"))  # the run folder wins: dir= is given
+    raw = config.merge(RAW, {"iterations": 2, "log": {"wandb": True, "global_rollouts": False}})
+    train(stage_settings("train", raw), demos, None, tmp_path / "run")
+    runs = list((tmp_path / "run" / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(runs) == 1
+    assert not [p for p in (tmp_path / "run").rglob("*") if p.is_symlink()]
+    from wandb.proto import wandb_internal_pb2
+    from wandb.sdk.internal import datastore
+
+    store = datastore.DataStore()
+    store.open_for_scan(str(runs[0]))
+    logged: dict[int, dict[str, float]] = {}
+    while (data := store.scan_data()) is not None:
+        record = wandb_internal_pb2.Record()
+        record.ParseFromString(data)
+        if record.WhichOneof("record_type") == "history":
+            logged[record.history.step.num] = {"/".join(i.nested_key) or i.key: json.loads(i.value_json)
+                                               for i in record.history.item}
+    points = json.loads((tmp_path / "run" / LOG_DIR / SCALARS).read_text())
+    assert sorted(logged) == [1, 2]
+    for point in points:
+        for tag, value in point["scalars"].items():
+            assert logged[point["step"]][tag] == pytest.approx(value), tag
