@@ -231,8 +231,17 @@ def _dispatch(args: argparse.Namespace) -> int:
         if "run" not in inputs:
             raise UserError("eval: give the RUN_DIR of a train stage")
         result = stages.evaluate(settings, inputs["run"], args.output, force=args.force)
+        for line in result.summary.get("table", []):
+            print(line)
+        print(f"report: {result.path / 'report.json'}")
+        for note in _video_lines(result):
+            print(note)
     print(result.path)
     return 0
+
+
+def _video_lines(result: Any) -> list[str]:
+    return [f"video: {result.path / v}" for v in result.summary.get("videos", [])]
 
 
 def _print_run_summary(results: dict[str, Any]) -> None:
@@ -244,10 +253,10 @@ def _print_run_summary(results: dict[str, Any]) -> None:
     summary = ev.summary
     report = ev.path / "report.json"
     print(f"report: {report}")
-    for line in summary.get("lines", []):
+    for line in summary.get("table") or summary.get("lines", []):
         print(line)
-    for video in summary.get("videos", []):
-        print(f"video: {ev.path / video}")
+    for note in _video_lines(ev):
+        print(note)
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:

@@ -329,9 +329,12 @@ def _score_conditions(settings: EvalSettings, run: TrainedRun, jobs: list[tuple[
 
 def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int | None) -> dict:
     run = load_run(run_dir)
+    task = run.task
+    if settings.video and not task.cameras:
+        raise UserError(f"{run_dir}: eval.video: task {task.name} has no cameras to render videos from "
+                        "(leave out --video)")
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
-    task = run.task
     trained = [task.condition(run.split, c) for c in sorted(run.final)]
     named = eval_conditions(run, settings)
     conds = [c for _, c in named]
@@ -362,6 +365,7 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
                 "optimisation_samples": int(max((r["optimisation_samples"] for r in per[split, v]), default=0)),
                 "action": "mean of π_θ, one rollout per condition" if VARIANTS[v].global_policy else
                 f"sampled from the controller, {settings.rollouts} rollouts per condition",
+                "rollouts": len(per[split, v]) * (1 if VARIANTS[v].global_policy else settings.rollouts),
                 "per_condition": per[split, v]} for split in splits for v in variants]
     # the curves are of the training conditions: q_0's line is drawn when they are scored
     initial = mean_scores(per.get((Split.TRAIN if Split.TRAIN in splits else splits[0], "initial"), []))
@@ -369,17 +373,32 @@ def _evaluate(settings: EvalSettings, run_dir: Path, output: Path, workers: int 
     report = {"task": task.name, "run": str(Path(run_dir)), "split": ",".join(settings.conditions),
               **horizon_report(task, run.meta.get("num_demos")),  # T, and the training demos succeeding within it
               "settings": config.to_dict(settings),
-              "records": records, "curves": curves, "videos": videos,
-              "video_note": None if (videos or not settings.video) else f"task {task.name} has no cameras"}
+              "records": records, "curves": curves, "videos": videos}
     files.write_json(output / REPORT, report)
     lines = [f"{task.name} {r['method']} {r['variant']:10s} ({r['split']}): success {100 * r['success_rate']:.0f}%, "
              + (f"env reward {r['reward']:.4g}" if "reward" in r else
                 f"true cost {r['true_cost']:.4g}, final distance {r['final_distance']:.3g}")
              + f", samples {r['samples']}" for r in records]
     # paths relative to ``output``: the stage cache renames the folder into place afterwards
-    return {"report": REPORT, "lines": lines, "videos": sorted(videos.values()),
+    return {"report": REPORT, "lines": lines, "table": report_table(records), "videos": sorted(videos.values()),
             "success_rate": {_record_key(r, splits): r["success_rate"] for r in records},
             "true_cost": {_record_key(r, splits): r["true_cost"] for r in records}}
+
+
+def report_table(records: list[dict[str, Any]]) -> list[str]:
+    """report.json's records as a text table, one row per variant and split: success, the task's
+    metric (env reward where the env scores itself, else true cost and final distance), rollouts."""
+    env = any("reward" in r for r in records)
+    head = ["variant", "split", "success", *(["env reward"] if env else ["true cost", "final dist"]), "rollouts"]
+    rows = [[r["variant"], r["split"], f"{100 * r['success_rate']:.0f}%",
+             *([f"{r['reward']:.4g}"] if env else [f"{r['true_cost']:.4g}", f"{r['final_distance']:.3g}"]),
+             str(r.get("rollouts", ""))] for r in records]
+    widths = [max(len(row[i]) for row in [head, *rows]) for i in range(len(head))]
+
+    def line(row: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths))).rstrip()
+
+    return [line(head), line(["-" * w for w in widths]), *(line(row) for row in rows)]
 
 
 def _record_key(record: dict, splits: list[str]) -> str:

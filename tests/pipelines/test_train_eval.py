@@ -279,6 +279,17 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
     live_z0 = initial_state(task, task.condition("train", 0), vision)
     assert np.allclose(live_z0[: task.dX], demo_z0[: task.dX], atol=1e-6)
     assert np.abs(live_z0[task.dX:task.dX + 2 * kept] - demo_z0[task.dX:task.dX + 2 * kept]).max() < 0.25
+    # as a lerobot policy, the points and velocities come in as observation.environment_state
+    import torch
+
+    import gcl
+
+    policy = gcl.load_policy(run)
+    assert policy.config.env_state_feature.shape == (4 * kept,)
+    batch = {"observation.state": torch.as_tensor(live_z0[None, : task.dX]),
+             "observation.environment_state": torch.as_tensor(live_z0[None, task.dX:])}
+    want = np.clip(run_dir.load_run(run).global_policy.mean(live_z0[None], 0), task.action_low, task.action_high)
+    np.testing.assert_allclose(policy.select_action(batch).numpy(), want, rtol=1e-5, atol=1e-6)
 
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=1, video=True), run, out)
