@@ -23,8 +23,7 @@ except ImportError:  # pragma: no cover - torch is a hard dependency
 
 
 # the dataset-task tests' Lift demos: a robomimic-format file of scripted demos (robosuite + h5py, by
-# scripts/make_robomimic_lift.py) laid out as ``train`` lays out a dataset task's folder
-import importlib.util  # noqa: E402
+# gcl.pipelines.lift_file) laid out as ``train`` lays out a dataset task's folder
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -36,11 +35,10 @@ import pytest  # noqa: E402
 def _lift_demo_task(base: Path, demos: int, valid: int) -> tuple[Path, dict[str, Any], list[dict[str, Any]]]:
     """``base/lift.hdf5`` of ``demos`` scripted Lift demos and their model XMLs under ``base/models``: the
     file, its ``env_args`` and one condition per demo (its ``states[0]`` and model file)."""
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", Path(__file__).resolve().parents[1] / "scripts" / "make_robomimic_lift.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    from gcl.pipelines.lift_file import make_lift_file
+
     path = base / "lift.hdf5"
-    script.make_lift_file(path, demos=demos, valid=valid, seed=0, images=False, max_steps=80)
+    make_lift_file(path, demos=demos, valid=valid, seed=0, images=False, max_steps=80)
     (base / "models").mkdir()
     conditions = []
     with h5py.File(path) as f:

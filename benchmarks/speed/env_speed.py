@@ -135,17 +135,12 @@ def previous_restore(task, condition) -> dict:
 
 def _dataset_task(folder: Path):
     """A task built from a fresh 2-demo robomimic Lift file (no images): what ``train`` builds."""
-    import importlib.util
-
     from gcl.pipelines import stages
     from gcl.pipelines.config import stage_settings
     from gcl.pipelines.dataset_task import build_dataset_task, dataset_source
+    from gcl.pipelines.lift_file import make_lift_file
 
-    path = Path(__file__).parents[2] / "scripts" / "make_robomimic_lift.py"
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    script.make_lift_file(folder / "lift.hdf5", demos=2, valid=0, seed=0, images=False)
+    make_lift_file(folder / "lift.hdf5", demos=2, valid=0, seed=0, images=False)
     stages.ingest(stage_settings("ingest", {}), folder / "ds", source=folder / "lift.hdf5")
     ds = folder / "ds"
     return build_dataset_task(ds, dataset_source(ds), (), None, folder / "task" / "models").task

@@ -12,7 +12,6 @@ and of the GCL policy, and writes ``--output``/dataset_lift.json.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import sys
@@ -29,7 +28,6 @@ from gcl.pipelines.evaluate import canonical_variant
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
 from benchmarks.common.bench_common import cached_stage, train_overrides  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,13 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
 
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    from gcl.pipelines.lift_file import make_lift_file
+
     source = root / f"lift_{args.demos}_{args.valid}_{args.seed}.hdf5"
     t0 = time.perf_counter()
     if not source.is_file():
-        script.make_lift_file(source, demos=args.demos, valid=args.valid, seed=args.seed, images=False)
+        make_lift_file(source, demos=args.demos, valid=args.valid, seed=args.seed, images=False)
     seconds["make file"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

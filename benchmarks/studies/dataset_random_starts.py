@@ -19,7 +19,6 @@ over the seeds; writes ``--output``/dataset_random_starts.json.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import sys
 import time
@@ -31,7 +30,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, s
 from benchmarks.common.bench_common import build_seconds, cached_stage, provenance, run_grid, write_report  # noqa: E402
 from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 # arm → (train settings on top of the dataset task's defaults); both are scored by their variant "global"
 ARMS = {"global": {}, "bc": {"ioc": {"method": "bc"}}}
 LABEL = {"global": "GCL global", "bc": "BC"}
@@ -44,14 +42,13 @@ def make_dataset(args: argparse.Namespace, seed: int, root: Path) -> tuple[Path,
     from gcl.pipelines import stages
     from gcl.pipelines.config import stage_settings
 
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    from gcl.pipelines.lift_file import make_lift_file
+
     source = root / f"lift_{args.demos}_{args.valid}_{seed}.hdf5"
     t0 = time.perf_counter()
     made = None
     if not source.is_file():
-        made = script.make_lift_file(source, demos=args.demos, valid=args.valid, seed=seed, images=False)
+        made = make_lift_file(source, demos=args.demos, valid=args.valid, seed=seed, images=False)
     seconds = {"make_file": time.perf_counter() - t0}
     t0 = time.perf_counter()
     dataset = cached_stage(stages.plan_ingest(stage_settings("ingest", {}), source), root)

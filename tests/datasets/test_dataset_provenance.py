@@ -1,13 +1,12 @@
 """What a simulator task needs from a demo file survives ingest: per-frame rewards, dones and MuJoCo
 states, each demo's initial state and model XML, and the robomimic masks as LeRobot ``splits``.
 
-The robomimic file is made by ``scripts/make_robomimic_lift.py`` (robosuite + h5py only).
+The robomimic file is made by ``gcl.pipelines.lift_file`` (robosuite + h5py only).
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 from pathlib import Path
@@ -22,15 +21,8 @@ from gcl.datasets.schema import DONE_KEY, REWARD_KEY, SIM_STATE_KEY, Episode, pa
 from gcl.datasets.writer import DatasetSpec, write_dataset
 from gcl.errors import UserError
 from gcl.files import staged_directory
+from gcl.pipelines import lift_file as lift_file_module
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "make_robomimic_lift.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +31,7 @@ def lift_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("lift") / "lift.hdf5"
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        assert _script().main(["--output", str(path), "--demos", "3", "--valid", "1", "--no-images"]) == 0
+        assert lift_file_module.main(["--output", str(path), "--demos", "3", "--valid", "1", "--no-images"]) == 0
     return path, printed.getvalue()
 
 
@@ -113,15 +105,18 @@ def test_lift_demos_replay_exactly_from_model_and_initial_state(lift_file):
         env.close()
 
 
-def test_lift_images_are_upright(tmp_path):
-    """A stored frame equals a right-side-up render of the demo's model at its initial state."""
+def test_lift_images_are_upright(tmp_path, capsys):
+    """A stored frame equals a right-side-up render of the demo's model at its initial state; the maker
+    shows its progress (demos kept, attempts) on stderr."""
     import mujoco
 
     from gcl.render import CameraRenderer
 
     path = tmp_path / "img.hdf5"
-    summary = _script().make_lift_file(path, demos=1, valid=0, seed=1, image_size=32)
+    summary = lift_file_module.make_lift_file(path, demos=1, valid=0, seed=1, image_size=32, progress=True)
     assert summary["demos"] == 1 and 0 < summary["success_rate"] <= 1
+    bar = capsys.readouterr().err
+    assert "Lift demos -> img.hdf5" in bar and "1/1" in bar and f"attempts={summary['attempts']}" in bar
     demo = _demo(path, "demo_0")
     assert demo["image"].shape == (len(demo["actions"]), 32, 32, 3) and demo["image"].dtype == np.uint8
     model = mujoco.MjModel.from_xml_string(demo["model_file"])

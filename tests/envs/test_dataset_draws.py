@@ -1,7 +1,7 @@
 """Random conditions of a task built from demos come from the env's own initializer: robosuite's
 non-deterministic reset (placement sampler, robot initialization noise) on a training demo's model,
 seeded from the draw's generator, kept as a MuJoCo state that a reset restores exactly. The Lift file
-is made with robosuite and h5py (scripts/make_robomimic_lift.py); the other envs' models come
+is made with robosuite and h5py (gcl.pipelines.lift_file); the other envs' models come
 straight from ``robosuite.make``."""
 
 from __future__ import annotations

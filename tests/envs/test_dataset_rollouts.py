@@ -1,6 +1,6 @@
 """Rollouts of a task built from demos are independent of the episodes before them: every reset is a
 full robosuite reset (gripper, controllers, buffers, MuJoCo's leftovers) and then the demo's start.
-The demo file is made with robosuite and h5py (scripts/make_robomimic_lift.py); the task is built
+The demo file is made with robosuite and h5py (gcl.pipelines.lift_file); the task is built
 from its own ``env_args``, ``states[0]`` and ``model_file``, as ``train`` builds it."""
 
 from __future__ import annotations

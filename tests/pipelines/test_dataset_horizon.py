@@ -1,12 +1,11 @@
 """The horizon T of a task built from demos never uses a demo cut before its first success: T covers
 every training demo's first success (the recorded ``next.done``), a demo that cannot fit is left out
 with one warning line naming it, and an explicit ``--horizon`` that cuts demos names them. The file's
-demos succeed at different steps: scripts/make_robomimic_lift.py's scripted expert, which waits
+demos succeed at different steps: gcl.pipelines.lift_file's scripted expert, which waits
 before acting in one demo (robosuite and h5py only, robomimic's schema)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -17,10 +16,10 @@ import pytest
 from gcl.errors import UserError
 from gcl.pipelines import stages
 from gcl.pipelines.config import stage_settings
+from gcl.pipelines.lift_file import ScriptedLift, make_lift_file
 from gcl.pipelines.dataset_task import (build_dataset_task, choose_horizon, dataset_demos, dataset_source,
                                         horizon_report)
 
-ROOT = Path(__file__).resolve().parents[2]
 WAITS = [0, 20, 0, 0]  # steps the expert holds still before acting, per demo: demo_1 succeeds 20 steps later
 
 
@@ -28,12 +27,9 @@ WAITS = [0, 20, 0, 0]  # steps the expert holds still before acting, per demo: d
 def late(tmp_path_factory) -> tuple[Path, Path, dict[str, int]]:
     """(a Lift file of 4 demos, demo_3 valid, demo_1 slow; its dataset; each demo's first success step)."""
     base = tmp_path_factory.mktemp("horizon")
-    spec = importlib.util.spec_from_file_location("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
     waits = iter(WAITS)
 
-    class Waiting(script.ScriptedLift):
+    class Waiting(ScriptedLift):
         def __init__(self) -> None:
             super().__init__()
             self.wait = next(waits, 0)
@@ -44,8 +40,7 @@ def late(tmp_path_factory) -> tuple[Path, Path, dict[str, int]]:
                 return np.array([0, 0, 0, 0, 0, 0, -1.0])
             return super().__call__(obs)
 
-    script.ScriptedLift = Waiting
-    script.make_lift_file(base / "lift.hdf5", demos=4, valid=1, seed=0, images=False, max_steps=100)
+    make_lift_file(base / "lift.hdf5", demos=4, valid=1, seed=0, images=False, max_steps=100, expert=Waiting)
     with h5py.File(base / "lift.hdf5") as f:
         first = {name: int(np.flatnonzero(f["data"][name]["dones"][()])[0]) for name in f["data"]}
     stages.ingest(stage_settings("ingest", {}), base / "ds", source=base / "lift.hdf5")

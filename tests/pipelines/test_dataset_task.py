@@ -1,7 +1,7 @@
 """Learning from the user's own demos: a task built from a robomimic / robosuite file's simulator
 description (the env rebuilt with robosuite, a condition per demo start, x_t from named
 observations, scored by the env itself). Files are made with robosuite and h5py in robomimic's
-schema (scripts/make_robomimic_lift.py) and robosuite's DataCollectionWrapper, never with our writer."""
+schema (gcl.pipelines.lift_file) and robosuite's DataCollectionWrapper, never with our writer."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from gcl.errors import UserError
 from gcl.pipelines import stages
 from gcl.pipelines.config import stage_settings
 from gcl.pipelines.dataset_task import build_dataset_task, dataset_demos, dataset_source
+from gcl.pipelines.lift_file import make_lift_file
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -34,8 +35,7 @@ def _load(name: str, path: Path):
 def lift(tmp_path_factory) -> tuple[Path, Path]:
     """(robomimic-format file of 3 scripted Lift demos, 1 valid, 32x32 frames; its ingested dataset)."""
     base = tmp_path_factory.mktemp("lift")
-    script = _load("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script.make_lift_file(base / "lift.hdf5", demos=3, valid=1, seed=0, image_size=32)
+    make_lift_file(base / "lift.hdf5", demos=3, valid=1, seed=0, image_size=32)
     stages.ingest(stage_settings("ingest", {}), base / "ds", source=base / "lift.hdf5")
     return base / "lift.hdf5", base / "ds"
 

@@ -3,7 +3,6 @@ Ray actors; resume across worker counts; failures in a worker come back as one l
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -28,7 +27,6 @@ from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
 from gcl.processes import WorkerDied
 
-ROOT = Path(__file__).resolve().parents[2]
 # nav2d, two conditions sharing one cost, two iterations
 TINY = {"task": "nav2d", "conditions": [0, 1], "init": {"source": "random"}, "iterations": 2,
         "samples_per_iter": 3, "ioc_steps": 10, "seed": 5, "gps": {"conditions": 0, "hidden": [64, 64], "steps": 100}}
@@ -172,13 +170,6 @@ def test_one_worker_runs_in_this_process() -> None:
         assert executor.map(os.getpid, [(), ()]) == [os.getpid()] * 2
 
 
-def _load(name: str, path: Path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.slow
 def test_a_dataset_task_is_rebuilt_in_the_workers(tmp_path: Path) -> None:
     """A task built from a robomimic file: a worker rebuilds the env from the spec and the model
@@ -187,8 +178,9 @@ def test_a_dataset_task_is_rebuilt_in_the_workers(tmp_path: Path) -> None:
     from gcl.algorithms.rollouts import SampleRequest, rollout_seeds, sample_batch
     from gcl.policy import init_random_controller
 
-    script = _load("make_robomimic_lift", ROOT / "scripts" / "make_robomimic_lift.py")
-    script.make_lift_file(tmp_path / "lift.hdf5", demos=3, valid=1, seed=0, image_size=32)
+    from gcl.pipelines.lift_file import make_lift_file
+
+    make_lift_file(tmp_path / "lift.hdf5", demos=3, valid=1, seed=0, image_size=32)
     ds = stages.ingest(stage_settings("ingest", {}), tmp_path / "ds", source=tmp_path / "lift.hdf5").path
     task = build_dataset_task(ds, dataset_source(ds), (), 8, tmp_path / "task" / "models").task
     cond = task.conditions("train")[1]
