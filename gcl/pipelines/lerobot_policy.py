@@ -121,6 +121,8 @@ class RunPolicy:
             first = value if first is None else first
             arr = value.detach().cpu().double().numpy() if hasattr(value, "detach") else np.asarray(value, float)
             width = self.config.input_features[key].shape[0]
+            if arr.ndim == 1 and arr.shape[0] == width:  # one observation: a batch of one
+                arr = arr[None]
             if arr.ndim != 2 or arr.shape[1] != width:
                 raise UserError(f"select_action: batch: {key}: expected shape (B, {width}), got {tuple(arr.shape)}")
             if not np.all(np.isfinite(arr)):
@@ -148,7 +150,8 @@ class RunPolicy:
         return self._rows
 
     def select_action(self, batch: dict[str, Any]) -> Any:
-        """The mean action of each row at the current step, (B, dU) float32 on the state's device."""
+        """The mean action of each row at the current step, (B, dU) float32 on the state's device (a
+        single observation, (dX,), is a batch of one)."""
         import torch
 
         Z, like = self._observations(batch)
