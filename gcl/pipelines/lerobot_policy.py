@@ -3,7 +3,9 @@
 lerobot's evaluation and robot loops call ``policy.reset()`` at the start of an episode and
 ``policy.select_action(batch)`` once per step on a batch of observations (``observation.state``
 (B, dX), and ``observation.environment_state`` where the run used feature points: the kept points
-then their velocities, the layout of ``features --write-dataset``), and read
+then their velocities, the layout of ``features --write-dataset``; or, instead, the run's camera
+frames ``observation.images.<camera>``, which the run's own encoder and Kalman filter track over the
+episode, one tracker per row, as on the robot), and read
 ``policy.config.input_features`` / ``output_features`` (lerobot ``PolicyFeature``s). The variants are
 those of ``eval`` (:data:`gcl.pipelines.evaluate.VARIANTS`):
 
@@ -34,6 +36,7 @@ from gcl.pipelines.run_dir import TrainedRun, load_run
 
 STATE_KEY = "observation.state"  # lerobot's OBS_STATE
 ACTION_KEY = "action"  # lerobot's ACTION
+IMAGE_PREFIX = "observation.images."  # lerobot's OBS_IMAGES + "."
 POLICY_VARIANTS = ("global", "controller", "initial")
 
 
@@ -106,31 +109,57 @@ class RunPolicy:
         """Start a new episode: the step count goes back to 0 and the rows choose their controllers anew."""
         self._step = 0
         self._rows: list[int] | None = None
+        self._trackers: list[Any] | None = None
 
     def eval(self) -> RunPolicy:  # lerobot's loops call it on a torch policy; there is nothing to switch
         return self
 
+    def _vector(self, batch: dict[str, Any], key: str) -> tuple[np.ndarray, Any]:
+        """``batch[key]`` as (B, width) float64, and the value itself (for the output's device)."""
+        value = batch[key]
+        arr = value.detach().cpu().double().numpy() if hasattr(value, "detach") else np.asarray(value, float)
+        width = self.config.input_features[key].shape[0]
+        if arr.ndim == 1 and arr.shape[0] == width:  # one observation: a batch of one
+            arr = arr[None]
+        if arr.ndim != 2 or arr.shape[1] != width:
+            raise UserError(f"select_action: batch: {key}: expected shape (B, {width}), got {tuple(arr.shape)}")
+        if not np.all(np.isfinite(arr)):
+            raise UserError(f"select_action: batch: {key}: contains NaN or inf")
+        return arr, value
+
     def _observations(self, batch: dict[str, Any]) -> tuple[np.ndarray, Any]:
         """z (B, dZ) from the batch, and the state tensor (for the output's device)."""
         keys = list(self.config.input_features)
-        parts, first = [], None
+        images = [IMAGE_PREFIX + c for c in self.run.features.cameras] if self.run.features is not None else []
         for key in keys:
-            if key not in batch:
-                raise UserError(f"select_action: batch: {key}: missing (the policy reads {', '.join(keys)})")
-            value = batch[key]
-            first = value if first is None else first
-            arr = value.detach().cpu().double().numpy() if hasattr(value, "detach") else np.asarray(value, float)
-            width = self.config.input_features[key].shape[0]
-            if arr.ndim == 1 and arr.shape[0] == width:  # one observation: a batch of one
-                arr = arr[None]
-            if arr.ndim != 2 or arr.shape[1] != width:
-                raise UserError(f"select_action: batch: {key}: expected shape (B, {width}), got {tuple(arr.shape)}")
-            if not np.all(np.isfinite(arr)):
-                raise UserError(f"select_action: batch: {key}: contains NaN or inf")
-            parts.append(arr)
+            if key not in batch and not (key == ENV_STATE_KEY and images and all(k in batch for k in images)):
+                alt = f", or the camera images {', '.join(images)}" if key == ENV_STATE_KEY else ""
+                raise UserError(f"select_action: batch: {key}: missing (the policy reads {', '.join(keys)}{alt})")
+        state, like = self._vector(batch, STATE_KEY)
+        parts = [state]
+        if ENV_STATE_KEY in keys:
+            parts.append(self._vector(batch, ENV_STATE_KEY)[0] if ENV_STATE_KEY in batch
+                         else self._tracked([_frames(batch[k], k, self.run.features.image_size) for k in images]))
         if len({len(p) for p in parts}) != 1:
             raise UserError(f"select_action: batch: {', '.join(keys)}: different batch sizes")
-        return np.concatenate(parts, axis=1), first
+        return np.concatenate(parts, axis=1), like
+
+    def _tracked(self, frames: list[np.ndarray]) -> np.ndarray:
+        """[points, velocities] (B, dF) of each row's camera frames, one tracker per row over the episode
+        (the run's own encoder and Kalman filter, as on the robot)."""
+        B = len(frames[0])
+        if self._trackers is None:
+            self._trackers = [self.run.features.tracker() for _ in range(B)]
+            for tracker in self._trackers:
+                tracker.reset()
+        if len(self._trackers) != B or any(len(f) != B for f in frames):
+            raise UserError(f"select_action: batch size {B} changed within the episode (was "
+                            f"{len(self._trackers)}); call reset() first")
+        out = []
+        for b, tracker in enumerate(self._trackers):
+            f, fdot = tracker(tuple(cam[b] for cam in frames) if len(frames) > 1 else frames[0][b])
+            out.append(np.concatenate([np.asarray(f, dtype=np.float64), np.asarray(fdot, dtype=np.float64)]))
+        return np.stack(out)
 
     def _controller_rows(self, Z: np.ndarray) -> list[int]:
         """The trained condition of each row, chosen at an episode's first step."""
@@ -167,6 +196,22 @@ class RunPolicy:
         return torch.as_tensor(U, dtype=torch.float32, device=device)
 
     __call__ = select_action
+
+
+def _frames(value: Any, key: str, size: tuple[int, int]) -> np.ndarray:
+    """Camera frames of a batch as uint8 (B, H, W, 3): lerobot's float (B, 3, H, W) in [0, 1] or uint8
+    (B, H, W, 3), one frame without the batch axis; at the encoder's image size."""
+    arr = value.detach().cpu().numpy() if hasattr(value, "detach") else np.asarray(value)
+    if arr.ndim == 3:
+        arr = arr[None]
+    if arr.ndim == 4 and arr.shape[-1] != 3 and arr.shape[1] == 3:
+        arr = arr.transpose(0, 2, 3, 1)
+    if arr.ndim != 4 or arr.shape[1:] != (*size, 3):
+        raise UserError(f"select_action: batch: {key}: expected frames of {size[0]}x{size[1]} RGB (the encoder's "
+                        f"image size), got shape {tuple(np.shape(value))}")
+    if np.issubdtype(arr.dtype, np.floating):
+        arr = np.rint(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return np.ascontiguousarray(arr, dtype=np.uint8)
 
 
 def load_policy(run_dir: Path | str, variant: str | None = None, condition: int | None = None) -> RunPolicy:

@@ -290,6 +290,20 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
              "observation.environment_state": torch.as_tensor(live_z0[None, task.dX:])}
     want = np.clip(run_dir.load_run(run).global_policy.mean(live_z0[None], 0), task.action_low, task.action_high)
     np.testing.assert_allclose(policy.select_action(batch).numpy(), want, rtol=1e-5, atol=1e-6)
+    # or as the camera frames, lerobot's float (B, 3, H, W) in [0, 1], tracked by the run's own encoder
+    env = task.make_env(task.condition("train", 0))
+    try:
+        env.reset()
+        shots = {c: env.render(c, *vision.image_size) for c in vision.cameras}
+    finally:
+        env.close()
+    policy.reset()
+    images = {f"observation.images.{c}": torch.as_tensor(shot).permute(2, 0, 1)[None].float() / 255.0
+              for c, shot in shots.items()}
+    np.testing.assert_allclose(policy.select_action({"observation.state": batch["observation.state"], **images}).numpy(),
+                               want, rtol=1e-5, atol=1e-6)
+    with pytest.raises(UserError, match="observation.environment_state: missing .* or the camera images"):
+        policy.select_action({"observation.state": batch["observation.state"]})
 
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=1, video=True), run, out)
