@@ -133,6 +133,8 @@ def test_eval_curves_show_success_and_the_global_policy_from_the_logs(logged_run
 def test_wandb_logs_offline_into_the_run_folder(demos: Path, tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv("WANDB_SILENT", "true")
     monkeypatch.setenv("WANDB_DIR", str(tmp_path / "elsewhere"))  # the run folder wins: dir= is given
+    for name in ("WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR"):  # wandb's own files stay in the test's
+        monkeypatch.setenv(name, str(tmp_path / "wandb_home" / name))
     raw = config.merge(RAW, {"iterations": 2, "log": {"wandb": True, "global_rollouts": False}})
     train(stage_settings("train", raw), demos, None, tmp_path / "run")
     runs = list((tmp_path / "run" / "wandb").glob("offline-run-*/run-*.wandb"))
