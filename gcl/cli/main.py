@@ -116,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, "evaluation folder to write")
 
     p = sub.add_parser("run", help="ingest -> features -> train -> eval from one config",
-                       usage=f"{PROG} run --config FILE [--STAGE.NAME VALUE ...] [options]", description="Run every stage from one TOML config with tables [ingest], [features], [train], "
+                       usage=f"{PROG} run --config FILE [--STAGE.NAME VALUE ...] [options]",
+                       description="Run every stage from one TOML config with tables [ingest], [features], [train], "
                        "[eval] (and their nested tables; an optional top-level seed). Unchanged stages come from "
                        "the cache under OUTPUT/cache; OUTPUT/<stage> links to each stage's artifact. Every "
                        "setting of the config is also a flag --STAGE.NAME (--train.iterations 2, "

@@ -118,7 +118,8 @@ def test_behaviour_cloning_and_bad_requests(runs) -> None:
         policy.select_action({"observation.image": torch.zeros(1, 3, 8, 8)})
     one = policy.select_action({"observation.state": torch.zeros(4)})  # one observation: a batch of one
     policy.reset()
-    assert tuple(one.shape) == (1, 2) and torch.equal(one, policy.select_action({"observation.state": torch.zeros(1, 4)}))
+    batched = policy.select_action({"observation.state": torch.zeros(1, 4)})
+    assert tuple(one.shape) == (1, 2) and torch.equal(one, batched)
     with pytest.raises(UserError, match=r"observation.state: expected shape \(B, 4\), got \(1, 3\)"):
         policy.select_action({"observation.state": torch.zeros(1, 3)})
     with pytest.raises(UserError, match="NaN"):
