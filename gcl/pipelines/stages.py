@@ -216,6 +216,8 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
 
     ingest_table = section("ingest")
     source = ingest_table.pop("input", None)
+    eval_settings = stage_settings("eval", {k: v for k, v in section("eval").items() if k != "run"})
+    _check_videos(eval_settings, (tables.get("train") or {}).get("task"))
     ingest_plan = plan_ingest(stage_settings("ingest", ingest_table), source)
     check_disjoint(ingest_plan.spec, root)  # the run root against the demos, before any work
     _check_run_root(root)
@@ -239,10 +241,20 @@ def run(tables: Mapping[str, Any], output: Path, *, force: bool = False,
     train_table = {k: v for k, v in section("train").items() if k not in ("demos", "features")}
     train_plan = plan_train(train_settings(train_table, dataset), dataset, feature_dir, resume=resume)
     run_dir = go("train", train_plan, resume=resume, resume_siblings=True).path
-    eval_table = {k: v for k, v in section("eval").items() if k != "run"}
-    go("eval", plan_eval(stage_settings("eval", eval_table), run_dir))
+    go("eval", plan_eval(eval_settings, run_dir))
     _write_links(root, results)
     return results
+
+
+def _check_videos(settings: EvalSettings, task: Any) -> None:
+    """``[eval] video`` on a built-in task without cameras is refused before any stage runs (a task
+    built from the demos is checked by the eval stage itself)."""
+    if not settings.video or not isinstance(task, str):
+        return
+    from gcl.envs import TASKS, get_task
+
+    if task in TASKS and not get_task(task).cameras:
+        raise UserError(f"eval.video: task {task} has no cameras to render videos from (leave out video)")
 
 
 def _sweep_cache(root: Path) -> None:

@@ -48,3 +48,12 @@ def test_video_on_a_task_without_cameras_is_refused_in_one_line(nav_run: Path, t
     assert err == [f"gcl-pipeline: error: {nav_run}: eval.video: task nav2d has no cameras to render videos "
                    "from (leave out --video)"]
     assert not out.exists()
+
+
+def test_run_with_video_on_a_task_without_cameras_is_refused_before_any_stage(tmp_path: Path, capsys) -> None:
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('[ingest]\ngenerate = "nav2d"\nepisodes = 2\n[train]\ntask = "nav2d"\n[eval]\nvideo = true\n')
+    assert main(["run", "--config", str(cfg), "--output", str(tmp_path / "out")]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "gcl-pipeline: error: eval.video: task nav2d has no cameras to render videos from (leave out video)"]
+    assert not (tmp_path / "out").exists()
