@@ -64,13 +64,15 @@ def global_scores(policy: Any, task: Any, conditions: list[Any], features: Any =
     return {k: v for k, v in out.items() if v is not None}
 
 
-def iteration_scalars(alg: Any, record: IterationRecord | CloningRecord, global_rollouts: bool) -> dict[str, float]:
-    """The tagged scalars of one record (module docstring)."""
+def iteration_scalars(alg: Any, record: IterationRecord | CloningRecord, global_rollouts: bool,
+                      features: Any = None) -> dict[str, float]:
+    """The tagged scalars of one record (module docstring); ``features``: the run's live feature
+    tracker (a vision run's π_θ acts on the tracked points)."""
     if isinstance(record, CloningRecord):
         out = {"train/bc_loss": record.bc_loss}
         if global_rollouts:
             conds = [alg.task.condition("train", c) for c in sorted(set(alg.demos.conditions))]
-            out |= {f"train/{k}": v for k, v in global_scores(alg.global_policy, alg.task, conds).items()}
+            out |= {f"train/{k}": v for k, v in global_scores(alg.global_policy, alg.task, conds, features).items()}
         return out
     if record.controller == FINAL:
         return {f"final/{k}": v for k, v in record.means.items() if k in METRICS}
@@ -80,15 +82,16 @@ def iteration_scalars(alg: Any, record: IterationRecord | CloningRecord, global_
             "ioc_loss": record.ioc_loss, "global_loss": record.global_loss, "samples": record.samples}
     out |= learned_costs(alg)
     if global_rollouts and alg.global_policy is not None:
-        out |= global_scores(alg.global_policy, alg.task, list(alg.conditions), alg.features)
+        out |= global_scores(alg.global_policy, alg.task, list(alg.conditions), features)
     return {f"train/{k}": float(v) for k, v in out.items() if v is not None and np.isfinite(v)}
 
 
 class TrainLog:
     """The callback ``(algorithm, record)`` that logs each iteration; :meth:`close` at the end."""
 
-    def __init__(self, work_dir: Path, settings: TrainSettings, done: int) -> None:
+    def __init__(self, work_dir: Path, settings: TrainSettings, done: int, features: Any = None) -> None:
         self.settings, self.work_dir, self.dir = settings, Path(work_dir), Path(work_dir) / LOG_DIR
+        self.features = features  # gcl.algorithms.rollouts.LiveFeatures of a vision run
         kept = []
         if done and (self.dir / SCALARS).is_file():  # a resumed run: the checkpointed iterations' points
             kept = [p for p in files.read_json(self.dir / SCALARS) if p["step"] <= done and not p.get("final")]
@@ -117,7 +120,7 @@ class TrainLog:
             self.wandb.log(point["scalars"], step=point["step"])  # wandb creates RUN/wandb itself
 
     def __call__(self, alg: Any, record: IterationRecord | CloningRecord) -> None:
-        scalars = iteration_scalars(alg, record, self.settings.log.global_rollouts)
+        scalars = iteration_scalars(alg, record, self.settings.log.global_rollouts, self.features)
         final = isinstance(record, IterationRecord) and record.controller == FINAL
         self._emit({"step": int(record.iteration), "wall_time": time.time(), "scalars": scalars,
                     **({"final": True} if final else {})})

@@ -156,7 +156,7 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
         raise
     if not settings.ioc.kind.learns_cost:  # behaviour cloning: no rollouts, so no workers
         bc = BehaviourCloning(problem.task, settings, problem.demos)
-        log = TrainLog(work_dir, settings, done=0)
+        log = TrainLog(work_dir, settings, done=0, features=problem.features)
         try:
             _loop(bc, work_dir, callbacks, f"train {problem.task.name} bc", checkpoints=False, log=log)
         finally:
@@ -220,7 +220,7 @@ def _run_gcl(problem: Problem, features: Path | None, work_dir: Path, resume: bo
     if alg is None:
         ckpt.remove_checkpoints(work_dir)  # a fresh run never resumes someone else's checkpoint later
         alg = GuidedCostLearning.start(problem)
-    log = TrainLog(work_dir, problem.settings, done=alg.iteration)
+    log = TrainLog(work_dir, problem.settings, done=alg.iteration, features=problem.features)
     try:
         _loop(alg, work_dir, callbacks, f"train {problem.task.name} {problem.settings.ioc.method}", log=log)
         if not alg.history or alg.history[-1].controller != FINAL:

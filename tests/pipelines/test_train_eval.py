@@ -304,6 +304,11 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
                                want, rtol=1e-5, atol=1e-6)
     with pytest.raises(UserError, match="observation.environment_state: missing .* or the camera images"):
         policy.select_action({"observation.state": batch["observation.state"]})
+    # behaviour cloning on the same features: its logged π_θ rollouts see the tracked points too
+    bc = stage_settings("train", {"task": "reach_visual", "conditions": [0], "iterations": 1, "ioc": {"method": "bc"}})
+    train(bc, demos, features, tmp_path / "bc")
+    (point,) = json.loads((tmp_path / "bc" / "tensorboard" / "scalars.json").read_text())
+    assert np.isfinite(point["scalars"]["train/global_true_cost"]) and "train/bc_loss" in point["scalars"]
 
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=1, video=True), run, out)
