@@ -41,9 +41,10 @@ SPEED_SETTINGS = ("workers", "ray_address")
 
 
 def resume_key(settings: TrainSettings) -> dict[str, Any]:
-    """The settings a checkpoint must match to be resumed (all but the iteration count and the
-    speed settings), as JSON gives them back (tuples as lists), so a checkpoint's copy compares equal."""
-    skip = ("iterations", *SPEED_SETTINGS)
+    """The settings a checkpoint must match to be resumed (all but the iteration count, the speed
+    settings and the logs', which change nothing learned), as JSON gives them back (tuples as lists),
+    so a checkpoint's copy compares equal."""
+    skip = ("iterations", *SPEED_SETTINGS, "log")
     return json.loads(json.dumps(jsonable({k: v for k, v in config.to_dict(settings).items() if k not in skip})))
 
 

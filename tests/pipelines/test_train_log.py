@@ -98,6 +98,10 @@ def test_a_run_resumed_after_a_kill_has_each_point_once(demos: Path, logged_run:
         assert [s for s, _ in got[tag]] == [s for s, _ in want[tag]], tag
         np.testing.assert_allclose([v for _, v in got[tag]], [v for _, v in want[tag]], rtol=1e-9, err_msg=tag)
     assert len(list((work / LOG_DIR).glob("events.out.tfevents.*"))) == 1
+    from gcl.pipelines.trainer import resume_key
+
+    other_logs = config.merge(RAW, {"log": {"wandb": True, "global_rollouts": False}})
+    assert resume_key(stage_settings("train", other_logs)) == resume_key(stage_settings("train", RAW))
 
 
 def test_behaviour_cloning_logs_its_loss_and_logs_can_be_turned_off(demos: Path, tmp_path: Path) -> None:
