@@ -279,6 +279,36 @@ def test_vision_run_on_reach_visual_with_video(tmp_path: Path) -> None:
     live_z0 = initial_state(task, task.condition("train", 0), vision)
     assert np.allclose(live_z0[: task.dX], demo_z0[: task.dX], atol=1e-6)
     assert np.abs(live_z0[task.dX:task.dX + 2 * kept] - demo_z0[task.dX:task.dX + 2 * kept]).max() < 0.25
+    # as a lerobot policy, the points and velocities come in as observation.environment_state
+    import torch
+
+    import gcl
+
+    policy = gcl.load_policy(run)
+    assert policy.config.env_state_feature.shape == (4 * kept,)
+    batch = {"observation.state": torch.as_tensor(live_z0[None, : task.dX]),
+             "observation.environment_state": torch.as_tensor(live_z0[None, task.dX:])}
+    want = np.clip(run_dir.load_run(run).global_policy.mean(live_z0[None], 0), task.action_low, task.action_high)
+    np.testing.assert_allclose(policy.select_action(batch).numpy(), want, rtol=1e-5, atol=1e-6)
+    # or as the camera frames, lerobot's float (B, 3, H, W) in [0, 1], tracked by the run's own encoder
+    env = task.make_env(task.condition("train", 0))
+    try:
+        env.reset()
+        shots = {c: env.render(c, *vision.image_size) for c in vision.cameras}
+    finally:
+        env.close()
+    policy.reset()
+    images = {f"observation.images.{c}": torch.as_tensor(shot).permute(2, 0, 1)[None].float() / 255.0
+              for c, shot in shots.items()}
+    np.testing.assert_allclose(policy.select_action({"observation.state": batch["observation.state"], **images}).numpy(),
+                               want, rtol=1e-5, atol=1e-6)
+    with pytest.raises(UserError, match="observation.environment_state: missing .* or the camera images"):
+        policy.select_action({"observation.state": batch["observation.state"]})
+    # behaviour cloning on the same features: its logged π_θ rollouts see the tracked points too
+    bc = stage_settings("train", {"task": "reach_visual", "conditions": [0], "iterations": 1, "ioc": {"method": "bc"}})
+    train(bc, demos, features, tmp_path / "bc")
+    (point,) = json.loads((tmp_path / "bc" / "tensorboard" / "scalars.json").read_text())
+    assert np.isfinite(point["scalars"]["train/global_true_cost"]) and "train/bc_loss" in point["scalars"]
 
     out = tmp_path / "eval"
     summary = evaluate(EvalSettings(rollouts=1, video=True), run, out)
