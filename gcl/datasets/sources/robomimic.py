@@ -102,12 +102,13 @@ def open_robomimic(path: Path, options: IngestSettings) -> SourceData:
         names = demo_names(f, path)
         env_args = json_attr(f["data"], "env_args", path, "data") or {}
         problem = json_attr(f["data"], "problem_info", path, "data") or {}
-        check_robomimic_file(f, path, names, json_attr(f["data"], "env_args", path, "data"))
-        low, cams, state_names, skipped = _schema(f, path, names[0])
-        first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
         masks = _masks(f)
         if options.filter_key is not None:
             names = _filtered(names, masks, options.filter_key, path)
+        # the demos ingest keeps are checked: a broken demo outside the filter key is not read
+        check_robomimic_file(f, path, names, json_attr(f["data"], "env_args", path, "data"))
+        low, cams, state_names, skipped = _schema(f, path, names[0])
+        first_actions = read_array(f["data"][names[0]], "actions", path, names[0])
     except BaseException:
         f.close()
         raise
