@@ -128,7 +128,7 @@ def test_filter_key_keeps_exactly_the_mask(tmp_path, key):
 def test_unknown_filter_key_lists_the_masks(tmp_path):
     out = tmp_path / "out"
     code = main(["ingest", str(ROBOMIMIC_LIFT), "--filter-key", "20_percent", "--output", str(out)])
-    assert code == 1 and [p.name for p in tmp_path.iterdir()] == [".out.lock"]  # the stage's lock, no artifact
+    assert code == 1 and list(tmp_path.iterdir()) == []  # no artifact, no lock file
     with pytest.raises(UserError) as err:
         ingest(ROBOMIMIC_LIFT, out, IngestSettings(filter_key="20_percent"))
     assert str(err.value) == f"{ROBOMIMIC_LIFT}: mask/20_percent: no such filter key (the file has: train, valid)"
