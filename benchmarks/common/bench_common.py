@@ -118,3 +118,16 @@ def run_grid(fn: Callable[[dict], dict], jobs: list[dict], workers: int) -> list
         raise
     pool.shutdown(wait=True)
     return results  # type: ignore[return-value]
+
+
+def same_run(a: str | Path, b: str | Path) -> bool:
+    """Whether two train outputs hold the same history and the same controllers, bit for bit."""
+    import numpy as np
+
+    from gcl.files import read_arrays
+
+    pa, pb = Path(a), Path(b)
+    if json.loads((pa / "history.json").read_text()) != json.loads((pb / "history.json").read_text()):
+        return False
+    xa, xb = read_arrays(pa / "controllers.safetensors"), read_arrays(pb / "controllers.safetensors")
+    return sorted(xa) == sorted(xb) and all(np.array_equal(xa[k], xb[k]) for k in xa)

@@ -27,6 +27,9 @@ from pathlib import Path
 
 import gcl  # noqa: F401  (OSMesa, one BLAS thread)
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import same_run  # noqa: E402
+
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 DATA = RESULTS / "bench_workers_data"
 
@@ -72,18 +75,6 @@ def timed_train(label: str, over: dict, iterations: int, samples: int, demos: Pa
     return {"label": label, "wall_s": wall, "first_iteration_s": marks[0] - t0,
             "iteration_s": sum(steady) / len(steady) if steady else float("nan"), "parent_cpu_s": _cpu() - c0,
             "run": str(work)}
-
-
-def same_run(a: str, b: str) -> bool:
-    import numpy as np
-
-    from gcl.files import read_arrays
-
-    pa, pb = Path(a), Path(b)
-    if json.loads((pa / "history.json").read_text()) != json.loads((pb / "history.json").read_text()):
-        return False
-    xa, xb = read_arrays(pa / "controllers.safetensors"), read_arrays(pb / "controllers.safetensors")
-    return sorted(xa) == sorted(xb) and all(np.array_equal(xa[k], xb[k]) for k in xa)
 
 
 # -- start-up CPU ---------------------------------------------------------------------------------

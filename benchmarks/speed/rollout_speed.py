@@ -28,6 +28,9 @@ from pathlib import Path
 
 import gcl  # noqa: F401  (OSMesa, one BLAS thread)
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+from benchmarks.common.bench_common import same_run  # noqa: E402
+
 import mujoco
 import numpy as np
 
@@ -106,16 +109,6 @@ def timed_train(path: str, iterations: int, samples: int, demos: Path) -> dict:
     get_task.cache_clear()
     steps = [b - a for a, b in zip([t0, *marks], marks)]
     return {"path": path, "wall_s": marks[-1] - t0, "iteration_s": steps, "run": str(work)}
-
-
-def same_run(a: str, b: str) -> bool:
-    from gcl.files import read_arrays
-
-    pa, pb = Path(a), Path(b)
-    if json.loads((pa / "history.json").read_text()) != json.loads((pb / "history.json").read_text()):
-        return False
-    xa, xb = read_arrays(pa / "controllers.safetensors"), read_arrays(pb / "controllers.safetensors")
-    return sorted(xa) == sorted(xb) and all(np.array_equal(xa[k], xb[k]) for k in xa)
 
 
 def main() -> None:
