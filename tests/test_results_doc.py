@@ -72,3 +72,28 @@ def test_only_one_section_keeps_the_others_with_their_provenance() -> None:
                                    "- commit: `def5678`\n" + text))
     assert again.count("_Kept from") == 3 and "def5678" not in again.replace("- commit: `def5678`", "")
     assert "- Lift file" not in again
+
+
+def _manipulation(gcl: list[float], bc: list[float], q0: list[float]) -> dict:
+    arms = {"global": gcl, "bc": bc, "q_0": q0}
+    per_seed = [{"seed": s, **{a: {"success": v[s], "metric": 0.01} for a, v in arms.items()},
+                 "at_least": gcl[s] >= bc[s], "above_q0": gcl[s] >= q0[s] + 0.25} for s in range(len(gcl))]
+    row = {"task": "lift", "metric": "final_distance", "per_seed": per_seed,
+           "cells": {a: {"success": t_interval(v), "metric": t_interval([0.01] * len(v))} for a, v in arms.items()},
+           "at_least": sum(p["at_least"] for p in per_seed), "above_q0": sum(p["above_q0"] for p in per_seed)}
+    return {"count": 20, "eval_seed": 4242, "seeds": list(range(len(gcl))), "episodes": 25, "margin": 0.25,
+            "tasks": ["lift"], "features": None, "rows": [row], "build_seconds": {"global": [1.0], "bc": [1.0]}}
+
+
+def test_the_manipulation_section_checks_bc_and_q0() -> None:
+    args = argparse.Namespace(demos=12, valid=2)
+    text = "\n".join(results.body(None, None, None, None, None, None, args, EARLIER,
+                                  _manipulation([0.9, 0.6], [1.0, 0.5], [0.3, 0.5])))
+    assert "## Manipulation: GCL global against BC and q_0 on random conditions" in text
+    assert "| lift (final distance) | 0 | 90 % / 0.01 | 100 % / 0.01 | 30 % / 0.01 | no | yes |" in text
+    assert "| 1 of 2 seeds | 1 of 2 seeds |" in text
+    # the global policy's mean (75 %) is BC's and 35 points above q_0's (40 %): no exception
+    assert "- Manipulation," not in text
+    behind = "\n".join(results.body(None, None, None, None, None, None, args, EARLIER,
+                                    _manipulation([0.5, 0.5], [1.0, 0.9], [0.4, 0.4])))
+    assert "- Manipulation, lift: BC (95" in behind and "less than 25 points above q_0 (40" in behind

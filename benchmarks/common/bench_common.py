@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -106,6 +108,10 @@ def run_grid(fn: Callable[[dict], dict], jobs: list[dict], workers: int) -> list
         return results  # type: ignore[return-value]
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked MuJoCo/torch state
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    # SIGTERM (kill, pkill) ends Python without unwinding: as an exception it reaches the clean-up
+    # below, so the workers end with the grid instead of running on as orphans
+    main_thread = threading.current_thread() is threading.main_thread()  # only it may set a handler
+    previous = signal.signal(signal.SIGTERM, _exit_on_sigterm) if main_thread else None
     try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         for count, future in enumerate(as_completed(futures), 1):
@@ -116,8 +122,15 @@ def run_grid(fn: Callable[[dict], dict], jobs: list[dict], workers: int) -> list
             process.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     pool.shutdown(wait=True)
     return results  # type: ignore[return-value]
+
+
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 def same_run(a: str | Path, b: str | Path) -> bool:

@@ -6,12 +6,19 @@ global policy on) and BC on the same demos (``train --ioc.method bc``), both sco
 --conditions random --count N --seed E`` on the same draws (E = ``--eval-seed`` + seed, so each seed
 meets new conditions). Random draws are reported, never tuned on: this script chooses no setting.
 Prints one line per (task, seed) with the success and the task's metric (lower is better) of the
-global policy and of BC (variant ``global`` of each run), the mean and 95 % t interval over
-the seeds, and in how many seeds the global policy's success is at least BC's; writes
-``--output``/bc_vs_global.json. ``benchmarks/paper/results.py`` puts the same table in docs/results.md.
+global policy, of BC (variant ``global`` of each run) and of q_0 (the GCL run's demo-fitted
+controllers, variant ``initial``, on the nearest training condition), the mean and 95 % t interval
+over the seeds, and in how many seeds the global policy's success is at least BC's and at least q_0's
+plus ``--margin``; writes ``--output``/bc_vs_global.json. ``benchmarks/paper/results.py`` puts the
+same table in docs/results.md (the ``random`` section for nav2d and reacher3, the ``manipulation``
+section for lift and reach_visual with 25 demos).
 
     .venv/bin/python benchmarks/paper/bc_vs_global.py [--tasks nav2d,reacher3] [--seeds 0,1,2,3,4]
         [--count 20] [--rollouts 1] [--eval-seed 4242] [--episodes 8] [--workers 2]
+    .venv/bin/python benchmarks/paper/bc_vs_global.py --tasks lift,reach_visual --episodes 25
+
+A vision task (reach_visual) learns its feature points from its demos' frames first (``--features``,
+the features stage's settings; ``--image-size``), and both GCL and BC act on them.
 """
 
 from __future__ import annotations
@@ -23,14 +30,23 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
+import json  # noqa: E402
+
 from benchmarks.common.bench_common import run_grid, write_report  # noqa: E402
 from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
-from benchmarks.paper.paper_fig2 import METRIC  # noqa: E402  (the task's own metric beside the success rate; lower is better)
+from benchmarks.paper.paper_fig2 import METRIC as FIG2_METRIC  # noqa: E402
 from benchmarks.studies.val_sweep import run_job  # noqa: E402
 
-# arm → (train settings on top of the task's defaults, eval variant scored)
+# the task's own metric beside the success rate (lower is better)
+METRIC = FIG2_METRIC | {"lift": "final_distance", "reach_visual": "final_distance"}
+VISION_TASKS = ("reach_visual",)
+# the features settings of a vision task: the vision demo's (a kept point on the target on every seed)
+FEATURES = {"autoencoder": {"points": 16, "temperature": 0.05}, "training": {"epochs": 30}}
+# arm → (train settings on top of the task's defaults, eval variant scored); q_0 is the GCL run's
+# own demo-fitted controllers, so it costs no run of its own
 ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "global")}
-LABEL = {"global": "GCL global", "bc": "BC"}
+SCORED = {"global": ("global", "global"), "bc": ("bc", "global"), "q_0": ("global", "initial")}
+LABEL = {"global": "GCL global", "bc": "BC", "q_0": "q_0"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,6 +58,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="rollouts per condition (both policies act by their mean: one is exact)")
     p.add_argument("--eval-seed", type=int, default=4242, help="the draws of seed s use eval seed E + s")
     p.add_argument("--iterations", type=int, default=None, help="GCL iterations (default: the task's own)")
+    p.add_argument("--margin", type=float, default=0.25,
+                   help="the global policy's success is checked against q_0's plus this (0.25: 25 points)")
+    p.add_argument("--features", default=json.dumps(FEATURES), metavar="JSON",
+                   help="features settings of a vision task's feature points (default: the vision demo's)")
+    p.add_argument("--image-size", type=int, default=64, help="square camera frames of a vision task's demos")
 
 
 def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
@@ -51,9 +72,14 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
         raise SystemExit(f"--tasks: no metric for {', '.join(unknown)} (one of {', '.join(METRIC)})")
     seeds = [int(s) for s in args.seeds.split(",")]
     extra = {} if args.iterations is None else {"iterations": args.iterations}
+    try:
+        features = json.loads(args.features)
+    except json.JSONDecodeError as e:
+        raise SystemExit(f"--features: not a JSON table: {e}") from None
     jobs = [{"task": t, "candidate": ARMS[arm][0] | (extra if arm == "global" else {}), "arm": arm, "seed": s,
              "episodes": args.episodes, "count": args.count, "rollouts": args.rollouts, "conditions": "random",
-             "eval_seed": args.eval_seed + s, "root": str(root), "label": f"{t} {LABEL[arm]} seed {s}"}
+             "eval_seed": args.eval_seed + s, "root": str(root), "label": f"{t} {LABEL[arm]} seed {s}",
+             "features": features if t in VISION_TASKS else None, "image_size": args.image_size}
             for t in tasks for s in seeds for arm in ARMS]
     print(f"bc_vs_global: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
     done = {(j["task"], j["arm"], j["seed"]): r for j, r in zip(jobs, run_grid(run_job, jobs, workers), strict=True)}
@@ -62,29 +88,36 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
         metric = METRIC[t]
         per_seed = []
         for s in seeds:
-            arms = {arm: {"success": done[(t, arm, s)]["success"][variant],
-                          "metric": done[(t, arm, s)][metric][variant]} for arm, (_, variant) in ARMS.items()}
-            per_seed.append({"seed": s, **arms, "at_least": arms["global"]["success"] >= arms["bc"]["success"]})
-        cells = {arm: {k: t_interval([p[arm][k] for p in per_seed]) for k in ("success", "metric")} for arm in ARMS}
+            arms = {arm: {"success": done[(t, run, s)]["success"][variant],
+                          "metric": done[(t, run, s)][metric][variant]} for arm, (run, variant) in SCORED.items()}
+            per_seed.append({"seed": s, **arms, "at_least": arms["global"]["success"] >= arms["bc"]["success"],
+                             "above_q0": arms["global"]["success"] >= arms["q_0"]["success"] + args.margin - 1e-9})
+        cells = {arm: {k: t_interval([p[arm][k] for p in per_seed]) for k in ("success", "metric")} for arm in SCORED}
         rows.append({"task": t, "metric": metric, "per_seed": per_seed, "cells": cells,
-                     "at_least": sum(p["at_least"] for p in per_seed)})
+                     "at_least": sum(p["at_least"] for p in per_seed),
+                     "above_q0": sum(p["above_q0"] for p in per_seed)})
     build = {arm: [done[k]["train_seconds"] for k in done if k[1] == arm] for arm in ARMS}
-    return {"count": args.count, "eval_seed": args.eval_seed, "seeds": seeds, "rows": rows, "build_seconds": build}
+    return {"count": args.count, "eval_seed": args.eval_seed, "seeds": seeds, "episodes": args.episodes,
+            "margin": args.margin, "tasks": tasks, "features": features if set(tasks) & set(VISION_TASKS) else None,
+            "rows": rows, "build_seconds": build}
 
 
 def table(result: dict) -> list[str]:
     """Markdown: one row per (task, seed), then the mean ± 95 % CI over the seeds."""
-    lines = ["| task (metric) | seed | GCL global: success / metric | BC: success / metric | global's success ≥ BC's |",
-             "|---|---|---|---|---|"]
+    margin = round(100 * result.get("margin", 0.25))
+    lines = ["| task (metric) | seed | GCL global: success / metric | BC: success / metric | q_0: success / metric "
+             f"| global ≥ BC | global ≥ q_0 + {margin} |", "|---|---|---|---|---|---|---|"]
     for row in result["rows"]:
         name = f"{row['task']} ({row['metric'].replace('_', ' ')})"
         for p in row["per_seed"]:
-            cells = [f"{100 * p[arm]['success']:.0f} % / {p[arm]['metric']:.3g}" for arm in ARMS]
-            lines.append(f"| {name} | {p['seed']} | " + " | ".join(cells) + f" | {'yes' if p['at_least'] else 'no'} |")
+            cells = [f"{100 * p[arm]['success']:.0f} % / {p[arm]['metric']:.3g}" if arm in p else "—" for arm in SCORED]
+            checks = ["yes" if p[k] else "no" if k in p else "—" for k in ("at_least", "above_q0")]
+            lines.append(f"| {name} | {p['seed']} | " + " | ".join(cells + checks) + " |")
         cells = [format_interval(row["cells"][arm]["success"], scale=100, unit=" %", decimals=0) + " / "
-                 + format_interval(row["cells"][arm]["metric"]) for arm in ARMS]
-        lines.append(f"| {name} | mean ± 95 % CI | " + " | ".join(cells)
-                     + f" | {row['at_least']} of {len(row['per_seed'])} seeds |")
+                 + format_interval(row["cells"][arm]["metric"]) if arm in row["cells"] else "—" for arm in SCORED]
+        n = len(row["per_seed"])
+        checks = [f"{row[k]} of {n} seeds" if k in row else "—" for k in ("at_least", "above_q0")]
+        lines.append(f"| {name} | mean ± 95 % CI | " + " | ".join(cells + checks) + " |")
     return lines
 
 

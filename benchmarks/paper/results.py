@@ -54,13 +54,17 @@ QUICK_TABLE1 = ["--tasks", "reach_visual", "--costs", "nn", "--seeds", "0,1", "-
                 "--reopt-iterations", "1", "--conditions", "0"]
 QUICK_RANDOM = ["--tasks", "nav2d", "--seeds", "0,1", "--iterations", "2", "--count", "2"]
 QUICK_DATASET = ["--seeds", "0,1", "--demos", "4", "--valid", "1", "--iterations", "1", "--count", "2"]
-SECTIONS = ("fig2", "table1", "random", "dataset")
+# the manipulation tasks at issue 31's check: 25 demos, the task defaults, random conditions
+MANIPULATION = ["--tasks", "lift,reach_visual", "--episodes", "25"]
+QUICK_MANIPULATION = ["--tasks", "lift", "--episodes", "4", "--seeds", "0,1", "--iterations", "1", "--count", "2"]
+SECTIONS = ("fig2", "table1", "random", "manipulation", "dataset")
 TITLES = {"fig2": "Fig. 2", "table1": "Table 1", "random": "GCL global against BC on random conditions",
+          "manipulation": "Manipulation: GCL global against BC and q_0 on random conditions",
           "dataset": "GCL global against BC on a robomimic-schema Lift file"}
 EXCEPTIONS_TITLE = "Where the paper's ordering does not hold, or BC is ahead"
 # the exceptions list's lines of each section start so (a kept section keeps its own)
 EXCEPTION_PREFIX = {"fig2": "- Fig. 2,", "table1": "- Table 1,", "random": "- Random conditions,",
-                    "dataset": "- Lift file,"}
+                    "manipulation": "- Manipulation,", "dataset": "- Lift file,"}
 METRIC_TEXT = {"true_cost": "true cost", "final_distance": "final distance, m"}
 
 
@@ -109,9 +113,17 @@ def table1_table(result: dict) -> list[str]:
 
 
 def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = None,
-               dataset: dict | None = None) -> list[str]:
+               dataset: dict | None = None, manipulation: dict | None = None) -> list[str]:
     """Rows where the paper's ordering does not hold, and where BC is ahead of GCL."""
     lines = []
+    for row in (manipulation or {"rows": []})["rows"]:
+        ours, bc, q0 = (row["cells"][a]["success"] for a in ("global", "bc", "q_0"))
+        if bc.mean > ours.mean:
+            lines.append(f"- Manipulation, {row['task']}: BC ({percent(bc)}) is ahead of GCL global ({percent(ours)}) "
+                         "in mean success.")
+        if ours.mean < q0.mean + manipulation["margin"]:
+            lines.append(f"- Manipulation, {row['task']}: GCL global ({percent(ours)}) is less than "
+                         f"{100 * manipulation['margin']:.0f} points above q_0 ({percent(q0)}).")
     if dataset is not None:
         bc = dataset["cells"]["bc"]["success"]
         for arm in (a for a in dataset["arms"] if a != "bc"):
@@ -161,12 +173,13 @@ def dataset_build_seconds(dataset: dict) -> dict[str, list[float]]:
 
 
 def run_costs(fig2: dict | None, table1: dict | None, random: dict | None = None,
-              dataset: dict | None = None) -> str:
+              dataset: dict | None = None, manipulation: dict | None = None) -> str:
     """Mean build time per run (train + eval, from the stage manifests, so cached runs count too;
     for the random-conditions comparison, train only)."""
     parts = []
     lift = None if dataset is None else {"build_seconds": dataset_build_seconds(dataset)}
-    for name, result in (("Fig. 2", fig2), ("Table 1", table1), ("random conditions", random), ("Lift file", lift)):
+    for name, result in (("Fig. 2", fig2), ("Table 1", table1), ("random conditions", random),
+                         ("manipulation", manipulation), ("Lift file", lift)):
         if result is None:
             continue
         costs = ", ".join(f"{k} {sum(v) / len(v):.0f} s × {len(v)}" for k, v in result["build_seconds"].items() if v)
@@ -200,18 +213,22 @@ def earlier_sections(text: str) -> tuple[dict[str, list[str]], list[str]]:
             section[1:1] = ["", f"_Kept from an earlier generation of this file: commit {provenance['commit']}, "
                                 f"{provenance['date']}, {provenance['command']}._"]
     exception_lines = [ln for ln in kept.pop("exceptions", []) if ln.startswith("- ")]
-    return {k: v for k, v in kept.items() if k in TITLES}, exception_lines
+    # a section that the earlier file did not run holds no result to keep
+    return {k: v for k, v in kept.items()
+            if k in TITLES and not any(ln.startswith("**Not run in this file**") for ln in v)}, exception_lines
 
 
 def body(fig2: dict | None, table1: dict | None, fig2_args: argparse.Namespace,
          table1_args: argparse.Namespace, random: dict | None = None, dataset: dict | None = None,
-         dataset_args: argparse.Namespace | None = None, earlier: str | None = None) -> list[str]:
+         dataset_args: argparse.Namespace | None = None, earlier: str | None = None,
+         manipulation: dict | None = None) -> list[str]:
     """The tables and the exceptions (what the README quotes); a section not run is kept from
     ``earlier`` (the file as it was) when it has one, else says it was not run."""
     kept, kept_exceptions = earlier_sections(earlier) if earlier else ({}, [])
-    ran = {"fig2": fig2, "table1": table1, "random": random, "dataset": dataset}
+    ran = {"fig2": fig2, "table1": table1, "random": random, "manipulation": manipulation, "dataset": dataset}
     built = {"fig2": lambda: fig2_section(fig2, fig2_args), "table1": lambda: table1_section(table1, table1_args),
-             "random": lambda: random_section(random), "dataset": lambda: dataset_section(dataset, dataset_args)}
+             "random": lambda: random_section(random), "manipulation": lambda: manipulation_section(manipulation),
+             "dataset": lambda: dataset_section(dataset, dataset_args)}
     out: list[str] = []
     for key in SECTIONS:
         if ran[key] is not None:
@@ -220,7 +237,7 @@ def body(fig2: dict | None, table1: dict | None, fig2_args: argparse.Namespace,
             out += kept[key] if kept[key][-1] == "" else [*kept[key], ""]
         else:
             out += not_run(TITLES[key])
-    listed = exceptions(fig2, table1, random, dataset)
+    listed = exceptions(fig2, table1, random, dataset, manipulation)
     listed += [ln for ln in kept_exceptions
                if any(ln.startswith(EXCEPTION_PREFIX[k]) for k in SECTIONS if ran[k] is None and k in kept)]
     return [*out, f"## {EXCEPTIONS_TITLE}", "",
@@ -256,11 +273,28 @@ def random_section(random: dict) -> list[str]:
     return [
         "## GCL global against BC on random conditions", "",
         "Learning from the same demos, on conditions neither has seen. "
-        f"Per seed: 8 expert demos on the task's training conditions, GCL with the task's defaults (the global "
+        f"Per seed: {random.get('episodes', 8)} expert demos on the task's training conditions, GCL with the task's defaults (the global "
         f"policy on) and BC on the same demos, both scored on the same {random['count']} random conditions "
         f"(eval seed {random['eval_seed']} + seed), one rollout of the policy's mean each; seeds "
         f"{random['seeds']}. Success, then the task's metric (lower is better).", "",
         *bc_vs_global.table(random), "",
+    ]
+
+
+def manipulation_section(result: dict) -> list[str]:
+    vision = [t for t in result["tasks"] if t in bc_vs_global.VISION_TASKS]
+    seeing = (f" {', '.join(vision)} learns its feature points from its demos' frames first (features settings "
+              f"`{result['features']}`), and both its GCL and its BC act on them (state and feature points)."
+              if vision else "")
+    return [
+        f"## {TITLES['manipulation']}", "",
+        f"Issue 31's check, on the reported seeds. Per seed: {result['episodes']} expert demos on the task's "
+        "training conditions, GCL with the task's defaults (`train --task T --demos D`, the global policy on) and BC "
+        f"on the same demos, scored on the same {result['count']} random conditions (eval seed {result['eval_seed']} "
+        "+ seed), one rollout each; q_0 is the GCL run's demo-fitted controller of the nearest training condition, "
+        f"by its noisy rollouts; seeds {result['seeds']}.{seeing} Success, then the final distance (m; lower is "
+        "better).", "",
+        *bc_vs_global.table(result), "",
     ]
 
 
@@ -314,13 +348,16 @@ def main(argv: list[str] | None = None) -> int:
     paper_table1.add_arguments(table1_parser)
     bc_vs_global.add_arguments(random_parser)
     random_args = random_parser.parse_args(QUICK_RANDOM if args.quick else [])
+    manipulation_parser = argparse.ArgumentParser()
+    bc_vs_global.add_arguments(manipulation_parser)
+    manipulation_args = manipulation_parser.parse_args(QUICK_MANIPULATION if args.quick else MANIPULATION)
     dataset_parser = argparse.ArgumentParser()
     dataset_random_starts.add_arguments(dataset_parser)
     dataset_args = dataset_parser.parse_args(QUICK_DATASET if args.quick else [])
     fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
     table1_args = table1_parser.parse_args((QUICK_TABLE1 if args.quick else [])
                                            + (["--seeds", args.table1_seeds] if args.table1_seeds else []))
-    fig2 = table1 = random = dataset = None
+    fig2 = table1 = random = dataset = manipulation = None
     if args.only in (None, "fig2"):
         fig2 = paper_fig2.collect(fig2_args, root, args.workers)
         paper_fig2.plot(fig2, root)
@@ -328,11 +365,13 @@ def main(argv: list[str] | None = None) -> int:
         table1 = paper_table1.collect(table1_args, root, args.workers)
     if args.only in (None, "random"):
         random = bc_vs_global.collect(random_args, root, args.workers)
+    if args.only in (None, "manipulation"):  # its own folder: bc_vs_global's cache keys do not hold the task list
+        manipulation = bc_vs_global.collect(manipulation_args, root / "manipulation", args.workers)
     if args.only in (None, "dataset"):  # its own folder: the study's cache and its seeds' Lift files
         dataset = dataset_random_starts.collect(dataset_args, root / "dataset_random_starts", args.workers)
     seconds = time.perf_counter() - started
     for name, result in (("paper_fig2.json", fig2), ("paper_table1.json", table1), ("bc_vs_global.json", random),
-                         ("dataset_random_starts.json", dataset)):
+                         ("manipulation.json", manipulation), ("dataset_random_starts.json", dataset)):
         if result is not None:
             write_json(root / name, {"command": command, "commit": revision, "date": date, **result})
     mode = ("**QUICK mode: a smoke test of the pipeline, not a reproduction.** Fig. 2: nav2d from demo init "
@@ -360,11 +399,12 @@ def main(argv: list[str] | None = None) -> int:
         "- cells: mean ± half-width of the 95 % Student-t confidence interval over the seeds (n = seeds; each "
         "seed is its own demos, q_0, cost initialisation and samples, and its value is the mean over the test "
         "conditions, or the random draws, and rollouts); an interval is not clipped to the metric's range",
-        f"- mean build time per run (train + eval, stage manifests): {run_costs(fig2, table1, random, dataset)}",
+        f"- mean build time per run (train + eval, stage manifests): "
+        f"{run_costs(fig2, table1, random, dataset, manipulation)}",
         "",
     ]
     earlier = RESULTS_MD.read_text(encoding="utf-8") if args.only and RESULTS_MD.is_file() and not args.quick else None
-    lines = body(fig2, table1, fig2_args, table1_args, random, dataset, dataset_args, earlier)
+    lines = body(fig2, table1, fig2_args, table1_args, random, dataset, dataset_args, earlier, manipulation)
     RESULTS_MD.parent.mkdir(parents=True, exist_ok=True)
     with replacing(RESULTS_MD) as tmp:
         tmp.write_text("\n".join(header + lines) + "\n", encoding="utf-8")

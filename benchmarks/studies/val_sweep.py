@@ -10,6 +10,12 @@ and date. docs/tuning.md cites the command behind each decision it records.
     .venv/bin/python benchmarks/studies/val_sweep.py --task reacher3 --seeds 0,1,2,3,4 \
         --candidates '{"traj_opt": {"kl_step": 1.0}}' '{"traj_opt": {"kl_step": 0.3}}' [--bc] \
         [--episodes 8] [--count 20] [--workers 2]
+    .venv/bin/python benchmarks/studies/val_sweep.py --task reach_visual --features '{"autoencoder": {"points": 16,
+        "temperature": 0.05}, "training": {"epochs": 30}}' --image-size 64 --episodes 25 --candidates '{}'
+
+With ``--features`` each seed's demos are recorded with camera frames (``--image-size``) and its
+feature points learned once (features stage settings as a JSON table, the seed added); every
+candidate of that seed then trains on them (``train --features``), as a vision task's user does.
 """
 
 from __future__ import annotations
@@ -36,10 +42,16 @@ def run_job(job: dict) -> dict:
 
     t0 = time.perf_counter()
     root = Path(job["root"])
+    vision = job.get("features") is not None
     demos = cached_stage(stages.plan_ingest(stage_settings("ingest", {
-        "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"]})), root)
+        "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"],
+        **({"image_size": [job["image_size"]] * 2} if vision else {})})), root)
+    features = None
+    if vision:
+        features = cached_stage(stages.plan_features(stage_settings(
+            "features", config.merge(job["features"], {"seed": job["seed"]})), demos), root)
     settings = config.merge(job["candidate"], {"task": job["task"], "seed": job["seed"], "workers": 1})
-    run = cached_stage(stages.plan_train(stages.train_settings(settings, demos), demos), root)
+    run = cached_stage(stages.plan_train(stages.train_settings(settings, demos), demos, features), root)
     # "val" unless a caller scores other draws (benchmarks/paper/bc_vs_global.py: random ones, its own seed)
     ev = cached_stage(stages.plan_eval(stage_settings("eval", {
         "conditions": job.get("conditions", "val"), "count": job["count"],
@@ -62,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=8, help="expert demos per seed")
     p.add_argument("--count", type=int, default=20, help="val conditions scored")
     p.add_argument("--rollouts", type=int, default=3, help="rollouts per val condition and variant")
+    p.add_argument("--features", default=None, metavar="JSON",
+                   help="learn feature points from the demos' frames with these features settings and train on them")
+    p.add_argument("--image-size", type=int, default=64, help="square camera frames of the demos (with --features)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "val_sweep")
     args = p.parse_args(argv)
@@ -71,12 +86,19 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--candidates: not a JSON table: {e}")
     if not all(isinstance(c, dict) for c in candidates):
         p.error("--candidates: each must be a JSON table, e.g. '{\"iterations\": 20}'")
+    try:
+        features = None if args.features is None else json.loads(args.features)
+    except json.JSONDecodeError as e:
+        p.error(f"--features: not a JSON table: {e}")
+    if features is not None and not isinstance(features, dict):
+        p.error("--features: must be a JSON table of features settings, e.g. '{\"training\": {\"epochs\": 30}}'")
     if args.bc:
         candidates.append({"ioc": {"method": "bc"}})
     seeds = [int(s) for s in args.seeds.split(",")]
     root = args.output.absolute()
     jobs = [{"task": args.task, "candidate": c, "seed": s, "episodes": args.episodes, "count": args.count,
-             "rollouts": args.rollouts, "root": str(root), "label": f"{json.dumps(c)} seed {s}"}
+             "rollouts": args.rollouts, "root": str(root), "features": features, "image_size": args.image_size,
+             "label": f"{json.dumps(c)} seed {s}"}
             for c in candidates for s in seeds]
     results = run_grid(run_job, jobs, args.workers)
     rows = []

@@ -24,7 +24,8 @@ def test_task_files_hold_the_learner_defaults() -> None:
     assert task_defaults("nav2d") == {"iterations": 30, "ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
                                       "gps": {"conditions": 32, "hidden": [128, 128], "steps": 300}}
     assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}, "gps": {"conditions": 6}}
-    assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0}}
+    assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0},
+                                     "gps": {"demo_weight": 1.0, "conditions": 6}}
     assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
     # every file names a built-in task or a robosuite env family of dataset tasks, and every task's file builds
     from gcl.envs.robosuite_dataset import DEFAULT_STATES
