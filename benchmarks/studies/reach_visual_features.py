@@ -105,6 +105,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0: torch's default)")
     ap.add_argument("--dataset", type=Path, default=None, help="reuse a generated dataset")
     ap.add_argument("--probe", type=Path, default=None, help="held-out start frames (npz; rendered if absent)")
+    ap.add_argument("--dump", type=Path, default=None, help="write every point (kept or not) and its presence on "
+                    "the training frames, the episode lengths, the disk pixels and (with --probe) every point on "
+                    "the probe frames to this npz, to compare pruning rules on one trained encoder")
     args = ap.parse_args()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -138,8 +141,17 @@ def main() -> None:
         if args.probe is not None:
             shots = probe_frames(args.probe)
             encoder = load_feature_encoder(Path(tmp) / "features")
-            every = abs_corr(encoder.encode(shots).reshape(len(shots), -1, 2), disk_pixels([f[None] for f in shots]))
+            probe_points = encoder.encode(shots).reshape(len(shots), -1, 2)
+            probe_disk = disk_pixels([f[None] for f in shots])
+            every = abs_corr(probe_points, probe_disk)
             probe = every[encoder.kept]
+        if args.dump is not None:
+            encoder = load_feature_encoder(Path(tmp) / "features")
+            points, presence = encoder.encode_with_presence(np.concatenate(frames))
+            extra_arrays = {"probe_points": probe_points, "probe_disk": probe_disk} if probe is not None else {}
+            np.savez_compressed(args.dump, points=points.reshape(len(points), -1, 2), presence=presence,
+                                lengths=np.asarray([len(f) for f in frames]), disk=disk_pixels(frames),
+                                kept=encoder.kept, **extra_arrays)
     best = corr.min(axis=1)
     if probe is not None:
         probe_best = probe[int(probe.min(axis=1).argmax())]

@@ -79,8 +79,8 @@ class AutoencoderSettings:
     points: int = setting(16, low=1, high=4096, help="feature points K (softmax channels) before pruning")
     channels: tuple[int, int] = setting((64, 32), low=1, help="widths of the first two convolutions")
     batch_norm: bool = setting(True, help="batch norm after each convolution (sharper points sooner on small images)")
-    temperature: float = setting(0.1, above=0, help="initial value of the learned softmax temperature α; lower "
-                                 "sharpens the points and keeps more of them")
+    temperature: float = setting(0.05, above=0, help="initial value of the learned softmax temperature α; lower "
+                                 "sharpens the points (a small object gets a point of its own) and keeps more of them")
     decoder_scale: float = setting(0.25, above=0, high=1, help="decoder target size / encoder input size (paper: "
                                    "240 -> 60); larger keeps small objects visible to the loss")
 
@@ -124,8 +124,9 @@ class AutoencoderTraining:
 
 @dataclass(frozen=True)
 class PruningSettings:
-    """Which feature points to keep (``[features.pruning]``): present (softmax mass near the expected
-    point) and consistent (the track is predicted from its past by constant velocity) on the training frames."""
+    """Which feature points to keep (``[features.pruning]``; Finn et al. 2016, Sec. IV-B): present
+    (softmax mass near the expected point) and consistent (the track is predicted from its past by
+    constant velocity) on the training frames, at most ``max_kept`` of them (docs/design.md §3)."""
 
     presence_threshold: float = setting(0.5, low=0, high=1, help="softmax mass in the 3x3 cells around the "
                                         "expected point that counts as present")
@@ -136,9 +137,16 @@ class PruningSettings:
                                             "(RMS distance over the training frames, in [-1, 1] units) are one: "
                                             "the more consistent is kept; 0 keeps duplicates")
     min_kept: int = setting(1, low=0, help="if fewer pass, keep the best-scoring ones and say so")
+    max_kept: int = setting(4, low=0, help="keep at most this many of the points that pass (per camera): "
+                            "first those that carry the condition (min_start_ratio), then the least noisy; 0: no cap")
+    min_start_ratio: float = setting(1.0, low=0, help="a point whose first-frame position spreads over the demos by "
+                                     "at least this many times its frame-to-frame noise (variance over the "
+                                     "episodes / constant-velocity prediction MSE) carries the condition")
 
     def __post_init__(self) -> None:
         check(self)
+        if 0 < self.max_kept < self.min_kept:
+            raise UserError(f"pruning: max_kept {self.max_kept} < min_kept {self.min_kept}")
 
 
 @dataclass(frozen=True)

@@ -102,3 +102,52 @@ def test_near_duplicate_points_keep_one() -> None:
     assert err[[0, 2][1 - [0, 2].index(dropped[0])]] <= err[dropped[0]]
     # max_duplicate_distance = 0 keeps both
     assert prune_points(points, presence, lengths, PruningSettings(max_duplicate_distance=0.0)).kept.all()
+
+
+def _condition_scene(lengths: list[int], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Six points over episodes that start from different conditions: point 0 sits still on a
+    target whose place differs per episode (it carries the condition); points 1-5 follow an arm
+    that starts from the same pose in every episode and moves the same way, each with its own
+    offset and a little jitter."""
+    pts = []
+    for e, n in enumerate(lengths):
+        t = np.linspace(0, 1, n)
+        target = np.tile([0.6 * np.cos(2.1 * e), 0.5 * np.sin(2.1 * e)], (n, 1)) + rng.normal(0, 0.003, (n, 2))
+        arm = np.stack([-0.5 + 0.8 * t, 0.3 * np.sin(np.pi * t)], axis=1)
+        arms = [arm + [0.0, 0.1 * j] + rng.normal(0, 0.003, (n, 2)) for j in range(1, 6)]
+        pts.append(np.stack([target, *arms], axis=1))
+    return np.concatenate(pts), np.full((sum(lengths), 6), 0.9)
+
+
+def test_max_kept_keeps_the_point_that_carries_the_condition_first() -> None:
+    lengths = [30, 30, 30, 30]
+    points, presence = _condition_scene(lengths, np.random.default_rng(3))
+    result = prune_points(points, presence, lengths, PruningSettings(max_kept=2))
+    st = result.statistics
+    # The target's start spreads over the episodes; the arm starts the same in each (only jitter).
+    assert st.start_ratio[0] > 100 * st.start_ratio[1:].max()
+    assert result.kept[0] and int(result.kept.sum()) == 2
+    # The other kept point is the least noisy arm point, the rest are dropped as surplus with their rank.
+    arm = 1 + int(np.argmin(st.prediction_error[1:]))
+    assert result.kept[arm]
+    surplus = [i for i in range(6) if not result.kept[i]]
+    assert all(result.reasons[i].startswith("surplus: ranked ") for i in surplus)
+    assert "max_kept=2" in result.to_json()["dropped"][str(surplus[0])]
+    # 0: no cap, every point passes
+    assert prune_points(points, presence, lengths, PruningSettings(max_kept=0)).kept.all()
+
+
+def test_one_episode_has_no_start_spread() -> None:
+    lengths = [30]
+    points, presence = _condition_scene(lengths, np.random.default_rng(4))
+    st = prune_points(points, presence, lengths, PruningSettings()).statistics
+    assert not st.start_ratio.any()
+
+
+def test_max_kept_below_min_kept_is_refused() -> None:
+    import pytest
+
+    from gcl.errors import UserError
+
+    with pytest.raises(UserError, match="max_kept 1 < min_kept 2"):
+        PruningSettings(min_kept=2, max_kept=1)

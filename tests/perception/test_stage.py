@@ -88,7 +88,7 @@ def test_trained_point_tracks_the_blob_and_loss_halves(blob_data) -> None:
     assert config["image_size"] == [SIZE, SIZE] and config["camera"] == "top" and config["fps"] == FPS
     dropped = config["training"]["pruning"]["dropped"]
     assert set(map(int, dropped)) | set(config["kept"]) == set(range(16))
-    assert all(r.split(":")[0] in {"static", "absent", "inconsistent", "duplicate"} for r in dropped.values())
+    assert all(r.split(":")[0] in {"static", "absent", "inconsistent", "duplicate", "surplus"} for r in dropped.values())
     assert summary["kept"] == config["kept"] and np.array_equal(np.flatnonzero(kept[::2]), config["kept"])
 
 
