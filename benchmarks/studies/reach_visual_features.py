@@ -20,6 +20,10 @@ on 4 disk positions whatever ``--episodes`` is. ``--probe FILE.npz`` adds a held
 first frames (the arm at its start pose) rendered for the 4 train, the 4 test and a 4x4 grid of
 disk positions (24 in all; rendered once and stored in FILE, reused when it exists), encoded with
 the trained encoder; ``probe_best_abs_corr_xy`` is the best kept point's |corr| over those 24.
+``--dump FILE.npz`` writes every point (kept or not) with its presence on the training frames, the
+episode lengths and, with ``--probe``, every point on the probe frames: pruning rules
+(``gcl.perception.prune_points`` with other ``PruningSettings``) compare on one trained encoder
+without training again (docs/tuning.md, the pruning rows).
 """
 
 from __future__ import annotations
