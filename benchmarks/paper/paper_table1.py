@@ -73,8 +73,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
-    p.add_argument("--temperature", type=float, default=0.05,
-                   help="spatial-softmax temperature (the demo's: a kept point tracks the target on every seed)")
+    p.add_argument("--temperature", type=float, default=None,
+                   help="initial spatial-softmax temperature (default: AutoencoderSettings' own)")
     p.add_argument("--rollouts", type=int, default=20, help="evaluation rollouts per condition")
     p.add_argument("--reopt-iterations", type=int, default=12, help="policy steps of GCL reopt (as many as training)")
     p.add_argument("--no-reopt", action="store_true", help="skip GCL reopt (a tuning run that scores the GCL policy)")
@@ -100,7 +100,9 @@ def inputs_job(job: dict) -> dict:
     out = {"demos": str(demos), "features": None, "build_seconds": build_seconds(demos)}
     if job["vision"]:
         features = cached_stage(stages.plan_features(stage_settings("features", {
-            "autoencoder": {"points": job["points"], "temperature": job["temperature"]},
+            # A temperature left out is the field's default, as `gcl-pipeline features` takes it.
+            "autoencoder": {"points": job["points"]} | ({} if job["temperature"] is None
+                                                       else {"temperature": job["temperature"]}),
             "training": {"epochs": job["epochs"]}, "seed": job["seed"]}), demos), root)
         out |= {"features": str(features), "build_seconds": out["build_seconds"] + build_seconds(features)}
     return out | {"seconds": time.perf_counter() - t0}
