@@ -40,8 +40,9 @@ from benchmarks.studies.val_sweep import run_job  # noqa: E402
 # the task's own metric beside the success rate (lower is better)
 METRIC = FIG2_METRIC | {"lift": "final_distance", "reach_visual": "final_distance"}
 VISION_TASKS = ("reach_visual",)
-# the features settings of a vision task: the vision demo's (a kept point on the target on every seed)
-FEATURES = {"autoencoder": {"points": 16, "temperature": 0.05}, "training": {"epochs": 30}}
+# the features settings of a vision task: the vision demo's 30 epochs (the field's 50 are sized for
+# few demos; 25 demos give each epoch six times the steps), the field's points and pruning otherwise
+FEATURES = {"training": {"epochs": 30}}
 # arm → (train settings on top of the task's defaults, eval variant scored); q_0 is the GCL run's
 # own demo-fitted controllers, so it costs no run of its own
 ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "global")}
