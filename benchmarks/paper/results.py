@@ -335,6 +335,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="run one section (random: GCL global against BC on random conditions; dataset: the "
                    "same on a robomimic-schema Lift file's random starts) and keep the others as docs/results.md "
                    "has them, each marked with the commit that generated it")
+    p.add_argument("--manipulation-tasks", default=None, metavar="T,T,...",
+                   help="the Manipulation section on these tasks only (its default: lift,reach_visual); the "
+                   "section says which it ran")
     p.add_argument("--table1-seeds", default=None, metavar="S,S,...",
                    help="Table 1 on these seeds only (its default: 0-4); the header says so")
     args = p.parse_args(argv)
@@ -350,7 +353,9 @@ def main(argv: list[str] | None = None) -> int:
     random_args = random_parser.parse_args(QUICK_RANDOM if args.quick else [])
     manipulation_parser = argparse.ArgumentParser()
     bc_vs_global.add_arguments(manipulation_parser)
-    manipulation_args = manipulation_parser.parse_args(QUICK_MANIPULATION if args.quick else MANIPULATION)
+    manipulation_args = manipulation_parser.parse_args(
+        (QUICK_MANIPULATION if args.quick else MANIPULATION)
+        + (["--tasks", args.manipulation_tasks] if args.manipulation_tasks else []))
     dataset_parser = argparse.ArgumentParser()
     dataset_random_starts.add_arguments(dataset_parser)
     dataset_args = dataset_parser.parse_args(QUICK_DATASET if args.quick else [])
@@ -382,6 +387,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.quick else "full: every benchmark with its defaults" if args.only is None else
             f"full protocol, **{TITLES[args.only]} only** (`--only {args.only}`); the other sections are kept "
             "from earlier generations of this file, each saying which")
+    if args.manipulation_tasks and args.only in (None, "manipulation"):
+        mode += (f"; **the Manipulation section on {args.manipulation_tasks} only** (`--manipulation-tasks`), "
+                 f"of its default {MANIPULATION[1]}")
     if args.table1_seeds and args.only in (None, "table1"):
         mode += f"; **Table 1 on seeds {args.table1_seeds} only** (`--table1-seeds`), fewer than its default 5"
     header = [
