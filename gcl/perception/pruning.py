@@ -124,10 +124,14 @@ def prune_points(
     k = points.shape[1]
     kept = np.zeros(k, dtype=bool)
     reasons: dict[int, str] = {}
+    # A point that carries the condition is not dropped as absent: the tracker takes every point's
+    # first frame whatever its presence, and where such a point starts is what it carries (a small
+    # target seen only by the camera spreads its softmax mass, yet its expected point follows it).
+    condition = st.start_ratio >= settings.min_start_ratio if settings.min_start_ratio > 0 else np.zeros(k, bool)
     for i in range(k):
         if st.std[i] < settings.min_std:
             reasons[i] = f"static: moves {st.std[i]:.2g} < {settings.min_std:g} over the training frames"
-        elif st.present_fraction[i] < settings.min_present_fraction:
+        elif st.present_fraction[i] < settings.min_present_fraction and not condition[i]:
             reasons[i] = (
                 f"absent: presence >= {settings.presence_threshold:g} on {100 * st.present_fraction[i]:.0f}% "
                 f"of frames < {100 * settings.min_present_fraction:.0f}%"

@@ -141,7 +141,8 @@ class PruningSettings:
                             "first those that carry the condition (min_start_ratio), then the least noisy; 0: no cap")
     min_start_ratio: float = setting(1.0, low=0, help="a point whose first-frame position spreads over the demos by "
                                      "at least this many times its frame-to-frame noise (variance over the "
-                                     "episodes / constant-velocity prediction MSE) carries the condition")
+                                     "episodes / constant-velocity prediction MSE) carries the condition: "
+                                     "ranked first and never dropped as absent; 0: no such point")
 
     def __post_init__(self) -> None:
         check(self)

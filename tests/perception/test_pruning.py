@@ -18,7 +18,8 @@ def _tracks(lengths: list[int], rng: np.random.Generator) -> tuple[np.ndarray, n
         smooth = np.stack([0.5 * np.sin(2 * np.pi * t + e), 0.4 * np.cos(2 * np.pi * t + e)], axis=1)
         static = np.tile([0.2, -0.1], (n, 1))
         jitter = rng.uniform(-0.8, 0.8, size=(n, 2))
-        diffuse = 0.3 * smooth + rng.normal(0.0, 0.02, size=(n, 2))
+        # the same path in every episode: its start carries no condition, only noise
+        diffuse = 0.3 * np.stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * t)], axis=1) + rng.normal(0.0, 0.02, (n, 2))
         pts.append(np.stack([smooth, static, jitter, diffuse], axis=1))
         pres.append(np.tile([0.95, 0.9, 0.9, 0.15], (n, 1)))
     return np.concatenate(pts), np.concatenate(pres)
@@ -135,6 +136,23 @@ def test_max_kept_keeps_the_point_that_carries_the_condition_first() -> None:
     assert "max_kept=2" in result.to_json()["dropped"][str(surplus[0])]
     # 0: no cap, every point passes
     assert prune_points(points, presence, lengths, PruningSettings(max_kept=0)).kept.all()
+
+
+def test_a_diffuse_point_that_carries_the_condition_is_not_dropped_as_absent() -> None:
+    # A small target seen only by the camera: its softmax mass spreads (presence below the bar on
+    # every frame), yet its expected point sits where the target is, which differs per episode.
+    lengths = [30, 30, 30, 30]
+    points, presence = _condition_scene(lengths, np.random.default_rng(5))
+    presence[:, 0] = 0.2
+    result = prune_points(points, presence, lengths, PruningSettings(max_kept=2))
+    assert result.kept[0] and result.statistics.present_fraction[0] == 0.0
+    # an arm point as diffuse starts the same in every episode: it is still dropped as absent
+    presence[:, 1] = 0.2
+    result = prune_points(points, presence, lengths, PruningSettings(max_kept=0))
+    assert result.kept[0] and not result.kept[1] and result.reasons[1].startswith("absent")
+    # min_start_ratio 0 turns the exemption off with the ranking
+    result = prune_points(points, presence, lengths, PruningSettings(max_kept=0, min_start_ratio=0.0))
+    assert not result.kept[0] and result.reasons[0].startswith("absent")
 
 
 def test_one_episode_has_no_start_spread() -> None:
