@@ -55,7 +55,7 @@ QUICK_TABLE1 = ["--tasks", "reach_visual", "--costs", "nn", "--seeds", "0,1", "-
 QUICK_RANDOM = ["--tasks", "nav2d", "--seeds", "0,1", "--iterations", "2", "--count", "2"]
 QUICK_DATASET = ["--seeds", "0,1", "--demos", "4", "--valid", "1", "--iterations", "1", "--count", "2"]
 # the manipulation tasks at issue 31's check: 25 demos, the task defaults, random conditions
-MANIPULATION = ["--tasks", "lift,reach_visual", "--episodes", "25"]
+MANIPULATION = ["--tasks", "reach_visual,lift", "--episodes", "25"]  # the longer runs first
 QUICK_MANIPULATION = ["--tasks", "lift", "--episodes", "4", "--seeds", "0,1", "--iterations", "1", "--count", "2"]
 SECTIONS = ("fig2", "table1", "random", "manipulation", "dataset")
 TITLES = {"fig2": "Fig. 2", "table1": "Table 1", "random": "GCL global against BC on random conditions",
@@ -336,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
                    "same on a robomimic-schema Lift file's random starts) and keep the others as docs/results.md "
                    "has them, each marked with the commit that generated it")
     p.add_argument("--manipulation-tasks", default=None, metavar="T,T,...",
-                   help="the Manipulation section on these tasks only (its default: lift,reach_visual); the "
+                   help="the Manipulation section on these tasks only (its default: reach_visual,lift); the "
                    "section says which it ran")
     p.add_argument("--table1-seeds", default=None, metavar="S,S,...",
                    help="Table 1 on these seeds only (its default: 0-4); the header says so")
