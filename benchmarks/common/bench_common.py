@@ -14,6 +14,8 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import date
 from pathlib import Path
+
+import gcl  # noqa: F401  (process defaults before numpy: one OpenBLAS thread, as the CLI runs)
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:

@@ -12,6 +12,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import gcl  # noqa: F401  (process defaults before numpy: one OpenBLAS thread, as the CLI runs)
+
 import numpy as np
 from scipy import stats as _scipy_stats
 

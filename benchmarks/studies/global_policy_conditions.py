@@ -21,6 +21,8 @@ import time
 import tomllib
 from pathlib import Path
 
+import gcl  # noqa: F401  (process defaults before numpy: one OpenBLAS thread, as the CLI runs)
+
 import numpy as np
 import torch
 

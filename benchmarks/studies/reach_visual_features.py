@@ -37,6 +37,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import gcl  # noqa: F401  (process defaults before numpy: one OpenBLAS thread, as the CLI runs)
+
 import numpy as np
 import torch
 
