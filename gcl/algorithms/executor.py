@@ -26,6 +26,7 @@ import os
 import re
 import shutil
 import tempfile
+import threading
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -248,6 +249,11 @@ class _Workers(Executor):
     def _receive(self, w: int) -> Any:
         raise NotImplementedError
 
+    def _adopt(self, wait: bool = False) -> list[int]:
+        """Workers that have come up since the last call (a kind that starts its workers in the
+        background); with ``wait``, waits for them. Their warm-ups, if any, are pending already."""
+        return []
+
     def _send(self, w: int, fn: Callable[..., Any], args: tuple, setup: Setup | None) -> None:
         key = None if setup is None else setup.key
         sent = None
@@ -295,6 +301,7 @@ class _Workers(Executor):
         outcome depends only on its arguments, so the results are those of an undisturbed run."""
         results: list[Any] = [None] * len(jobs)
         queue = deque(range(len(jobs)))
+        self._adopt(wait=not self.shares)  # without this process's help, the jobs need the workers
         running: dict[int, deque[int | None]] = {w: deque([None] * n) for w, n in self._pending.items()}
         failure: BaseException | None = None
         self._losses = {}
@@ -320,10 +327,20 @@ class _Workers(Executor):
             if on_result is not None:
                 on_result(i, value)
 
+        def joined() -> None:  # workers that came up meanwhile: fed once their warm-up is back
+            for w in self._adopt():
+                if w in self._pending:
+                    running[w] = deque([None] * self._pending[w])
+                elif queue and failure is None:
+                    feed(w)
+
+        def held() -> bool:  # a job of this map is out on a worker (a warm-up is not waited for)
+            return any(i is not None for q in running.values() for i in q)
+
         for w in range(len(self._handles)):
             if queue and w not in running:
                 feed(w)
-        while running or (self.shares and queue):
+        while held() or (queue and (self.shares or running)):
             if self.shares and queue:  # this process takes the next job while the workers run theirs
                 i = queue.popleft()
                 try:
@@ -331,7 +348,8 @@ class _Workers(Executor):
                 except BaseException as exc:  # noqa: BLE001 - raised once every worker is drained
                     failure = failure or exc
                     queue.clear()
-                if not running:
+                joined()
+                if not running or not (queue or held()):
                     continue
             for w in self._ready(list(running), block=not (self.shares and queue)):
                 try:
@@ -351,6 +369,8 @@ class _Workers(Executor):
                     feed(w)
         if failure is not None:
             raise failure
+        if queue:
+            raise RuntimeError(f"{self.kind}: no worker to run {len(queue)} of {len(jobs)} jobs")
         return results
 
 
@@ -428,8 +448,19 @@ class _RayWorker:
         return _call(fn, args, key, setup)
 
 
+def _up() -> None:
+    """The job that tells an actor has come up, when there is no setup to warm."""
+
+
 class RayPool(_Workers):
-    """``workers`` Ray actors of one CPU each, on a local Ray (``local``) or a cluster's nodes.
+    """``workers`` Ray actors of one CPU each, on a local Ray (``local``) or a cluster's nodes; with
+    ``share`` this process is one of the ``workers`` (``workers − 1`` actors), as in :class:`LocalPool`.
+
+    Ray starts in the background (``ray.init`` takes seconds): until the actors are up, this
+    process runs the jobs itself when it shares, and a :meth:`map` that does not share waits for
+    them. A job's outcome depends only on its arguments, so which worker runs it changes nothing.
+    The actors are created once and live until :meth:`close`; each gets the setup (task, encoder)
+    once, with its first job, and then only the jobs' own arguments.
 
     The nodes need this package installed (the same version) and, for evaluation, the run folder
     and the output at the same paths (a shared filesystem); training sends the task and encoder
@@ -437,29 +468,94 @@ class RayPool(_Workers):
 
     kind = "ray"
 
-    def __init__(self, address: str, workers: int | None, jobs: int | None = None) -> None:
+    def __init__(self, address: str, workers: int | None, jobs: int | None = None, share: bool = False) -> None:
         super().__init__()
-        ray = self._ray = import_ray()
-        self._started = False
-        if not ray.is_initialized():
-            try:
-                if address == RAY_LOCAL:
-                    ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                             logging_level="error", log_to_driver=False)
-                else:
-                    ray.init(address=address, logging_level="error", log_to_driver=False)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-                raise UserError(f"ray_address: {address}: cannot start or join Ray: {first}") from None
-            self._started = True
-        if workers is None:
-            cpus = int(ray.cluster_resources().get("CPU", 1))
-            workers = max(1, min(cpus, jobs) if jobs else cpus)
-        self.workers = int(workers)
-        self._actor = ray.remote(num_cpus=1)(_RayWorker)
-        self._handles = [self._actor.remote() for _ in range(self.workers)]
-        self._installed = [set() for _ in self._handles]
+        self._ray = import_ray()
+        self._address = address
+        self._started = False  # whether this pool started Ray (and so shuts it down)
+        self._actor: Any = None
         self._refs: dict[int, deque[Any]] = {}
+        if workers is None and address == RAY_LOCAL:
+            workers = max(1, min(os.cpu_count() or 1, jobs) if jobs else os.cpu_count() or 1)
+        self.shares = bool(share) and (workers is None or int(workers) > 1)
+        self.workers = int(workers) if workers is not None else 0  # a cluster's: known once Ray is up
+        self._lock = threading.Lock()
+        self._prepared: tuple[Setup, Callable[[Context], Any] | None] | None = None
+        self._arrived: list[tuple[Any, Any, str | None]] = []  # (actor, its first call's ref, the setup key it sent)
+        self._adopted = False
+        self._error: BaseException | None = None
+        self._up = threading.Event()  # the start has finished, with actors or with an error
+        self._stop = threading.Event()
+        # the thread that starts Ray lives until close: Ray's processes are made to die with the
+        # thread that started them (PR_SET_PDEATHSIG), not merely with this process
+        self._thread = threading.Thread(target=self._start, args=(workers, jobs), daemon=True, name="ray-start")
+        self._thread.start()
+
+    def _start(self, workers: int | None, jobs: int | None) -> None:
+        ray = self._ray
+        try:
+            if not ray.is_initialized():
+                try:
+                    if self._address == RAY_LOCAL:
+                        # one CPU per actor: Ray then prestarts no idle worker processes beside them;
+                        # niceness 0, as the pool's processes: at Ray's default (15) the actors yield to
+                        # every other process, and on a busy machine run at a fraction of their speed
+                        ray.init(num_cpus=max(1, int(workers or 1) - self.shares), include_dashboard=False,
+                                 logging_level="error", log_to_driver=False,
+                                 _system_config={"worker_niceness": 0})
+                    else:
+                        ray.init(address=self._address, logging_level="error", log_to_driver=False)
+                except (ConnectionError, RuntimeError, ValueError) as exc:
+                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                    raise UserError(f"ray_address: {self._address}: cannot start or join Ray: {first}") from None
+                self._started = True
+            if workers is None:
+                cpus = int(ray.cluster_resources().get("CPU", 1))
+                workers = max(1, min(cpus, jobs) if jobs else cpus)
+            count = max(1, int(workers) - self.shares)
+            self._actor = ray.remote(num_cpus=1)(_RayWorker)
+            with self._lock:  # prepare() may run meanwhile: the actors warm up on what it asked for
+                for _ in range(count):
+                    handle = self._actor.remote()
+                    setup, warm = self._prepared or (None, None)
+                    key = None if setup is None else setup.key
+                    first = handle.run.remote(_warm, (warm,), key, setup) if setup is not None else \
+                        handle.run.remote(_up, (), None, None)
+                    self._arrived.append((handle, first, key))
+        except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread by _adopt
+            self._error = exc
+        finally:
+            self._up.set()
+        if self._started:
+            self._stop.wait()
+
+    def _adopt(self, wait: bool = False) -> list[int]:
+        if self._adopted:
+            return []
+        if wait:
+            self._up.wait()
+        elif not self._up.is_set():
+            return []
+        self._adopted = True
+        if self._error is not None:
+            raise self._error
+        new = []
+        with self._lock:
+            for handle, first, key in self._arrived:
+                w = len(self._handles)
+                self._handles.append(handle)
+                self._installed.append(set() if key is None else {key})
+                self._refs[w] = deque([first])
+                self._pending[w] = 1  # its warm-up (or _up): the worker is fed once it is back
+                new.append(w)
+            self._arrived = []
+        self.workers = len(self._handles) + self.shares
+        return new
+
+    def prepare(self, setup: Setup, warm: Callable[[Context], Any] | None = None) -> None:
+        with self._lock:  # actors not created yet warm up on it as their first call
+            self._prepared = (setup, warm)
+        super().prepare(setup, warm)
 
     def _submit(self, w: int, args: tuple) -> None:
         self._refs.setdefault(w, deque()).append(self._handles[w].run.remote(*args))
@@ -472,7 +568,8 @@ class RayPool(_Workers):
 
     def _ready(self, busy: Sequence[int], block: bool = True) -> list[int]:
         heads = {self._refs[w][0]: w for w in busy}
-        done, _ = self._ray.wait(list(heads), num_returns=1, timeout=None if block else 0)
+        done, _ = self._ray.wait(list(heads), num_returns=len(heads) if not block else 1,
+                                 timeout=None if block else 0)
         return [heads[r] for r in done]
 
     def _receive(self, w: int) -> Any:
@@ -487,14 +584,19 @@ class RayPool(_Workers):
             raise _Lost(RuntimeError(f"Ray worker {w} ended while it held a job: {why}")) from None
 
     def close(self) -> None:
-        for handle in self._handles:
+        self._up.wait()  # a start under way is waited for, so that what it started is ended too
+        with self._lock:
+            handles, self._arrived = self._handles + [a[0] for a in self._arrived], []
+        for handle in handles:
             with contextlib.suppress(Exception):
                 self._ray.kill(handle)
         self._handles = []
         self.workers = 0
         if self._started:
-            self._ray.shutdown()
+            self._ray.shutdown()  # before the start thread ends: its end would kill Ray's processes
             self._started = False
+        self._stop.set()
+        self._thread.join()
 
 
 def default_workers(jobs: int) -> int:
@@ -508,7 +610,7 @@ def open_executor(workers: int | None, ray_address: str | None = None, jobs: int
     cluster's CPUs, at most ``jobs``) and ``ray_address`` (None: this machine); with ``share``
     this process counts as one of the local workers (:class:`LocalPool`)."""
     if ray_address:
-        return RayPool(ray_address, workers, jobs)
+        return RayPool(ray_address, workers, jobs, share=share)
     n = int(workers) if workers is not None else default_workers(jobs or 1)
     return InProcess() if n <= 1 else LocalPool(n, share=share)
 
