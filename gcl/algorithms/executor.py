@@ -14,7 +14,9 @@ The stage body opens an executor and makes it the *active* one (:func:`using`); 
 - :class:`InProcess`: this process (``workers = 1``), on the caller's own task and encoder;
 - :class:`LocalPool`: ``workers`` worker processes (:class:`gcl.processes.WorkerProcess`);
 - :class:`RayPool`: ``workers`` Ray actors (``ray_address``: ``local`` starts Ray in this process,
-  ``auto`` or ``host:port`` joins a running cluster). Ray is imported only here, only when asked.
+  ``auto`` or ``host:port`` joins a running cluster), ``workers − 1`` of them beside this process
+  with ``share``; Ray starts in a background thread while this process runs the first jobs. Ray is
+  imported only here, only when asked.
 """
 
 from __future__ import annotations

@@ -63,9 +63,10 @@ class TrainSettings:
                                            help="state dimensions the cost sees, by name, or all (paper §6.2); "
                                            "feature points are always added")
     seed: int = setting(0, help="random seed of q_0, the samples, the cost's initial weights and the GMM")
-    workers: int | None = setting(None, low=1, high=4096, help="rollout worker processes, or Ray actors with "
-                                  "--ray-address (none: one per core, at most one per condition and sample batch; "
-                                  "1: in this process); the results do not depend on it")
+    workers: int | None = setting(None, low=1, high=4096, help="rollout workers: this process and N - 1 "
+                                  "worker processes, or Ray actors with --ray-address (none: one per core, at most "
+                                  "one per condition and sample batch; 1: in this process); the results do not "
+                                  "depend on it")
     ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
                                       help="run the rollout workers as Ray actors: local (a Ray started in this "
                                       "process), auto or HOST:PORT (a running cluster); needs the ray extra")

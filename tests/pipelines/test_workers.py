@@ -7,6 +7,7 @@ import json
 import os
 import shutil
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -125,6 +126,28 @@ def test_a_local_ray_cluster_of_two_cpus_runs_the_same_train_and_eval(nav_demos:
     assert eval_ray["true_cost"] == eval_local["true_cost"]
     report = json.loads((tmp_path / "eval_ray" / "report.json").read_text())
     assert all(len(r["per_condition"]) == 2 for r in report["records"])
+
+
+def test_ray_shares_the_jobs_with_this_process_and_its_actors_join_once_up() -> None:
+    """Ray starts in the background: the first jobs run here at once, an actor takes jobs once it is
+    up, the results stay in job order, and close ends the Ray it started."""
+    ray = pytest.importorskip("ray")
+    from gcl.algorithms.executor import RayPool
+
+    me = os.getpid()
+    pool = RayPool("local", 2, share=True)
+    try:
+        assert pool.map(os.getpid, [()] * 3) == [me] * 3  # ray.init takes seconds: nothing waits for it
+        for _ in range(120):  # maps until the actor has come up and taken one of the jobs
+            pids = pool.map(os.getpid, [()] * 4)
+            if set(pids) != {me}:
+                break
+            time.sleep(0.25)
+        assert len(pids) == 4 and len(set(pids) - {me}) == 1
+        assert pool.map(divmod, [(7, 2), (9, 4), (5, 5)]) == [(3, 1), (2, 1), (1, 0)]
+    finally:
+        pool.close()
+    assert not ray.is_initialized()
 
 
 def test_the_worker_settings_are_checked_and_left_out_of_the_stage_key(nav_demos: Path) -> None:
