@@ -296,6 +296,13 @@ class _Workers(Executor):
         then = "its job runs again on a fresh worker" if jobs else "a fresh worker takes its place"
         log(f"warning: {error}; {then}")
 
+    def _depth(self, left: int) -> int:
+        """Jobs a worker may hold with ``left`` jobs still queued: two while there are more than two
+        per worker, so that a worker's next job is already there when it finishes one (with this
+        process sharing, its result waits until this process's own job ends); one towards the end,
+        so that no worker holds the last jobs while the others have none."""
+        return 2 if left > 2 * len(self._handles) else 1
+
     def map(self, fn: Callable[..., Any], jobs: Sequence[tuple], setup: Setup | None = None,
             on_result: OnResult | None = None) -> list[Any]:
         """Every job's result, in job order. A job whose worker ends while it holds it (killed, out of
@@ -309,12 +316,13 @@ class _Workers(Executor):
         self._losses = {}
 
         def feed(w: int) -> None:
-            i = queue.popleft()
-            running.setdefault(w, deque()).append(i)
-            try:
-                self._send(w, fn, jobs[i], setup)
-            except _Lost as exc:  # it ended between jobs: its replacement takes the job
-                lost(w, exc)
+            while queue and len(running.get(w, ())) < self._depth(len(queue)):
+                i = queue.popleft()
+                running.setdefault(w, deque()).append(i)
+                try:
+                    self._send(w, fn, jobs[i], setup)
+                except _Lost as exc:  # it ended between jobs: its replacement takes the job
+                    return lost(w, exc)
 
         def lost(w: int, exc: _Lost) -> None:
             held = [j for j in running.pop(w, ()) if j is not None]
@@ -367,7 +375,7 @@ class _Workers(Executor):
                     del running[w]
                 if i is not None and value is not _FAILED:
                     done(i, value)
-                if queue and w not in running:
+                if queue and None not in running.get(w, ()):
                     feed(w)
         if failure is not None:
             raise failure
