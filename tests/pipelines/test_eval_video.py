@@ -15,7 +15,7 @@ from gcl.perception.encoder import encoder_from_model
 from gcl.perception.model import SpatialAutoencoder
 from gcl.perception.settings import AutoencoderSettings, feature_pixels
 from gcl.pipelines.config import stage_settings
-from gcl.pipelines.evaluate import _policy_input, _video, _video_frames
+from gcl.pipelines.evaluate import _POINT_OUTLINE, _policy_input, _video, _video_frames
 from gcl.algorithms.robot_policy import RobotPolicy
 from gcl.algorithms.rollouts import LiveFeatures, initial_state
 from gcl.pipelines.run_dir import TrainedRun
@@ -95,8 +95,14 @@ def test_the_inset_is_the_policys_input_with_its_first_cameras_points(task, visi
     near = np.stack([np.hypot(xx[None] - pixels[:, k, 0, None, None], yy[None] - pixels[:, k, 1, None, None])
                      for k in range(pixels.shape[1])]).min(axis=0)
     np.testing.assert_array_equal(inset[near > 5], plain[near > 5])  # discs of radius 3 in rings of 4
-    colours = PALETTE[np.flatnonzero(KEPT[:POINTS])] @ [65536, 256, 1]  # by the points' numbers, 0 and 2
-    assert np.isin(inset[near < 1].reshape(-1, 3) @ [65536, 256, 1], colours).all()
+    # what is drawn is the first camera's kept points, 0 and 2, in their palette colours with their
+    # outline; the points of this untrained encoder lie on one spot, so one may cover the other
+    rgb = [65536, 256, 1]
+    colours = PALETTE[np.flatnonzero(KEPT[:POINTS])] @ rgb
+    drawn = (inset != plain).any(axis=-1)
+    assert drawn.any() and not drawn[near > 5].any()
+    assert np.isin(inset[drawn] @ rgb, [*colours, np.asarray(_POINT_OUTLINE) @ rgb]).all()
+    assert np.isin(inset[near < 1] @ rgb, colours).any()
 
 
 def _square(size: int = 64) -> np.ndarray:
