@@ -24,14 +24,13 @@ the features stage's settings; ``--image-size``), and both GCL and BC act on the
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
-import json  # noqa: E402
-
 from benchmarks.common.bench_common import run_grid, write_report  # noqa: E402
 from benchmarks.common.stats import format_interval, t_interval  # noqa: E402
 from benchmarks.paper.paper_fig2 import METRIC as FIG2_METRIC  # noqa: E402
