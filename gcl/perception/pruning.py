@@ -76,12 +76,17 @@ def point_statistics(
     return PointStatistics(present, ratio, np.sqrt(var), start_ratio)
 
 
+def carries_condition(st: PointStatistics, settings: PruningSettings) -> np.ndarray:
+    """(K,) whether each point carries the condition: its start spreads over the demos by at least
+    ``min_start_ratio`` times its jitter (below that the spread is jitter at t = 0); none at 0."""
+    return st.start_ratio >= settings.min_start_ratio if settings.min_start_ratio > 0 else np.zeros_like(st.std, bool)
+
+
 def preference(st: PointStatistics, candidates: np.ndarray, settings: PruningSettings) -> np.ndarray:
     """``candidates`` best first: those that carry the condition (start spread / jitter at least
     ``min_start_ratio``) by that ratio, then the others by the lower prediction error (the paper's
     low temporal noise), then more often present, then the lower index."""
-    # Below the bound the spread is jitter at t = 0: ranking by it would order noise.
-    condition = np.where(st.start_ratio >= settings.min_start_ratio, st.start_ratio, 0.0)[candidates]
+    condition = np.where(carries_condition(st, settings), st.start_ratio, 0.0)[candidates]
     return candidates[np.lexsort((candidates, -st.present_fraction[candidates],
                                   st.prediction_error[candidates], -condition))]
 
@@ -127,7 +132,7 @@ def prune_points(
     # A point that carries the condition is not dropped as absent: the tracker takes every point's
     # first frame whatever its presence, and where such a point starts is what it carries (a small
     # target seen only by the camera spreads its softmax mass, yet its expected point follows it).
-    condition = st.start_ratio >= settings.min_start_ratio if settings.min_start_ratio > 0 else np.zeros(k, bool)
+    condition = carries_condition(st, settings)
     for i in range(k):
         if st.std[i] < settings.min_std:
             reasons[i] = f"static: moves {st.std[i]:.2g} < {settings.min_std:g} over the training frames"
