@@ -12,7 +12,10 @@ law, Khatib 1987; but the first substep after a reset, where robosuite's ``run_c
 robot state its new controller cached at the reset) come from one compiled kernel that reads the Jacobian, mass matrix and bias forces
 by index and calls robosuite's own compiled ``opspace_matrices``, ``orientation_error`` and
 ``nullspace_torques`` on operands of the layouts robosuite gives them, so the states equal
-robosuite's to the last bit. The gripper's command is constant within a control step (no
+robosuite's to the last bit. The later substeps run whole in compiled code: the kernel calls
+MuJoCo's C functions (``mj_step1``/``mj_step2`` or ``mj_forward``/``mj_step``, ``mj_jacSite``,
+``mj_fullM``) by their addresses in the MuJoCo library the bindings load, on the model's and data's
+own structs, so a control step pays Python once, not once per substep. The gripper's command is constant within a control step (no
 interpolator), so its actuators keep the first substep's value. Observables are not updated (the
 tasks read MuJoCo's state, or force an update), nor are the robot's ``recent_*`` buffers (Wipe
 alone reads them, and Wipe is not covered); the env's timestep, time and done flag advance as
@@ -27,12 +30,18 @@ caller keeps robosuite's ``env.step``. ``GCL_ROBOSUITE_STEP=robosuite`` forces r
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import glob
 import os
 from typing import Any
 
 import mujoco
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from gcl.robosuite_compat import import_robosuite
 
@@ -42,6 +51,62 @@ from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, o
 STEP_ENV_VAR = "GCL_ROBOSUITE_STEP"
 STEP_PATHS = ("fast", "robosuite")
 DEFAULT_STEP_PATH = "fast"
+
+# MuJoCo's C functions the substep kernel calls (all void; pointers, and mj_jacSite's int site id)
+_C_FUNCTIONS = ("mj_step1", "mj_step2", "mj_forward", "mj_step", "mj_jacSite", "mj_fullM")
+
+
+@functools.cache
+def mujoco_c_functions() -> dict[str, int] | None:
+    """Addresses of :data:`_C_FUNCTIONS` in the MuJoCo library that ``mujoco``'s bindings load, or None
+    where that library is not found next to them (the substeps then run one by one in Python)."""
+    here = os.path.dirname(mujoco.__file__)
+    names = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib"))
+                   + glob.glob(os.path.join(here, "mujoco.dll")))
+    if not names:
+        return None
+    try:
+        lib = ctypes.CDLL(names[0])  # already loaded by the bindings: the same instance
+        return {name: ctypes.cast(getattr(lib, name), ctypes.c_void_p).value for name in _C_FUNCTIONS}
+    except (OSError, AttributeError):
+        return None
+
+
+def _c_call(typingctx, fn, *args):
+    """``void fn(...)`` at the integer address ``fn``: 64-bit integer arguments pass as pointers,
+    32-bit ones as C ints."""
+    def codegen(context, builder, signature, llargs):
+        pointer = ir.IntType(8).as_pointer()
+        operands, kinds = [], []
+        for ty, value in zip(signature.args[1:], llargs[1:]):
+            if ty.bitwidth == 64:
+                operands.append(builder.inttoptr(value, pointer))
+                kinds.append(pointer)
+            else:
+                operands.append(value)
+                kinds.append(ir.IntType(ty.bitwidth))
+        callee = builder.inttoptr(llargs[0], ir.FunctionType(ir.VoidType(), kinds).as_pointer())
+        builder.call(callee, operands)
+        return context.get_dummy_value()
+
+    if not all(isinstance(a, types.Integer) for a in (fn, *args)):
+        return None
+    return types.void(fn, *args), codegen
+
+
+@intrinsic
+def _c_call2(typingctx, fn, a, b):
+    return _c_call(typingctx, fn, a, b)
+
+
+@intrinsic
+def _c_call3(typingctx, fn, a, b, c):
+    return _c_call(typingctx, fn, a, b, c)
+
+
+@intrinsic
+def _c_call5(typingctx, fn, a, b, c, d, e):
+    return _c_call(typingctx, fn, a, b, c, d, e)
 
 
 def step_path() -> str:
@@ -135,6 +200,8 @@ class FastOSCStep:
         self._jacp_c, self._jacr_c = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         self._full_m = np.zeros((m.nv, m.nv))
         self._zero3 = np.zeros(3)
+        functions = mujoco_c_functions()
+        self._c_functions = None if functions is None else np.array([functions[n] for n in _C_FUNCTIONS], np.int64)
 
     def step(self, action: np.ndarray) -> None:
         """One control step: the substeps of robosuite's ``env.step`` loop, the env's clock after it."""
@@ -155,10 +222,8 @@ class FastOSCStep:
         first(model, data)
         self._policy_substep(action)
         second(model, data)
-        for _ in range(1, self.substeps):
-            first(model, data)
-            self._substep_torques()
-            second(model, data)
+        if self.substeps > 1:
+            self._later_substeps(first, second)
         env.cur_time += env.control_timestep
         env.done = (env.timestep >= env.horizon) and not env.ignore_done
 
@@ -194,6 +259,23 @@ class FastOSCStep:
         self._kd = np.ascontiguousarray(arm.kd, dtype=np.float64)
         self._uncoupling = bool(arm.uncoupling)
         self._initial_joint = np.ascontiguousarray(arm.initial_joint, dtype=np.float64)
+
+    def _later_substeps(self, first: Any, second: Any) -> None:
+        """Substeps 2 … S of the control step: in one compiled call where MuJoCo's C functions are
+        reachable, else one by one."""
+        m, d = self.model, self.data
+        if self._c_functions is None:
+            for _ in range(1, self.substeps):
+                first(m, d)
+                self._substep_torques()
+                second(m, d)
+            return
+        _later_substeps(self.substeps - 1, self.lite, self._c_functions, m._address, d._address, self.site,
+                        self.centre, self.centre_moves, self._jacp, self._jacr, self._jacp_c, self._jacr_c,
+                        self._full_m, d.qM, d.qpos, d.qvel, d.qfrc_bias, d.site_xpos, d.site_xmat, self.qpos_index,
+                        self.qvel_index, self._goal_pos, self._goal_ori, self._base_frame, self._kp, self._kd,
+                        self._uncoupling, self._initial_joint, d.ctrl, self.actuators, self.ctrl_low,
+                        self.ctrl_high)
 
     def _substep_torques(self) -> None:
         """The arm's actuator controls of this substep, written into ``data.ctrl``."""
@@ -260,6 +342,32 @@ def _osc_substep(jacp, jacr, full_m, qpos, qvel, qfrc_bias, site_xpos, site_xmat
     torques += nullspace_torques(mass, nullspace, initial_joint, joint_pos, joint_vel)
     for j in range(n):
         ctrl[actuators[j]] = min(max(torques[j], ctrl_low[j]), ctrl_high[j])
+
+
+@numba.njit(cache=True)
+def _later_substeps(count, lite, c_functions, model, data, site, centre, centre_moves, jacp, jacr, jacp_c, jacr_c,
+                    full_m, qM, qpos, qvel, qfrc_bias, site_xpos, site_xmat, qpos_index, qvel_index, goal_pos,
+                    goal_ori, base_frame, kp, kd, uncoupling, initial_joint, ctrl, actuators, ctrl_low,
+                    ctrl_high):  # pragma: no cover - compiled
+    """``count`` substeps of ``FastOSCStep._substep_torques`` between MuJoCo's two halves of a step,
+    the MuJoCo calls by the addresses in ``c_functions`` (the order of :data:`_C_FUNCTIONS`) on the
+    model's and data's own memory, which ``qpos`` … ``ctrl`` view."""
+    step1, step2, forward, step, jac_site, full_matrix = (c_functions[0], c_functions[1], c_functions[2],
+                                                         c_functions[3], c_functions[4], c_functions[5])
+    zero3 = np.zeros(3)
+    for _ in range(count):
+        _c_call2(step1 if lite else forward, model, data)
+        _c_call5(jac_site, model, data, jacp.ctypes.data, jacr.ctypes.data, np.int32(site))
+        _c_call3(full_matrix, model, full_m.ctypes.data, qM.ctypes.data)
+        if centre_moves:
+            _c_call5(jac_site, model, data, jacp_c.ctypes.data, jacr_c.ctypes.data, np.int32(centre))
+            base_vel_p, base_vel_r = np.dot(jacp_c, qvel), np.dot(jacr_c, qvel)
+        else:
+            base_vel_p, base_vel_r = zero3, zero3
+        _osc_substep(jacp, jacr, full_m, qpos, qvel, qfrc_bias, site_xpos, site_xmat, site, centre, base_vel_p,
+                     base_vel_r, qpos_index, qvel_index, goal_pos, goal_ori, base_frame, kp, kd, uncoupling,
+                     initial_joint, ctrl, actuators, ctrl_low, ctrl_high)
+        _c_call2(step2 if lite else step, model, data)
 
 
 _LOGGED: set[tuple[str, str]] = set()

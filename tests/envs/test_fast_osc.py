@@ -10,7 +10,7 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from gcl.envs.fast_osc import STEP_ENV_VAR, FastOSCStep, fast_step_for, uncovered
+from gcl.envs.fast_osc import STEP_ENV_VAR, FastOSCStep, fast_step_for, mujoco_c_functions, uncovered
 from gcl.envs.lift import TABLE_TOP, LiftTask
 from gcl.envs.reach_visual import ReachVisualTask
 from gcl.envs.robosuite_common import PandaSim, isolated_global_rng, make_env, panda_controller_config
@@ -135,6 +135,28 @@ def test_scripted_grasps_equal_robosuites_step(arm_type: str, arm: dict, lite: b
     if lite:
         assert reference["qpos"][-1, 11] > TABLE_TOP + 0.04  # and lift it (the cube's free joint z)
     assert env.timestep == steps and np.isclose(env.cur_time, steps * env.control_timestep)
+    env.close()
+
+
+def test_compiled_substeps_equal_the_python_loop_bit_for_bit() -> None:
+    """The later substeps in one compiled call (MuJoCo's C functions by address) and one by one through
+    the bindings: the same calls on the same memory, so the same bits."""
+    assert mujoco_c_functions() is not None  # the bindings' library is found: the compiled path runs
+    env = _raw_lift("OSC_POSE")
+    compiled, loop = FastOSCStep(env), FastOSCStep(env)
+    bind = loop._bind
+
+    def bind_without_c(model: Any, data: Any) -> None:
+        bind(model, data)
+        loop._c_functions = None  # the substeps one by one through the bindings
+
+    loop._bind = bind_without_c
+    mine = _raw_episode(env, compiled.step, 40)
+    reference = _raw_episode(env, loop.step, 40)
+    assert compiled._c_functions is not None and loop._c_functions is None
+    for key in ("qpos", "qvel", "obs"):
+        np.testing.assert_array_equal(mine[key], reference[key], err_msg=key)
+    assert reference["contacts"].max() > 0
     env.close()
 
 
