@@ -74,15 +74,17 @@ def test_only_one_section_keeps_the_others_with_their_provenance() -> None:
     assert "- Lift file" not in again
 
 
-def _manipulation(gcl: list[float], bc: list[float], q0: list[float]) -> dict:
-    arms = {"global": gcl, "bc": bc, "q_0": q0}
+def _manipulation(gcl: list[float], bc: list[float], q0: list[float], relent: list[float] | None = None) -> dict:
+    arms = {"global": gcl, "bc": bc, "q_0": q0} | ({"relent": relent} if relent is not None else {})
     per_seed = [{"seed": s, **{a: {"success": v[s], "metric": 0.01} for a, v in arms.items()},
-                 "at_least": gcl[s] >= bc[s], "above_q0": gcl[s] >= q0[s] + 0.25} for s in range(len(gcl))]
+                 "at_least": gcl[s] >= bc[s], "above_q0": gcl[s] >= q0[s] + 0.25}
+                | ({"above_relent": gcl[s] >= relent[s]} if relent is not None else {}) for s in range(len(gcl))]
     row = {"task": "lift", "metric": "final_distance", "per_seed": per_seed,
            "cells": {a: {"success": t_interval(v), "metric": t_interval([0.01] * len(v))} for a, v in arms.items()},
-           "at_least": sum(p["at_least"] for p in per_seed), "above_q0": sum(p["above_q0"] for p in per_seed)}
+           **{k: sum(p[k] for p in per_seed) for k in ("at_least", "above_q0", "above_relent") if k in per_seed[0]}}
     return {"count": 20, "eval_seed": 4242, "seeds": list(range(len(gcl))), "episodes": 25, "margin": 0.25,
-            "tasks": ["lift"], "features": None, "rows": [row], "build_seconds": {"global": [1.0], "bc": [1.0]}}
+            "tasks": ["lift"], "features": None, "relent": relent is not None, "rows": [row],
+            "build_seconds": {"global": [1.0], "bc": [1.0]}}
 
 
 def test_the_manipulation_section_checks_bc_and_q0() -> None:
@@ -97,3 +99,18 @@ def test_the_manipulation_section_checks_bc_and_q0() -> None:
     behind = "\n".join(results.body(None, None, None, None, None, None, args, EARLIER,
                                     _manipulation([0.5, 0.5], [1.0, 0.9], [0.4, 0.4])))
     assert "- Manipulation, lift: BC (95" in behind and "less than 25 points above q_0 (40" in behind
+
+
+def test_the_manipulation_section_scores_relent_when_it_ran() -> None:
+    args = argparse.Namespace(demos=12, valid=2)
+    text = "\n".join(results.body(None, None, None, None, None, None, args, EARLIER,
+                                  _manipulation([0.9, 0.6], [1.0, 0.5], [0.3, 0.5], relent=[0.5, 0.8])))
+    assert "| RelEnt global: success / metric | global ≥ BC | global ≥ q_0 + 25 | global ≥ RelEnt |" in text
+    assert "| lift (final distance) | 1 | 60 % / 0.01 | 50 % / 0.01 | 50 % / 0.01 | 80 % / 0.01 | yes | no | no |" in text
+    assert "| 1 of 2 seeds | 1 of 2 seeds | 1 of 2 seeds |" in text
+    assert "RelEnt (`--ioc.method relent`" in text
+    # RelEnt's mean (65 %) is below GCL's (75 %): no exception; above it, one
+    assert "RelEnt's global policy" not in text
+    behind = "\n".join(results.body(None, None, None, None, None, None, args, EARLIER,
+                                    _manipulation([0.9, 0.6], [1.0, 0.5], [0.3, 0.5], relent=[1.0, 0.9])))
+    assert "- Manipulation, lift: RelEnt's global policy (95" in behind

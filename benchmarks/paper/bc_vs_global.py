@@ -46,7 +46,15 @@ FEATURES = {"training": {"epochs": 30}}
 # own demo-fitted controllers, so it costs no run of its own
 ARMS = {"global": ({}, "global"), "bc": ({"ioc": {"method": "bc"}}, "global")}
 SCORED = {"global": ("global", "global"), "bc": ("bc", "global"), "q_0": ("global", "initial")}
-LABEL = {"global": "GCL global", "bc": "BC", "q_0": "q_0"}
+# with --relent: the §6.1 baseline's cost (IOC on q_0's samples alone) under the same MDGPS, its
+# global policy scored as GCL's is
+RELENT_ARM = ({"ioc": {"method": "relent"}}, "global")
+LABEL = {"global": "GCL global", "bc": "BC", "q_0": "q_0", "relent": "RelEnt global"}
+
+
+def scored_arms(result: dict) -> dict[str, tuple[str, str]]:
+    """Column → (run, eval variant) of a result: SCORED, and RelEnt's global policy when it ran."""
+    return SCORED | ({"relent": ("relent", "global")} if result.get("relent") else {})
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -63,6 +71,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--features", default=json.dumps(FEATURES), metavar="JSON",
                    help="features settings of a vision task's feature points (default: the vision demo's)")
     p.add_argument("--image-size", type=int, default=64, help="square camera frames of a vision task's demos")
+    p.add_argument("--relent", action="store_true",
+                   help="also train RelEnt (ioc.method relent, the task's defaults otherwise) and score its global "
+                   "policy; the rows then say on how many seeds GCL's is at least RelEnt's")
 
 
 def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
@@ -76,11 +87,13 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
         features = json.loads(args.features)
     except json.JSONDecodeError as e:
         raise SystemExit(f"--features: not a JSON table: {e}") from None
-    jobs = [{"task": t, "candidate": ARMS[arm][0] | (extra if arm == "global" else {}), "arm": arm, "seed": s,
+    arms = ARMS | ({"relent": RELENT_ARM} if args.relent else {})
+    scored = scored_arms({"relent": args.relent})
+    jobs = [{"task": t, "candidate": arms[arm][0] | (extra if arm in ("global", "relent") else {}), "arm": arm, "seed": s,
              "episodes": args.episodes, "count": args.count, "rollouts": args.rollouts, "conditions": "random",
              "eval_seed": args.eval_seed + s, "root": str(root), "label": f"{t} {LABEL[arm]} seed {s}",
              "features": features if t in VISION_TASKS else None, "image_size": args.image_size}
-            for t in tasks for s in seeds for arm in ARMS]
+            for t in tasks for s in seeds for arm in arms]
     print(f"bc_vs_global: {len(jobs)} runs on {workers} worker(s)", file=sys.stderr)
     done = {(j["task"], j["arm"], j["seed"]): r for j, r in zip(jobs, run_grid(run_job, jobs, workers), strict=True)}
     rows = []
@@ -88,35 +101,44 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
         metric = METRIC[t]
         per_seed = []
         for s in seeds:
-            arms = {arm: {"success": done[(t, run, s)]["success"][variant],
-                          "metric": done[(t, run, s)][metric][variant]} for arm, (run, variant) in SCORED.items()}
-            per_seed.append({"seed": s, **arms, "at_least": arms["global"]["success"] >= arms["bc"]["success"],
-                             "above_q0": arms["global"]["success"] >= arms["q_0"]["success"] + args.margin - 1e-9})
-        cells = {arm: {k: t_interval([p[arm][k] for p in per_seed]) for k in ("success", "metric")} for arm in SCORED}
+            cols = {arm: {"success": done[(t, run, s)]["success"][variant],
+                          "metric": done[(t, run, s)][metric][variant]} for arm, (run, variant) in scored.items()}
+            checks = {"at_least": cols["global"]["success"] >= cols["bc"]["success"],
+                      "above_q0": cols["global"]["success"] >= cols["q_0"]["success"] + args.margin - 1e-9}
+            if args.relent:
+                checks["above_relent"] = cols["global"]["success"] >= cols["relent"]["success"]
+            per_seed.append({"seed": s, **cols, **checks})
+        cells = {arm: {k: t_interval([p[arm][k] for p in per_seed]) for k in ("success", "metric")} for arm in scored}
         rows.append({"task": t, "metric": metric, "per_seed": per_seed, "cells": cells,
-                     "at_least": sum(p["at_least"] for p in per_seed),
-                     "above_q0": sum(p["above_q0"] for p in per_seed)})
-    build = {arm: [done[k]["train_seconds"] for k in done if k[1] == arm] for arm in ARMS}
+                     **{k: sum(p[k] for p in per_seed) for k in CHECKS if k in per_seed[0]}})
+    build = {arm: [done[k]["train_seconds"] for k in done if k[1] == arm] for arm in arms}
     return {"count": args.count, "eval_seed": args.eval_seed, "seeds": seeds, "episodes": args.episodes,
             "margin": args.margin, "tasks": tasks, "features": features if set(tasks) & set(VISION_TASKS) else None,
-            "rows": rows, "build_seconds": build}
+            "relent": bool(args.relent), "rows": rows, "build_seconds": build}
+
+
+# per-seed checks of the global policy's success: ≥ BC's, ≥ q_0's + margin, ≥ RelEnt's (with --relent)
+CHECKS = ("at_least", "above_q0", "above_relent")
 
 
 def table(result: dict) -> list[str]:
     """Markdown: one row per (task, seed), then the mean ± 95 % CI over the seeds."""
     margin = round(100 * result.get("margin", 0.25))
-    lines = ["| task (metric) | seed | GCL global: success / metric | BC: success / metric | q_0: success / metric "
-             f"| global ≥ BC | global ≥ q_0 + {margin} |", "|---|---|---|---|---|---|---|"]
+    scored = scored_arms(result)
+    checks_of = [k for k in CHECKS if k != "above_relent" or result.get("relent")]
+    heads = {"at_least": "global ≥ BC", "above_q0": f"global ≥ q_0 + {margin}", "above_relent": "global ≥ RelEnt"}
+    lines = ["| task (metric) | seed | " + " | ".join(f"{LABEL[a]}: success / metric" for a in scored) + " | "
+             + " | ".join(heads[k] for k in checks_of) + " |", "|---|---|" + "---|" * (len(scored) + len(checks_of))]
     for row in result["rows"]:
         name = f"{row['task']} ({row['metric'].replace('_', ' ')})"
         for p in row["per_seed"]:
-            cells = [f"{100 * p[arm]['success']:.0f} % / {p[arm]['metric']:.3g}" if arm in p else "—" for arm in SCORED]
-            checks = ["yes" if p[k] else "no" if k in p else "—" for k in ("at_least", "above_q0")]
+            cells = [f"{100 * p[arm]['success']:.0f} % / {p[arm]['metric']:.3g}" if arm in p else "—" for arm in scored]
+            checks = ["yes" if p[k] else "no" if k in p else "—" for k in checks_of]
             lines.append(f"| {name} | {p['seed']} | " + " | ".join(cells + checks) + " |")
         cells = [format_interval(row["cells"][arm]["success"], scale=100, unit=" %", decimals=0) + " / "
-                 + format_interval(row["cells"][arm]["metric"]) if arm in row["cells"] else "—" for arm in SCORED]
+                 + format_interval(row["cells"][arm]["metric"]) if arm in row["cells"] else "—" for arm in scored]
         n = len(row["per_seed"])
-        checks = [f"{row[k]} of {n} seeds" if k in row else "—" for k in ("at_least", "above_q0")]
+        checks = [f"{row[k]} of {n} seeds" if k in row else "—" for k in checks_of]
         lines.append(f"| {name} | mean ± 95 % CI | " + " | ".join(cells + checks) + " |")
     return lines
 

@@ -55,7 +55,7 @@ QUICK_TABLE1 = ["--tasks", "reach_visual", "--costs", "nn", "--seeds", "0,1", "-
 QUICK_RANDOM = ["--tasks", "nav2d", "--seeds", "0,1", "--iterations", "2", "--count", "2"]
 QUICK_DATASET = ["--seeds", "0,1", "--demos", "4", "--valid", "1", "--iterations", "1", "--count", "2"]
 # the manipulation tasks at issue 31's check: 25 demos, the task defaults, random conditions
-MANIPULATION = ["--tasks", "reach_visual,lift", "--episodes", "25"]  # the longer runs first
+MANIPULATION = ["--tasks", "reach_visual,lift", "--episodes", "25", "--relent"]  # the longer runs first
 QUICK_MANIPULATION = ["--tasks", "lift", "--episodes", "4", "--seeds", "0,1", "--iterations", "1", "--count", "2"]
 SECTIONS = ("fig2", "table1", "random", "manipulation", "dataset")
 TITLES = {"fig2": "Fig. 2", "table1": "Table 1", "random": "GCL global against BC on random conditions",
@@ -124,6 +124,10 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
         if ours.mean < q0.mean + manipulation["margin"]:
             lines.append(f"- Manipulation, {row['task']}: GCL global ({percent(ours)}) is less than "
                          f"{100 * manipulation['margin']:.0f} points above q_0 ({percent(q0)}).")
+        relent = row["cells"].get("relent", {}).get("success")
+        if relent is not None and relent.mean > ours.mean:
+            lines.append(f"- Manipulation, {row['task']}: RelEnt's global policy ({percent(relent)}) is ahead of "
+                         f"GCL global ({percent(ours)}) in mean success.")
     if dataset is not None:
         bc = dataset["cells"]["bc"]["success"]
         for arm in (a for a in dataset["arms"] if a != "bc"):
@@ -292,8 +296,10 @@ def manipulation_section(result: dict) -> list[str]:
         "training conditions, GCL with the task's defaults (`train --task T --demos D`, the global policy on) and BC "
         f"on the same demos, scored on the same {result['count']} random conditions (eval seed {result['eval_seed']} "
         "+ seed), one rollout each; q_0 is the GCL run's demo-fitted controller of the nearest training condition, "
-        f"by its noisy rollouts; seeds {result['seeds']}.{seeing} Success, then the final distance (m; lower is "
-        "better).", "",
+        f"by its noisy rollouts; seeds {result['seeds']}.{seeing}"
+        + (" RelEnt (`--ioc.method relent`: its cost learned from q_0's samples alone, §6.1) runs the same MDGPS "
+           "and is scored by its global policy." if result.get("relent") else "")
+        + " Success, then the final distance (m; lower is better).", "",
         *bc_vs_global.table(result), "",
     ]
 
