@@ -15,8 +15,8 @@ by index and calls robosuite's own compiled ``opspace_matrices``, ``orientation_
 robosuite's to the last bit. The later substeps run whole in compiled code: the kernel calls
 MuJoCo's C functions (``mj_step1``/``mj_step2`` or ``mj_forward``/``mj_step``, ``mj_jacSite``,
 ``mj_fullM``) by their addresses in the MuJoCo library the bindings load, on the model's and data's
-own structs, so a control step pays Python once, not once per substep. The gripper's command is constant within a control step (no
-interpolator), so its actuators keep the first substep's value. Observables are not updated (the
+own structs, so a control step pays Python once, not once per substep. The gripper's command is
+constant within a control step (no interpolator), so its actuators keep the first substep's value. Observables are not updated (the
 tasks read MuJoCo's state, or force an update), nor are the robot's ``recent_*`` buffers (Wipe
 alone reads them, and Wipe is not covered); the env's timestep, time and done flag advance as
 robosuite's do; the reward is left to the caller (``env.reward``). The kernel compiles on first use
