@@ -50,11 +50,13 @@ SCORED = {"global": ("global", "global"), "bc": ("bc", "global"), "q_0": ("globa
 # global policy scored as GCL's is
 RELENT_ARM = ({"ioc": {"method": "relent"}}, "global")
 LABEL = {"global": "GCL global", "bc": "BC", "q_0": "q_0", "relent": "RelEnt global"}
+# per-seed checks of the global policy's success: ≥ BC's, ≥ q_0's + margin, ≥ RelEnt's (with --relent)
+CHECKS = ("at_least", "above_q0", "above_relent")
 
 
-def scored_arms(result: dict) -> dict[str, tuple[str, str]]:
-    """Column → (run, eval variant) of a result: SCORED, and RelEnt's global policy when it ran."""
-    return SCORED | ({"relent": ("relent", "global")} if result.get("relent") else {})
+def scored_arms(relent: bool) -> dict[str, tuple[str, str]]:
+    """Column → (run, eval variant): SCORED, and RelEnt's global policy when it ran."""
+    return SCORED | ({"relent": ("relent", RELENT_ARM[1])} if relent else {})
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -88,7 +90,7 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     except json.JSONDecodeError as e:
         raise SystemExit(f"--features: not a JSON table: {e}") from None
     arms = ARMS | ({"relent": RELENT_ARM} if args.relent else {})
-    scored = scored_arms({"relent": args.relent})
+    scored = scored_arms(args.relent)
     jobs = [{"task": t, "candidate": arms[arm][0] | (extra if arm in ("global", "relent") else {}), "arm": arm, "seed": s,
              "episodes": args.episodes, "count": args.count, "rollouts": args.rollouts, "conditions": "random",
              "eval_seed": args.eval_seed + s, "root": str(root), "label": f"{t} {LABEL[arm]} seed {s}",
@@ -117,14 +119,11 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
             "relent": bool(args.relent), "rows": rows, "build_seconds": build}
 
 
-# per-seed checks of the global policy's success: ≥ BC's, ≥ q_0's + margin, ≥ RelEnt's (with --relent)
-CHECKS = ("at_least", "above_q0", "above_relent")
-
 
 def table(result: dict) -> list[str]:
     """Markdown: one row per (task, seed), then the mean ± 95 % CI over the seeds."""
     margin = round(100 * result.get("margin", 0.25))
-    scored = scored_arms(result)
+    scored = scored_arms(bool(result.get("relent")))
     checks_of = [k for k in CHECKS if k != "above_relent" or result.get("relent")]
     heads = {"at_least": "global ≥ BC", "above_q0": f"global ≥ q_0 + {margin}", "above_relent": "global ≥ RelEnt"}
     lines = ["| task (metric) | seed | " + " | ".join(f"{LABEL[a]}: success / metric" for a in scored) + " | "
