@@ -45,6 +45,7 @@ def run_job(job: dict) -> dict:
     vision = job.get("features") is not None
     demos = cached_stage(stages.plan_ingest(stage_settings("ingest", {
         "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"],
+        **({"conditions": job["demo_conditions"]} if job.get("demo_conditions") else {}),
         **({"image_size": [job["image_size"]] * 2} if vision else {})})), root)
     features = None
     if vision:
@@ -77,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--features", default=None, metavar="JSON",
                    help="learn feature points from the demos' frames with these features settings and train on them")
     p.add_argument("--image-size", type=int, default=64, help="square camera frames of the demos (with --features)")
+    p.add_argument("--demo-conditions", type=int, default=None, metavar="C",
+                   help="training conditions the demos are generated on, round robin (ingest --conditions; "
+                   "default: the task's fixed ones)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--output", type=Path, default=Path(__file__).parents[1] / "results" / "val_sweep")
     args = p.parse_args(argv)
@@ -98,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     root = args.output.absolute()
     jobs = [{"task": args.task, "candidate": c, "seed": s, "episodes": args.episodes, "count": args.count,
              "rollouts": args.rollouts, "root": str(root), "features": features, "image_size": args.image_size,
+             "demo_conditions": args.demo_conditions,
              "label": f"{json.dumps(c)} seed {s}"}
             for c in candidates for s in seeds]
     results = run_grid(run_job, jobs, args.workers)
