@@ -13,6 +13,7 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
+import queue
 import socket
 import subprocess
 import sys
@@ -92,14 +93,27 @@ def _dumps(message: Any) -> bytes:
     return pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def _serve(conn: Any, parent: int) -> None:
-    """A worker's loop: ``(fn, args)`` in, ``("ok", fn(*args))`` or ``("error", exc, traceback)`` out,
-    until the parent sends None or goes away."""
-    worker_init(parent)
+def _read(conn: Any, inbox: "queue.SimpleQueue[bytes | None]") -> None:
+    """Move every message from the parent into ``inbox`` as it arrives, None once the parent is gone."""
     while True:
         try:
-            data = conn.recv_bytes()
+            inbox.put(conn.recv_bytes())
         except (EOFError, OSError):
+            inbox.put(None)
+            return
+
+
+def _serve(conn: Any, parent: int) -> None:
+    """A worker's loop: ``(fn, args)`` in, ``("ok", fn(*args))`` or ``("error", exc, traceback)`` out,
+    until the parent sends None or goes away. A reader thread takes the messages off the socket while
+    a job runs, so the parent's send of a large one (a setup with an encoder's weights) never waits
+    for the job to end."""
+    worker_init(parent)
+    inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+    threading.Thread(target=_read, args=(conn, inbox), daemon=True, name="inbox").start()
+    while True:
+        data = inbox.get()
+        if data is None:
             return
         try:
             message = pickle.loads(data)

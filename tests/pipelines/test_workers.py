@@ -7,6 +7,8 @@ import json
 import os
 import shutil
 import signal
+import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -22,7 +24,8 @@ from gcl.pipelines import run_dir, stages
 from gcl.pipelines.checkpoint import load_latest_checkpoint
 from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
-from gcl.algorithms.executor import LocalPool, open_executor
+from gcl.algorithms.executor import LocalPool, Prestarted, open_executor
+from gcl.processes import WorkerProcess
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
 
@@ -184,6 +187,36 @@ def test_a_sharing_pool_runs_jobs_here_and_on_its_workers() -> None:
         assert len(set(pids)) == 2 and os.getpid() in pids
         with pytest.raises(UserError, match=r"^task: 'nav3d'"):
             pool.map(get_task, [("nav3d",)] * 4)  # failing here or there, the same error
+
+
+def test_a_pool_takes_prestarted_workers_and_the_rest_are_ended() -> None:
+    with Prestarted(2, os.getpid) as started:  # the warm-up's result (the pid) is dropped
+        early = [h.pid for h in started._handles]
+        with LocalPool(1, started=started) as pool:
+            assert len(started) == 1  # one taken, its warm-up collected before its first job
+            assert pool.map(os.getpid, [()] * 3) == [early[0]] * 3
+        spare = started._handles[0]
+    assert spare.process.poll() is not None  # ended with the block
+
+
+def test_a_large_message_reaches_a_busy_worker_without_waiting_for_its_job(tmp_path: Path) -> None:
+    """The worker reads its socket while a job runs: a send bigger than the socket's buffer (a setup
+    with an encoder's weights) returns at once, so the parent is never stalled behind a job."""
+    go = tmp_path / "go"
+    worker = WorkerProcess()
+    try:
+        # the first job ends only once ``go`` exists, and ``go`` is made only after the big send returns
+        worker.send(subprocess.run, ["sh", "-c", f"while [ ! -e '{go}' ]; do sleep 0.02; done"])
+        watchdog = threading.Timer(120.0, go.touch)  # a parent stalled by the send: unblock, then fail
+        watchdog.start()
+        worker.send(len, bytes(8 << 20))
+        stalled = not watchdog.is_alive() or go.exists()
+        watchdog.cancel()
+        go.touch()
+        assert worker.receive().returncode == 0 and worker.receive() == 8 << 20
+        assert not stalled
+    finally:
+        worker.close()
 
 
 def test_one_worker_runs_in_this_process() -> None:
