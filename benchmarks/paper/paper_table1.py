@@ -17,8 +17,8 @@ over ``--seeds`` with a 95 % Student-t interval over the seeds (benchmarks/commo
 on ``--workers`` processes through the stage cache under ``--output``/cache. Writes
 ``--output``/paper_table1.json.
 
-    .venv/bin/python benchmarks/paper/paper_table1.py [--tasks reach_visual,lift] [--iterations 12]
-        [--conditions 0,1] [--episodes 4] [--epochs 30] [--rollouts 20] [--reopt-iterations 12]
+    .venv/bin/python benchmarks/paper/paper_table1.py [--tasks reach_visual,lift] [--iterations 18]
+        [--conditions 0,1] [--episodes 25] [--epochs 30] [--rollouts 20] [--reopt-iterations 18]
         [--kl-step 0.3] [--init-variance 0.03] [--seeds 0,1,2,3,4] [--workers 2] [--train-set ...]
         [--split test|val] [--methods relent,gcl,bc] [--no-reopt]
 
@@ -61,7 +61,8 @@ SOURCE = {"initial": ("gcl", "initial"), "relent": ("relent", "controller"), "bc
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tasks", default="reach_visual,lift")
     p.add_argument("--costs", default="nn,affine", help="cost parameterisations for the vision task")
-    p.add_argument("--iterations", type=int, default=12, help="GCL iterations (12 x 5 = 60 IOC samples; the paper used 75-130)")
+    p.add_argument("--iterations", type=int, default=18,
+                   help="GCL iterations (18 x 5 = 90 IOC samples per run, the paper's dish count; it used 75-150)")
     p.add_argument("--kl-step", type=float, default=0.3, help="ε per time step (the demo's: stay near the demo-fitted q_0)")
     p.add_argument("--samples-per-iter", type=int, default=5)
     p.add_argument("--ioc-steps", type=int, default=100)
@@ -69,14 +70,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", default="test", choices=("test", "val"),
                    help="the conditions each IOC run learns on: test (what is reported) or val (tuning, docs/tuning.md)")
     p.add_argument("--methods", default="relent,gcl,bc", help="a subset for a tuning run, e.g. gcl")
-    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--episodes", type=int, default=25, help="expert demos per seed (the paper's 25-30)")
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
     p.add_argument("--temperature", type=float, default=None,
                    help="initial spatial-softmax temperature (default: AutoencoderSettings' own)")
     p.add_argument("--rollouts", type=int, default=20, help="evaluation rollouts per condition")
-    p.add_argument("--reopt-iterations", type=int, default=12, help="policy steps of GCL reopt (as many as training)")
+    p.add_argument("--reopt-iterations", type=int, default=18, help="policy steps of GCL reopt (as many as training)")
     p.add_argument("--no-reopt", action="store_true", help="skip GCL reopt (a tuning run that scores the GCL policy)")
     p.add_argument("--init-variance", type=float, default=None,
                    help="of q_0, for every task (default: per task, " + ", ".join(f"{t} {v}" for t, v in NOISY_Q0.items())
