@@ -267,8 +267,8 @@ def table1_section(table1: dict, table1_args: argparse.Namespace) -> list[str]:
         f"Demos: {table1_args.episodes}; one IOC run per test condition; iterations × samples per iteration: "
         f"{table1_args.iterations} × {table1_args.samples_per_iter}; q_0 demo-fitted and noisy; ε "
         f"{table1_args.kl_step}; scored rollouts per condition of a controller: {table1_args.rollouts}; GCL "
-        f"reopt: policy steps from q_0 under GCL's final cost: {table1_args.reopt_iterations}; seeds "
-        f"{table1['seeds']}.", "",
+        f"reopt: policy steps from q_0 under GCL's final cost: {table1_args.reopt_iterations}; the vision "
+        f"task's costs: {', '.join(table1_args.costs.split(','))}; seeds {table1['seeds']}.", "",
         *table1_table(table1), "",
     ]
 
@@ -346,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
                    "section says which it ran")
     p.add_argument("--table1-seeds", default=None, metavar="S,S,...",
                    help="Table 1 on these seeds only (its default: 0-4); the header says so")
+    p.add_argument("--table1-costs", default=None, metavar="C,C,...",
+                   help="Table 1's vision task with these costs only (its default: nn,affine); the header says so")
     args = p.parse_args(argv)
     command = shlex.join([".venv/bin/python", SCRIPT, *(sys.argv[1:] if argv is None else argv)])
     root = args.output.absolute()
@@ -367,7 +369,8 @@ def main(argv: list[str] | None = None) -> int:
     dataset_args = dataset_parser.parse_args(QUICK_DATASET if args.quick else [])
     fig2_args = fig2_parser.parse_args(QUICK_FIG2 if args.quick else [])
     table1_args = table1_parser.parse_args((QUICK_TABLE1 if args.quick else [])
-                                           + (["--seeds", args.table1_seeds] if args.table1_seeds else []))
+                                           + (["--seeds", args.table1_seeds] if args.table1_seeds else [])
+                                           + (["--costs", args.table1_costs] if args.table1_costs else []))
     fig2 = table1 = random = dataset = manipulation = None
     if args.only in (None, "fig2"):
         fig2 = paper_fig2.collect(fig2_args, root, args.workers)
