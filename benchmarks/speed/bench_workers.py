@@ -6,9 +6,7 @@
    Ray). Per run: the wall time from the command to its exit, the time from the command to the
    first useful work (the first rollout starts), when Ray's actors joined, the mean time of the
    iterations after the first, their ratios, and whether the run is bit-identical to
-   ``--workers 1``; the largest pool also runs ``_late``, its workers started only once the demos
-   and encoder are read (the baseline of ``gcl.algorithms.executor.Prestarted``); ``--repeats``
-   runs every configuration again, in rotated order;
+   ``--workers 1``; ``--repeats`` runs every configuration again, in rotated order;
 2. process start-up CPU before the first useful work: a stage process (imports, then the first
    cost update, whose Adam is ``torch.optim.Adam`` before and ``gcl.optim.Adam``
    after) and a worker (multiprocessing's spawn with torch imported at start, before; a
@@ -81,9 +79,6 @@ RayPool._adopt = joined
 from pathlib import Path
 from gcl.pipelines.stages import train_settings
 from gcl.pipelines.trainer import train
-if sys.argv[6] == "late":  # the workers started once the problem is built, not before (the baseline)
-    import gcl.pipelines.trainer as trainer
-    trainer._prestart = lambda *args: None
 raw, demos, features, work = json.loads(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4]), Path(sys.argv[5])
 iterations = []
 train(train_settings(raw, demos), demos, features, work, callbacks=[lambda alg, rec: iterations.append(time.time())])
@@ -93,10 +88,8 @@ print(json.dumps({"start": start, "iterations": iterations, "driver_cpu": usage.
 """
 
 
-def timed_train(label: str, over: dict, iterations: int, samples: int, demos: Path, features: Path,
-                late: bool = False) -> dict:
-    """One train run in a fresh interpreter: the times from its command (this process starting it);
-    ``late``: its workers start once the demos and encoder are read (no :class:`Prestarted`)."""
+def timed_train(label: str, over: dict, iterations: int, samples: int, demos: Path, features: Path) -> dict:
+    """One train run in a fresh interpreter: the times from its command (this process starting it)."""
     raw = {"task": "reach_visual", "conditions": [0, 1], "iterations": iterations, "samples_per_iter": samples,
            "ioc_steps": 100, "init": {"source": "demo"}, "traj_opt": {"kl_step": 0.3}, "seed": 0} | over
     work = DATA / f"run_{label}"
@@ -107,7 +100,7 @@ def timed_train(label: str, over: dict, iterations: int, samples: int, demos: Pa
     load = os.getloadavg()[0]
     t0 = time.time()
     done = subprocess.run([sys.executable, "-c", TRAIN_CODE, repr(t0), json.dumps(raw), str(demos), str(features),
-                           str(work), "late" if late else "early"], capture_output=True, text=True)
+                           str(work)], capture_output=True, text=True)
     wall = time.time() - t0
     if done.returncode != 0:
         raise SystemExit(f"{label}: train failed (exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
@@ -196,8 +189,6 @@ def main() -> None:
     startup = {v: {"stage": stage_startup(v), "worker": worker_startup(v)} for v in ("before", "after")}
     demos, features = prepare_data()
     configs = [(f"workers{n}", {"workers": n}) for n in counts]
-    if max(counts) > 1:  # the same pool, its workers started after the problem is built
-        configs.append((f"workers{max(counts)}_late", {"workers": max(counts)}))
     if not args.no_ray:
         try:
             import ray  # noqa: F401  (only whether it is installed: the runs import it themselves)
@@ -209,8 +200,7 @@ def main() -> None:
     for rep in range(args.repeats):
         order = configs[rep % len(configs):] + configs[:rep % len(configs)]  # each goes first once in a while
         for label, over in order:
-            run = timed_train(f"{label}_r{rep}", over, args.iterations, args.samples, demos, features,
-                              late=label.endswith("_late"))
+            run = timed_train(f"{label}_r{rep}", over, args.iterations, args.samples, demos, features)
             run["config"] = label
             print(f"  {run['label']}: {run['wall_s']:.1f} s ({_load()})", file=sys.stderr)
             runs.append(run)
@@ -247,11 +237,6 @@ def main() -> None:
         two = summary["workers2"]
         print(f"2 workers / 1 on reach_visual: wall x{two['wall_s'] / one['wall_s']:.2f}, per iteration "
               f"x{two['iteration_s'] / one['iteration_s']:.2f} (target <= 0.6)")
-    late = summary.get(f"workers{max(counts)}_late")
-    if late is not None:
-        early = summary[f"workers{max(counts)}"]
-        print(f"workers started before / after the problem is built ({max(counts)} workers): wall "
-              f"x{early['wall_s'] / late['wall_s']:.2f}, first iteration x{early['first_iteration_s'] / late['first_iteration_s']:.2f}")
     print("\nstart-up CPU before the first useful work (fresh interpreters)")
     for v in ("before", "after"):
         s, w = startup[v]["stage"], startup[v]["worker"]

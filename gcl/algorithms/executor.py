@@ -399,15 +399,12 @@ class LocalPool(_Workers):
 
     kind = "processes"
 
-    def __init__(self, workers: int, share: bool = False, started: "Prestarted | None" = None) -> None:
+    def __init__(self, workers: int, share: bool = False) -> None:
         super().__init__()
         self.workers = int(workers)
         self.shares = bool(share) and self.workers > 1
-        needed = self.workers - self.shares
-        early = started.take(needed) if started is not None else []
-        self._handles = early + [WorkerProcess() for _ in range(needed - len(early))]
+        self._handles = [WorkerProcess() for _ in range(self.workers - self.shares)]
         self._installed = [set() for _ in self._handles]
-        self._pending = {w: 1 for w in range(len(early))}  # their warm-up job, collected like prepare's
 
     def _submit(self, w: int, args: tuple) -> None:
         from gcl.processes import WorkerDied
@@ -438,44 +435,6 @@ class LocalPool(_Workers):
             handle.close(wait=w not in self._pending)  # one still on a job (Ctrl-C, an error) is ended
         self._handles = []
         self.workers = 0
-
-
-class Prestarted:
-    """Worker processes started before a stage has built its problem (demos read, encoder loaded),
-    each sent ``fn(*args)`` at once (imports, a simulator built), so their start-up runs beside this
-    process's own instead of after it; a :class:`LocalPool` takes them, and :meth:`close` ends the
-    ones it did not take. ``fn`` must only warm the process: its result is dropped."""
-
-    def __init__(self, count: int, fn: Callable[..., Any], args: tuple = ()) -> None:
-        self._handles: list[WorkerProcess] = []
-        try:
-            for _ in range(max(0, int(count))):
-                handle = WorkerProcess()
-                handle.send(_call, fn, args, None, None)
-                self._handles.append(handle)
-        except BaseException:
-            self.close()
-            raise
-
-    def __len__(self) -> int:
-        return len(self._handles)
-
-    def take(self, n: int) -> list[WorkerProcess]:
-        """Up to ``n`` of the workers, each with its warm-up job still to collect."""
-        taken, self._handles = self._handles[:n], self._handles[n:]
-        return taken
-
-    def close(self) -> None:
-        """End the workers nobody took (at once: their warm-up result is not wanted)."""
-        for handle in self._handles:
-            handle.close(wait=False)
-        self._handles = []
-
-    def __enter__(self) -> "Prestarted":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
 
 
 def import_ray() -> Any:
@@ -656,15 +615,14 @@ def default_workers(jobs: int) -> int:
 
 
 def open_executor(workers: int | None, ray_address: str | None = None, jobs: int | None = None,
-                  share: bool = False, started: Prestarted | None = None) -> Executor:
+                  share: bool = False) -> Executor:
     """The executor for ``workers`` (None: :func:`default_workers` of ``jobs``; on Ray, the
     cluster's CPUs, at most ``jobs``) and ``ray_address`` (None: this machine); with ``share``
-    this process counts as one of the local workers (:class:`LocalPool`), which takes what it needs
-    of the ``started`` workers (the caller closes the rest)."""
+    this process counts as one of the local workers (:class:`LocalPool`)."""
     if ray_address:
         return RayPool(ray_address, workers, jobs, share=share)
     n = int(workers) if workers is not None else default_workers(jobs or 1)
-    return InProcess() if n <= 1 else LocalPool(n, share=share, started=started)
+    return InProcess() if n <= 1 else LocalPool(n, share=share)
 
 
 # -- the active executor -------------------------------------------------------------------------

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from gcl.envs import Condition, Task, get_task, rollout
+from gcl.envs import Condition, Task, rollout
 from gcl.envs.base import VIDEO_SIZE
 from gcl.algorithms.executor import current
 from gcl.policy import LinearGaussianController
@@ -174,20 +174,6 @@ def rollout_job(context: Any, condition: Condition, controller: LinearGaussianCo
     traj = sample_trajectory(context.task, condition, controller, np.random.default_rng(list(seed)),
                              context.features, stochastic)
     return Trajectory(traj.Z, traj.U, traj.X, rewards=traj.rewards, succeeded=traj.succeeded)
-
-
-def preheat(task_name: str, vision: bool) -> None:
-    """Warm a fresh worker before its setup arrives: the built-in task ``task_name``'s simulator
-    (one reset on its first training condition; the setup's task is this same instance, so the
-    worker keeps it) and, for a run with feature points, torch's import."""
-    if vision:
-        import torch  # noqa: F401  (the encoder's, loaded when the setup is unpickled)
-    task = get_task(task_name)
-    env = task.make_env(task.conditions("train")[0])
-    try:
-        env.reset()
-    finally:
-        env.close()
 
 
 def warm_up(context: Any, condition: Condition) -> None:

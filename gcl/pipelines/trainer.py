@@ -19,10 +19,10 @@ from tqdm import tqdm
 
 from gcl import config
 from gcl.algorithms.behaviour_cloning import BehaviourCloning
-from gcl.algorithms.executor import Prestarted, default_workers, open_executor, using
+from gcl.algorithms.executor import open_executor, using
 from gcl.algorithms.gcl_loop import GuidedCostLearning, Problem, guide_conditions, train_conditions
 from gcl.algorithms.records import FINAL, CloningRecord, IterationRecord
-from gcl.algorithms.rollouts import preheat, warm_up
+from gcl.algorithms.rollouts import warm_up
 from gcl.algorithms.settings import TrainSettings
 from gcl.envs import get_task
 from gcl.errors import UserError
@@ -145,46 +145,16 @@ def _problem(settings: TrainSettings, demos: Path, features: Path | None, work_d
     return Problem(task, settings, demo_set, conditions, live)
 
 
-def _prestart(settings: TrainSettings, vision: bool) -> Prestarted | None:
-    """The worker processes of a built-in task's run, started before its demos and encoder are
-    read, each warming its simulator (:func:`preheat`) meanwhile. Their count is the pool's as far as
-    the settings tell before the demos do (the task's fixed conditions stand in for those with
-    demos); the pool starts any more it needs and :meth:`Prestarted.close` ends any it does not."""
-    if settings.task is None or settings.ray_address is not None or not settings.ioc.kind.learns_cost:
-        return None
-    if settings.workers is not None:
-        n = int(settings.workers)
-    else:
-        task = get_task(settings.task)
-        conditions = settings.conditions or task.conditions(settings.split)
-        guides = int(settings.gps.conditions) if settings.global_policy and settings.split == "train" else 0
-        n = default_workers(sample_batches(settings, conditions, guides))
-    return Prestarted(n - 1, preheat, (settings.task, vision)) if n > 1 else None
-
-
 def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir: Path,
            source: DatasetSource | None, resume: bool, callbacks: Sequence[Callback]) -> dict:
     fresh = not work_dir.exists()
     work_dir.mkdir(parents=True, exist_ok=True)
-    started = None
     try:
-        started = _prestart(settings, features is not None)
         problem = _problem(settings, demos, features, work_dir, source)
     except BaseException:
-        if started is not None:
-            started.close()
         if fresh:  # bad input before any work: nothing to resume, nothing left behind
             shutil.rmtree(work_dir, ignore_errors=True)
         raise
-    try:
-        return _train_problem(problem, settings, features, work_dir, resume, callbacks, started)
-    finally:
-        if started is not None:
-            started.close()  # the ones the pool did not take
-
-
-def _train_problem(problem: Problem, settings: TrainSettings, features: Path | None, work_dir: Path,
-                   resume: bool, callbacks: Sequence[Callback], started: Prestarted | None) -> dict:
     if not settings.ioc.kind.learns_cost:  # behaviour cloning: no rollouts, so no workers
         bc = BehaviourCloning(problem.task, settings, problem.demos)
         log = TrainLog(work_dir, settings, done=0, features=problem.features)
@@ -203,7 +173,7 @@ def _train_problem(problem: Problem, settings: TrainSettings, features: Path | N
         workers = 1
     guides = len(guide_conditions(problem.task, settings, problem.demos))
     batches = sample_batches(settings, problem.conditions, guides)
-    with open_executor(workers, settings.ray_address, batches, share=True, started=started) as ex, using(ex):
+    with open_executor(workers, settings.ray_address, batches, share=True) as ex, using(ex):
         # the workers build their simulators and encoders while this process sets up the learner
         if problem.conditions:
             ex.prepare(ex.setup_for(problem.task, problem.features),

@@ -24,7 +24,7 @@ from gcl.pipelines import run_dir, stages
 from gcl.pipelines.checkpoint import load_latest_checkpoint
 from gcl.pipelines.config import EvalSettings, stage_settings
 from gcl.pipelines.evaluate import evaluate
-from gcl.algorithms.executor import LocalPool, Prestarted, open_executor
+from gcl.algorithms.executor import LocalPool, open_executor
 from gcl.processes import WorkerProcess
 from gcl.pipelines.generate import generate_demos
 from gcl.pipelines.trainer import train
@@ -189,19 +189,10 @@ def test_a_sharing_pool_runs_jobs_here_and_on_its_workers() -> None:
             pool.map(get_task, [("nav3d",)] * 4)  # failing here or there, the same error
 
 
-def test_a_pool_takes_prestarted_workers_and_the_rest_are_ended() -> None:
-    with Prestarted(2, os.getpid) as started:  # the warm-up's result (the pid) is dropped
-        early = [h.pid for h in started._handles]
-        with LocalPool(1, started=started) as pool:
-            assert len(started) == 1  # one taken, its warm-up collected before its first job
-            assert pool.map(os.getpid, [()] * 3) == [early[0]] * 3
-        spare = started._handles[0]
-    assert spare.process.poll() is not None  # ended with the block
-
-
 def test_a_large_message_reaches_a_busy_worker_without_waiting_for_its_job(tmp_path: Path) -> None:
     """The worker reads its socket while a job runs: a send bigger than the socket's buffer (a setup
-    with an encoder's weights) returns at once, so the parent is never stalled behind a job."""
+    with an encoder's weights, sent while the worker is still on an earlier job) returns at once, so
+    the parent is never stalled behind a job."""
     go = tmp_path / "go"
     worker = WorkerProcess()
     try:
