@@ -119,7 +119,6 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
             "relent": bool(args.relent), "rows": rows, "build_seconds": build}
 
 
-
 def table(result: dict) -> list[str]:
     """Markdown: one row per (task, seed), then the mean ± 95 % CI over the seeds."""
     margin = round(100 * result.get("margin", 0.25))
