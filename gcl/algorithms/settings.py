@@ -16,6 +16,7 @@ from gcl.policy.optimizer import TrajOptSettings
 from gcl.splits import FIXED, Split
 
 COSTS = ("nn", "affine")
+DEMO_FEATURES = ("rendered", "recorded")
 WANDB_MODES = ("offline", "online")
 
 
@@ -70,6 +71,11 @@ class TrainSettings:
     ray_address: str | None = setting(None, parse=parse_ray_address, metavar="ADDR",
                                       help="run the rollout workers as Ray actors: local (a Ray started in this "
                                       "process), auto or HOST:PORT (a running cluster); needs the ray extra")
+    demo_features: str = setting("recorded", choices=DEMO_FEATURES,
+                                 help="with --features on a task built from robosuite demos: the demos' feature "
+                                 "points from frames rendered live at their recorded MuJoCo states, by the "
+                                 "samples' renderer and tracker (rendered), or from the file's own frames, the "
+                                 "features stage's (recorded); a built-in task's are always recorded")
     global_policy: bool = setting(True, help="train a global neural-network policy over the controllers by "
                                   "mirror-descent guided policy search ([train.gps]); it acts on any condition")
     init: InitSettings = table(InitSettings, help="q_0")

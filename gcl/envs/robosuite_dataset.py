@@ -344,6 +344,29 @@ class RobosuiteDatasetTask(Task):
         self._check_condition(condition)
         return DatasetEnv(self, condition)
 
+    def replay_frames(self, condition: Condition, states: np.ndarray, cameras: tuple[str, ...],
+                      height: int, width: int) -> list[tuple[np.ndarray, ...]]:
+        """The frames of ``cameras`` at each recorded MuJoCo state of an episode that starts from
+        ``condition``, drawn by :meth:`DatasetEnv.render` on the condition's own model: the frames a
+        rollout through these states would see."""
+        env = self.make_env(condition)
+        try:
+            env.reset()
+            sim = self.robosuite().sim
+            size = sim.get_state().flatten().size
+            frames = []
+            for t, state in enumerate(np.asarray(states, dtype=np.float64)):
+                if state.shape != (size,):
+                    raise UserError(f"condition {condition.name}: step {t}: sim_state: {state.size} values, the "
+                                    f"env's MuJoCo state has {size}")
+                sim.set_state_from_flattened(state)
+                sim.forward()
+                frames.append(tuple(env.render(c, height, width) for c in cameras))
+        finally:
+            env.close()
+            self._owner = None  # the replay leaves the sim where no episode can go on
+        return frames
+
     def true_cost(self, X: np.ndarray, U: np.ndarray, condition: Condition) -> np.ndarray:
         raise UserError(f"task {self.name}: true cost: a dataset task has none; it is scored by the env's own "
                         "success check and reward")

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from gcl import robosuite_compat as compat
 from gcl.console import log
 from gcl.datasets import load_dataset
 from gcl.datasets.reader import DemoDataset
-from gcl.datasets.schema import DONE_KEY, REWARD_KEY
+from gcl.datasets.schema import DONE_KEY, REWARD_KEY, SIM_STATE_KEY
 from gcl.envs import TASKS
 from gcl.envs.robosuite_dataset import (DatasetTaskSpec, RobosuiteDatasetTask, StateMap, default_state,
                                         parse_entry)
@@ -356,15 +357,21 @@ def horizon_report(task: Any, training_demos: int | None) -> dict[str, Any]:
             "demos_succeeding_within_horizon": within}
 
 
-def dataset_demos(root: Path, dtask: DatasetTask, live: LiveFeatures | None, features: Path | None) -> DemoSet:
+def dataset_demos(root: Path, dtask: DatasetTask, live: LiveFeatures | None, features: Path | None,
+                  rendered: bool = False) -> DemoSet:
     """D_demo of a dataset task: the training demos' x_t by the task's state map, first T steps; one
-    training condition per demo."""
+    training condition per demo. With ``live`` the feature points follow: ``rendered``, those of
+    frames drawn at the demos' recorded MuJoCo states (:func:`rendered_demo_features`); else the
+    features stage's, from the file's frames."""
     ds = dtask.dataset
     task = dtask.task
     T = task.horizon
     state_map = task.spec.state
     names = list(ds.state_names)
-    feats = read_demo_features(features, len(ds.episodes)) if live is not None else None
+    feats = None
+    if live is not None:
+        feats = (dict(zip(dtask.train_episodes, rendered_demo_features(Path(root), dtask, live), strict=True))
+                 if rendered else dict(enumerate(read_demo_features(features, len(ds.episodes)))))
     Z, U = [], []
     for i in dtask.train_episodes:
         ep = ds.episodes[i]
@@ -378,3 +385,28 @@ def dataset_demos(root: Path, dtask: DatasetTask, live: LiveFeatures | None, fea
         U.append(np.asarray(ep.actions, dtype=np.float64)[:T])
     return DemoSet(root=Path(root), Z=np.stack(Z), U=np.stack(U), conditions=list(range(len(dtask.train_episodes))))
 
+
+
+def rendered_demo_features(root: Path, dtask: DatasetTask, live: LiveFeatures) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(points (T, 2K), velocities (T, 2K)) of each training demo as a rollout through its states
+    would see them: frames rendered at its recorded MuJoCo states on its own model (the samples'
+    renderer), then the live tracker, frame by frame. The file's frames went through another
+    renderer and a video codec; points of those differ from live ones by a small offset, which
+    a cost can tell demos from samples by."""
+    from tqdm import tqdm
+
+    task = dtask.task
+    conditions = task.fixed_conditions("train")
+    out = []
+    for j, i in enumerate(tqdm(dtask.train_episodes, desc="demo features (rendered)", unit="demo",
+                               file=sys.stderr, disable=None)):
+        states = dtask.dataset.episodes[i].extras.get(SIM_STATE_KEY)
+        if states is None:
+            raise UserError(f"{root}: episode {i}: {SIM_STATE_KEY}: missing, so its frames cannot be rendered "
+                            "(train with --demo-features recorded, or ingest the file again)")
+        frames = task.replay_frames(conditions[j], states[:task.horizon], live.cameras, *live.image_size)
+        tracker = live.tracker()
+        tracker.reset()
+        tracked = [tracker(f if len(f) > 1 else f[0]) for f in frames]
+        out.append((np.stack([p for p, _ in tracked]), np.stack([v for _, v in tracked])))
+    return out

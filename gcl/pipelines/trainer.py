@@ -136,7 +136,7 @@ def _problem(settings: TrainSettings, demos: Path, features: Path | None, work_d
                                    work_dir / run_dir.TASK_DIR / MODELS_DIR)
         task = dtask.task
         live = load_live_features(features, task) if features is not None else None
-        demo_set = dataset_demos(demos, dtask, live, features)
+        demo_set = dataset_demos(demos, dtask, live, features, rendered=settings.demo_features == "rendered")
     else:
         task = get_task(settings.task)
         live = load_live_features(features, task) if features is not None else None

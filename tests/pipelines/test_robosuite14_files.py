@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gcl.errors import UserError
@@ -63,3 +64,28 @@ def test_a_robomimic_v141_image_file_trains_on_its_own_feature_points(tmp_path: 
     kept = len(json.loads((tmp_path / "features" / "config.json").read_text())["kept"])
     assert meta["vision"] and meta["dZ"] == 11 + 4 * kept
     assert report["records"]
+
+
+def test_rendered_demo_features_are_what_a_rollout_from_the_demo_start_sees(tmp_path: Path) -> None:
+    # a demo's rendered points at t = 0 come from the frame at its recorded start: the frame every
+    # rollout from that condition starts with, so the points of demos and samples agree bit for bit
+    from gcl.algorithms.rollouts import initial_state
+    from gcl.pipelines.dataset_task import build_dataset_task, dataset_demos, dataset_source
+    from gcl.perception.training import single_thread
+    from gcl.pipelines.demos import load_live_features
+
+    ds = stages.ingest(stage_settings("ingest", {}), tmp_path / "ds", source=DATA / "lift" / "image_v141.hdf5").path
+    features = {"autoencoder": {"points": 4, "channels": [8, 8], "image_size": [32, 32]}, "training": {"epochs": 1}}
+    feat = stages.features(stage_settings("features", features), ds, tmp_path / "features").path
+    dtask = build_dataset_task(ds, dataset_source(ds), (), None, tmp_path / "task" / "models")
+    live = load_live_features(feat, dtask.task)
+    with single_thread():  # as train runs both (torch's result may depend on its thread count)
+        rendered = dataset_demos(ds, dtask, live, feat, rendered=True)
+        recorded = dataset_demos(ds, dtask, live, feat, rendered=False)
+        starts = [initial_state(dtask.task, c, live) for c in dtask.task.fixed_conditions("train")]
+    dX = dtask.task.dX
+    assert rendered.Z.shape == recorded.Z.shape and rendered.Z.shape[2] > dX
+    np.testing.assert_array_equal(rendered.Z[..., :dX], recorded.Z[..., :dX])  # the state is the file's
+    for j, z0 in enumerate(starts):  # (the file's x_0 is stored as float32, the live one is not)
+        np.testing.assert_array_equal(rendered.Z[j, 0, dX:], z0[dX:])
+    assert not np.array_equal(rendered.Z, recorded.Z)  # the file's frames are not the live renderer's
