@@ -53,14 +53,45 @@ def point_names(indices: list[int] | np.ndarray) -> list[str]:
     return [f"fp{i}_{a}" for i in indices for a in ("x", "y")]
 
 
+def peak_points(logits: torch.Tensor) -> torch.Tensor:
+    """Each map's highest cell, refined between cells: per axis the vertex of the parabola through
+    the logits of the cell and its two neighbours (a shift of at most half a cell; none at the map's
+    edge or where the three do not bend down). logits (B,K,h,w) -> points (B,K,2) as (x, y) in [-1, 1].
+
+    A sharp learned α puts nearly all of the softmax on one cell, so the expectation moves in steps
+    of one cell (2 / (w − 1)) as the object moves; the refined peak moves with it between cells."""
+    b, k, h, w = logits.shape
+    flat = logits.reshape(b, k, h * w)
+    best = flat.argmax(dim=-1)
+    row, col = best // w, best % w
+
+    def shift(prev: torch.Tensor, centre: torch.Tensor, nxt: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
+        bend = prev - 2.0 * centre + nxt
+        ok = inside & (bend < 0)
+        return torch.where(ok, 0.5 * (prev - nxt) / torch.where(ok, bend, -torch.ones_like(bend)),
+                           torch.zeros_like(bend)).clamp(-0.5, 0.5)
+
+    def at(r: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        return flat.gather(2, (r.clamp(0, h - 1) * w + c.clamp(0, w - 1)).unsqueeze(-1)).squeeze(-1)
+
+    centre = at(row, col)
+    dx = shift(at(row, col - 1), centre, at(row, col + 1), (col > 0) & (col < w - 1))
+    dy = shift(at(row - 1, col), centre, at(row + 1, col), (row > 0) & (row < h - 1))
+    x = -1.0 + 2.0 * (col.to(logits.dtype) + dx) / max(w - 1, 1)
+    y = -1.0 + 2.0 * (row.to(logits.dtype) + dy) / max(h - 1, 1)
+    return torch.stack([x, y], dim=-1)
+
+
 class InferenceEncoder:
     """A trained :class:`SpatialEncoder` folded for inference: each batch norm into its convolution,
     the 1/255 input scaling into the first and 1/α into the last (ReLU(a)/α = ReLU(a/α), α > 0),
     the soft-argmax grid computed once. Takes uint8 frames (N,H,W,3) at the encoder's input size
-    straight from numpy (no copy to channels-first), returns the points and their presence: the
-    same function as ``encoder(frames / 255)`` and :func:`presence` up to float rounding."""
+    straight from numpy (no copy to channels-first), returns the points and their presence: with
+    ``readout`` "expectation" the same function as ``encoder(frames / 255)`` and :func:`presence` up
+    to float rounding; with "peak" the points of :func:`peak_points` (presence around them)."""
 
-    def __init__(self, module: SpatialEncoder) -> None:
+    def __init__(self, module: SpatialEncoder, readout: str = "expectation") -> None:
+        self.readout = readout
         layers = list(module.conv)
         self.layers: list[tuple[torch.Tensor, torch.Tensor, int]] = []
         i = 0
@@ -98,7 +129,7 @@ class InferenceEncoder:
             x = F.relu(F.conv2d(x, weight, bias, stride=stride), inplace=True)
         n, k, h, w = x.shape
         attention = torch.softmax(x.reshape(n, k, h * w), dim=-1)
-        points = attention @ self._grid(h, w)
+        points = peak_points(x) if self.readout == "peak" else attention @ self._grid(h, w)
         return points, presence_at_points(points, attention.reshape(n, k, h, w))
 
 
@@ -126,7 +157,7 @@ class FeatureEncoder:
         self.kept = np.asarray(self.kept, dtype=bool)
         if self.kept.shape != (self.points,):
             raise ValueError(f"kept mask must have shape ({self.points},), got {self.kept.shape}")
-        self._inference = [InferenceEncoder(m) for m in self.modules]
+        self._inference = [InferenceEncoder(m, self.settings.readout) for m in self.modules]
 
     @property
     def image_size(self) -> tuple[int, int]:

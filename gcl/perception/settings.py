@@ -68,6 +68,9 @@ def downsampled_size(image_size: tuple[int, int], scale: float = 0.25) -> tuple[
     return max(4, int(image_size[0] * scale)), max(4, int(image_size[1] * scale))
 
 
+READOUTS = ("expectation", "peak")
+
+
 @dataclass(frozen=True)
 class AutoencoderSettings:
     """Architecture (``[features.autoencoder]``): conv 64@7x7/2 -> 32@5x5 -> K@5x5 (ReLU), spatial soft
@@ -83,6 +86,11 @@ class AutoencoderSettings:
                                  "sharpens the points (a small object gets a point of its own) and keeps more of them")
     decoder_scale: float = setting(0.25, above=0, high=1, help="decoder target size / encoder input size (paper: "
                                    "240 -> 60); larger keeps small objects visible to the loss")
+    readout: str = setting("expectation", choices=READOUTS, help="how a trained encoder reads each point from its "
+                           "softmax for the features written and the live tracker: expectation (the paper's soft "
+                           "arg-max, as trained) or peak (the highest cell, placed between cells by a parabola "
+                           "through its neighbours' logits: it moves smoothly where a sharp learned α makes the "
+                           "expectation step from cell to cell)")
 
     def __post_init__(self) -> None:
         check(self)

@@ -173,3 +173,49 @@ def test_held_out_windows_give_a_validation_loss() -> None:
     _, none = train_autoencoder(frames, settings, 0, AutoencoderTraining(epochs=1, validation_fraction=0.0),
                                 progress=False)
     assert none.validation_frames == 0 and none.validation_loss == []
+
+
+def test_the_peak_readout_finds_a_blob_between_cells_and_moves_with_it() -> None:
+    from gcl.perception.encoder import peak_points
+
+    h, w = 21, 21
+    rows, cols = np.meshgrid(np.arange(h, dtype=np.float64), np.arange(w, dtype=np.float64), indexing="ij")
+    centres = [(5.0 + 0.13 * i, 9.0 + 0.07 * i) for i in range(40)]  # (col, row): across several cells
+    logits = torch.from_numpy(np.stack([-((cols - c) ** 2 + (rows - r) ** 2) / (2 * 0.8 ** 2) / 0.05
+                                        for c, r in centres])[:, None])
+    points = peak_points(logits)[:, 0].numpy()
+    expected = np.array([(-1 + 2 * c / (w - 1), -1 + 2 * r / (h - 1)) for c, r in centres])
+    np.testing.assert_allclose(points, expected, atol=1e-9)  # a log-Gaussian is a parabola: exact
+    # the expectation of the same sharp softmax (α 0.05 folded in) steps from cell to cell
+    expectation = (torch.softmax(logits.reshape(40, 1, -1), -1) @ torch.stack(
+        SpatialSoftmax.grid(h, w, torch.float64), 1))[:, 0].numpy()
+    assert np.abs(np.diff(expectation[:, 0])).max() > 5 * np.abs(np.diff(points[:, 0])).max()
+
+
+def test_the_peak_readout_stays_in_its_cell_at_the_edge_and_on_a_flat_map() -> None:
+    from gcl.perception.encoder import peak_points
+
+    edge = torch.zeros(1, 2, 5, 5, dtype=torch.float64)
+    edge[0, 0, 0, 4] = 3.0  # top-right corner, neighbours lower: no neighbour beyond the edge
+    edge[0, 1, 2, 2], edge[0, 1, 2, 3] = 1.0, 1.0  # a flat top: argmax is the first, no bend to the left
+    points = peak_points(edge)[0].numpy()
+    np.testing.assert_allclose(points[0], [1.0, -1.0])
+    assert -0.5 < points[1, 0] <= 0.25 and points[1, 1] == 0.0
+
+
+def test_the_readout_is_a_setting_of_the_encoder_it_reads_with(tmp_path) -> None:
+    from dataclasses import replace
+
+    from gcl.perception.encoder import FeatureEncoder
+
+    frames, (model, _) = _small_training(0)
+    peak_settings = replace(model.settings, readout="peak")
+    kept = np.ones(4, bool)
+    soft = FeatureEncoder(model.settings, [model.encoder], kept).encode(frames[0])
+    peak = FeatureEncoder(peak_settings, [model.encoder], kept).encode(frames[0])
+    assert np.all(np.abs(peak) <= 1.0) and not np.allclose(peak, soft)
+    model.settings = peak_settings
+    save_encoder(tmp_path, model, kept, {"fps": 10})
+    loaded = load_feature_encoder(tmp_path)
+    assert loaded.settings.readout == "peak"
+    np.testing.assert_allclose(loaded.encode(frames[0]), peak, atol=1e-12)
