@@ -13,6 +13,8 @@ evaluation rebuilds the task without the dataset.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import json
 import re
 from dataclasses import dataclass, field
@@ -69,6 +71,10 @@ def parse_entry(entry: str) -> tuple[str, slice | None, bool]:
 
 
 # constructor arguments of the recording machine that a rebuilt env must not take over
+# robosuite envs a dataset task keeps, one per demo model XML (a Lift file's demos differ in the
+# cube's size): going back to a kept model is a deterministic reset, where loading a model builds a
+# new sim and render context (about a second with robosuite's offscreen renderer on OSMesa)
+MODEL_ENVS = 16
 _OVERRIDDEN = ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "ignore_done", "horizon", "hard_reset",
                "renderer", "render_camera", "render_gpu_device_id")
 
@@ -195,54 +201,80 @@ class RobosuiteDatasetTask(Task):
         self.cameras = tuple(spec.cameras)
         self.action_low = -np.ones(len(self.action_names))
         self.action_high = np.ones(len(self.action_names))
-        self._env: Any = None
+        self._env: Any = None  # the env episodes run on now, and its fast step
         self._fast_step: Any = None
-        self._loaded_xml: str | None = None
+        self._loaded_xml: str | None = None  # the demo model XML it holds (None: robosuite's own)
+        # the kept envs by the demo model XML each holds, least recently used first
+        self._envs: OrderedDict[str, tuple[Any, Any]] = OrderedDict()
+        self.model_envs = MODEL_ENVS  # at most this many kept
         self._owner: object | None = None
 
     # -- the simulator -------------------------------------------------------------------------
     def robosuite(self) -> Any:
-        """The one robosuite env of this task, rebuilt from the file's description on first use: the
-        arguments of an older robosuite converted (:func:`gcl.robosuite_compat.convert_env_kwargs`),
-        its demos' model XMLs upgraded when restored (``accept_old_models``), robomimic's observations
-        added in the recording release's layout (``install_robomimic_view``)."""
+        """The robosuite env episodes run on now (one per demo model XML, :data:`MODEL_ENVS` at most,
+        switched by :meth:`restore`), each rebuilt from the file's description: the arguments of an
+        older robosuite converted (:func:`gcl.robosuite_compat.convert_env_kwargs`), its demos' model
+        XMLs upgraded when restored (``accept_old_models``), robomimic's observations added in the
+        recording release's layout (``install_robomimic_view``)."""
         if self._env is None:
-            from gcl import robosuite_compat as compat
-
-            rs = import_robosuite()
-            where = self.spec.source or "dataset"
-            kwargs = {k: v for k, v in self.spec.env_kwargs.items() if k not in _OVERRIDDEN}
-            try:
-                kwargs, self.compat_notes = compat.convert_env_kwargs(self.spec.env_name, kwargs)
-            except UserError as exc:
-                raise UserError(f"{where}: {exc}") from None
-            kwargs.update(has_renderer=False, has_offscreen_renderer=bool(self.cameras), use_camera_obs=False,
-                          ignore_done=True, horizon=100_000, hard_reset=False)
-            try:
-                with isolated_global_rng(0):
-                    self._env = rs.make(self.spec.env_name, **kwargs)
-            except Exception as exc:  # robosuite raises many kinds for a bad description
-                raise UserError(f"{where}: env_args: robosuite could not build "
-                                f"{self.spec.env_name!r}: {type(exc).__name__}: {exc}") from None
-            layout = compat.recorded_layout(self.spec.env_kwargs)
-            if layout == compat.OLD_LAYOUT:
-                compat.accept_old_models(self._env, compat.robot_names(kwargs))
-            keys = tuple(dict.fromkeys(StateMap.source_key(e) for e in self.spec.state.entries))
-            try:
-                compat.install_robomimic_view(self._env, self.spec.env_name, layout, keys)
-            except UserError as exc:
-                self._env.close()
-                self._env = None
-                raise UserError(f"{where}: {exc}") from None
-            low, high = self._env.action_spec
-            if len(low) != len(self.action_names):
-                raise UserError(f"{self.spec.source}: action: the rebuilt env takes {len(low)} actions, the demos "
-                                f"have {len(self.action_names)}")
-            self.action_low, self.action_high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
-            from gcl.envs.fast_osc import fast_step_for
-
-            self._fast_step = fast_step_for(self._env)
+            self._env, self._fast_step = self._build()
         return self._env
+
+    def _build(self) -> tuple[Any, Any]:
+        """A new robosuite env of the file's description and its fast step."""
+        from gcl import robosuite_compat as compat
+        from gcl.envs.fast_osc import fast_step_for
+
+        rs = import_robosuite()
+        where = self.spec.source or "dataset"
+        kwargs = {k: v for k, v in self.spec.env_kwargs.items() if k not in _OVERRIDDEN}
+        try:
+            kwargs, self.compat_notes = compat.convert_env_kwargs(self.spec.env_name, kwargs)
+        except UserError as exc:
+            raise UserError(f"{where}: {exc}") from None
+        kwargs.update(has_renderer=False, has_offscreen_renderer=bool(self.cameras), use_camera_obs=False,
+                      ignore_done=True, horizon=100_000, hard_reset=False)
+        try:
+            with isolated_global_rng(0):
+                env = rs.make(self.spec.env_name, **kwargs)
+        except Exception as exc:  # robosuite raises many kinds for a bad description
+            raise UserError(f"{where}: env_args: robosuite could not build "
+                            f"{self.spec.env_name!r}: {type(exc).__name__}: {exc}") from None
+        layout = compat.recorded_layout(self.spec.env_kwargs)
+        if layout == compat.OLD_LAYOUT:
+            compat.accept_old_models(env, compat.robot_names(kwargs))
+        keys = tuple(dict.fromkeys(StateMap.source_key(e) for e in self.spec.state.entries))
+        try:
+            compat.install_robomimic_view(env, self.spec.env_name, layout, keys)
+        except UserError as exc:
+            env.close()
+            raise UserError(f"{where}: {exc}") from None
+        low, high = env.action_spec
+        if len(low) != len(self.action_names):
+            env.close()
+            raise UserError(f"{self.spec.source}: action: the rebuilt env takes {len(low)} actions, the demos "
+                            f"have {len(self.action_names)}")
+        self.action_low, self.action_high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+        return env, fast_step_for(env)
+
+    def _hold(self, xml: str) -> bool:
+        """Make the env that holds model ``xml`` the current one: a kept env, else a new one (while
+        fewer than ``model_envs`` are kept), else the least recently used one, reloaded. True
+        when it still has to load ``xml``."""
+        kept = self._envs.pop(xml, None)
+        if kept is not None:
+            self._envs[xml] = kept
+            self._env, self._fast_step = kept
+            self._loaded_xml = xml
+            return False
+        if self._loaded_xml is not None:  # the current env keeps its model for a later switch back
+            if len(self._envs) >= self.model_envs:
+                _, (self._env, self._fast_step) = self._envs.popitem(last=False)
+            else:
+                self._env, self._fast_step = self._build()
+        self._envs[xml] = (self._env, self._fast_step)
+        self._loaded_xml = xml
+        return True
 
     @property
     def step_path(self) -> str:
@@ -264,12 +296,13 @@ class RobosuiteDatasetTask(Task):
 
         Fully, because robosuite keeps state outside MuJoCo's (the gripper's integrated command, the
         controllers' cached robot state, the ``recent_*`` buffers, the timestep) and MuJoCo keeps
-        its solver warm start: without the reset an episode inherits the last one's. A new model XML
-        loads as robomimic's ``reset_to`` does; the same XML gets the same deterministic reset
-        without rebuilding the sim (deterministic: objects keep the model's placement, which for
-        Door lives in the model itself).
+        its solver warm start: without the reset an episode inherits the last one's. A model XML no
+        kept env holds loads as robomimic's ``reset_to`` does, into an env of its own; an env that
+        holds it already gets the same deterministic reset without rebuilding the sim
+        (deterministic: objects keep the model's placement, which for Door lives in the model
+        itself).
         """
-        env = self.robosuite()
+        self.robosuite()
         params = condition.params
         xml = None
         if params.get("model_file"):
@@ -278,9 +311,10 @@ class RobosuiteDatasetTask(Task):
                 raise UserError(f"{path}: model file of condition {condition.name}: not found")
             xml = path.read_text()
         with isolated_global_rng(0):
-            if xml is not None and xml != self._loaded_xml:
+            load = xml is not None and xml != self._loaded_xml and self._hold(xml)
+            env = self._env
+            if load:
                 env.reset_from_xml_string(env.edit_model_xml(xml))  # asset paths of this machine
-                self._loaded_xml = xml
             else:
                 env.deterministic_reset = True
                 try:
@@ -383,9 +417,13 @@ class RobosuiteDatasetTask(Task):
         raise UserError(f"task {self.name}: expert: a dataset task has no expert; its demos are the data")
 
     def close(self) -> None:
-        if self._env is not None:
-            self._env.close()
-            self._env, self._loaded_xml, self._fast_step = None, None, None
+        envs = [env for env, _ in self._envs.values()]
+        if self._env is not None and all(env is not self._env for env in envs):
+            envs.append(self._env)
+        for env in envs:
+            env.close()
+        self._envs.clear()
+        self._env, self._loaded_xml, self._fast_step = None, None, None
 
     def describe(self) -> dict[str, Any]:
         """The spec as JSON, for the run directory."""

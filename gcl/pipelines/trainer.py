@@ -166,10 +166,10 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
     # with local workers this process samples too: it holds a simulator (and the encoder) already
     workers = settings.workers
     if settings.task is None and workers is None and settings.ray_address is None:
-        # a task built from robosuite demos reloads a demo's model XML whenever an env's condition
-        # changes (about half a second); a worker would build its own env and reload as often, so by
-        # default its rollouts run in this process (every episode starts from a full reset, so the
-        # worker count does not change them)
+        # a task built from robosuite demos builds a robosuite env for each demo model it meets
+        # (seconds each, once; gcl.envs.robosuite_dataset.MODEL_ENVS at most); every worker would
+        # build its own set again, so by default its rollouts run in this process (every episode
+        # starts from a full reset, so the worker count does not change them)
         workers = 1
     guides = len(guide_conditions(problem.task, settings, problem.demos))
     batches = sample_batches(settings, problem.conditions, guides)

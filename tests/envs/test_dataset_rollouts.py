@@ -78,6 +78,28 @@ def test_an_episode_repeats_exactly_whatever_ran_before_on_the_model(demos) -> N
     fresh.close()
 
 
+def test_each_demo_model_keeps_its_env_and_a_reloaded_one_gives_the_same_episodes(demos) -> None:
+    _, root, spec = demos
+    task = RobosuiteDatasetTask(spec, root)
+    first, other = task.conditions("train")
+    assert first.params["model_file"] != other.params["model_file"]
+    U, V = _actions(3), _actions(4)
+    a, b = _episode(task, first, U), _episode(task, other, V)
+    task.restore(first)
+    env_a, sim_a = task.robosuite(), task.robosuite().sim
+    task.restore(other)
+    assert task.robosuite() is not env_a
+    task.restore(first)
+    assert task.robosuite() is env_a and task.robosuite().sim is sim_a  # switched back: no new sim
+    one = RobosuiteDatasetTask(spec, root)
+    one.model_envs = 1  # one env, reloading the other model at each switch
+    for _ in range(2):
+        assert _equal(_episode(one, first, U), a) and _equal(_episode(one, other, V), b)
+    assert len(one._envs) == 1
+    task.close()
+    one.close()
+
+
 def test_every_reset_starts_from_a_clean_robot(demos) -> None:
     """What robosuite keeps outside the MuJoCo state is the reset's, not the last episode's."""
     _, root, spec = demos
