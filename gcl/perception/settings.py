@@ -86,11 +86,11 @@ class AutoencoderSettings:
                                  "sharpens the points (a small object gets a point of its own) and keeps more of them")
     decoder_scale: float = setting(0.25, above=0, high=1, help="decoder target size / encoder input size (paper: "
                                    "240 -> 60); larger keeps small objects visible to the loss")
-    readout: str = setting("expectation", choices=READOUTS, help="how a trained encoder reads each point from its "
-                           "softmax for the features written and the live tracker: expectation (the paper's soft "
-                           "arg-max, as trained) or peak (the highest cell, placed between cells by a parabola "
-                           "through its neighbours' logits: it moves smoothly where a sharp learned α makes the "
-                           "expectation step from cell to cell)")
+    readout: str = setting("peak", choices=READOUTS, help="how a trained encoder reads each point from its softmax "
+                           "for the features written and the live tracker: peak (the highest cell, placed between "
+                           "cells by a parabola through its neighbours' logits: it moves smoothly where a sharp "
+                           "learned α makes the soft arg-max step from cell to cell; docs/tuning.md) or expectation "
+                           "(the paper's soft arg-max, as trained)")
 
     def __post_init__(self) -> None:
         check(self)

@@ -211,7 +211,7 @@ def test_the_readout_is_a_setting_of_the_encoder_it_reads_with(tmp_path) -> None
     frames, (model, _) = _small_training(0)
     peak_settings = replace(model.settings, readout="peak")
     kept = np.ones(4, bool)
-    soft = FeatureEncoder(model.settings, [model.encoder], kept).encode(frames[0])
+    soft = FeatureEncoder(replace(model.settings, readout="expectation"), [model.encoder], kept).encode(frames[0])
     peak = FeatureEncoder(peak_settings, [model.encoder], kept).encode(frames[0])
     assert np.all(np.abs(peak) <= 1.0) and not np.allclose(peak, soft)
     model.settings = peak_settings
