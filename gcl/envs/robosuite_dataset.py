@@ -311,7 +311,9 @@ class RobosuiteDatasetTask(Task):
                 raise UserError(f"{path}: model file of condition {condition.name}: not found")
             xml = path.read_text()
         with isolated_global_rng(0):
-            load = xml is not None and xml != self._loaded_xml and self._hold(xml)
+            load = False
+            if xml is not None and xml != self._loaded_xml:
+                load = self._hold(xml)
             env = self._env
             if load:
                 env.reset_from_xml_string(env.edit_model_xml(xml))  # asset paths of this machine

@@ -407,6 +407,6 @@ def rendered_demo_features(root: Path, dtask: DatasetTask, live: LiveFeatures) -
         frames = task.replay_frames(conditions[j], states[:task.horizon], live.cameras, *live.image_size)
         tracker = live.tracker()
         tracker.reset()
-        tracked = [tracker(f if len(f) > 1 else f[0]) for f in frames]
+        tracked = [tracker(f) for f in frames]  # one frame per camera, as a rollout passes them
         out.append((np.stack([p for p, _ in tracked]), np.stack([v for _, v in tracked])))
     return out
