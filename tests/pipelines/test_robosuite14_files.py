@@ -89,3 +89,10 @@ def test_rendered_demo_features_are_what_a_rollout_from_the_demo_start_sees(tmp_
     for j, z0 in enumerate(starts):  # (the file's x_0 is stored as float32, the live one is not)
         np.testing.assert_array_equal(rendered.Z[j, 0, dX:], z0[dX:])
     assert not np.array_equal(rendered.Z, recorded.Z)  # the file's frames are not the live renderer's
+    # an episode without its MuJoCo states, or states of another size: one line naming it
+    condition = dtask.task.fixed_conditions("train")[0]
+    with pytest.raises(UserError, match=r"step 0: sim_state: 3 values"):
+        dtask.task.replay_frames(condition, np.zeros((2, 3)), live.cameras, *live.image_size)
+    del dtask.dataset.episodes[dtask.train_episodes[0]].extras["observation.sim_state"]
+    with pytest.raises(UserError, match=r"episode \d+: observation.sim_state: missing"):
+        dataset_demos(ds, dtask, live, feat, rendered=True)
