@@ -1,6 +1,7 @@
 """Condition switches of a dataset task, side by side in one process: each demo model XML kept in
-an env of its own (``model_envs``, the default) against one env that reloads the model at every
-switch (``model_envs = 1``: a new sim and, with a camera, a new render context).
+an env of its own (``model_envs`` = ``MODEL_ENVS``, the default of a task without cameras) against
+one env that reloads the model at every switch (``model_envs = 1``: a new sim and, with a camera, a
+new render context; the default of a task with cameras, whose envs take about 0.4 GB each).
 
 A Lift file of scripted demos in robomimic's schema (each demo its own model XML: the cube's size
 differs), ingested, then its task built as ``train`` builds it. Per round and mode: one episode of T

@@ -73,8 +73,10 @@ def parse_entry(entry: str) -> tuple[str, slice | None, bool]:
 # constructor arguments of the recording machine that a rebuilt env must not take over
 # robosuite envs a dataset task keeps, one per demo model XML (a Lift file's demos differ in the
 # cube's size): going back to a kept model is a deterministic reset, where loading a model builds a
-# new sim and render context (about a second with robosuite's offscreen renderer on OSMesa)
+# new sim (and render context). An env takes about 0.1 GB without a renderer and 0.4 GB with
+# robosuite's offscreen one (its buffers), so a task with cameras keeps one and reloads
 MODEL_ENVS = 16
+MODEL_ENVS_RENDERED = 1
 _OVERRIDDEN = ("has_renderer", "has_offscreen_renderer", "use_camera_obs", "ignore_done", "horizon", "hard_reset",
                "renderer", "render_camera", "render_gpu_device_id")
 
@@ -206,12 +208,12 @@ class RobosuiteDatasetTask(Task):
         self._loaded_xml: str | None = None  # the demo model XML it holds (None: robosuite's own)
         # the kept envs by the demo model XML each holds, least recently used first
         self._envs: OrderedDict[str, tuple[Any, Any]] = OrderedDict()
-        self.model_envs = MODEL_ENVS  # at most this many kept
+        self.model_envs = MODEL_ENVS_RENDERED if self.cameras else MODEL_ENVS  # at most this many kept
         self._owner: object | None = None
 
     # -- the simulator -------------------------------------------------------------------------
     def robosuite(self) -> Any:
-        """The robosuite env episodes run on now (one per demo model XML, :data:`MODEL_ENVS` at most,
+        """The robosuite env episodes run on now (one per demo model XML, ``model_envs`` at most,
         switched by :meth:`restore`), each rebuilt from the file's description: the arguments of an
         older robosuite converted (:func:`gcl.robosuite_compat.convert_env_kwargs`), its demos' model
         XMLs upgraded when restored (``accept_old_models``), robomimic's observations added in the

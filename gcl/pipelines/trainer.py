@@ -167,7 +167,7 @@ def _train(settings: TrainSettings, demos: Path, features: Path | None, work_dir
     workers = settings.workers
     if settings.task is None and workers is None and settings.ray_address is None:
         # a task built from robosuite demos builds a robosuite env for each demo model it meets
-        # (seconds each, once; gcl.envs.robosuite_dataset.MODEL_ENVS at most); every worker would
+        # (seconds each, once; robosuite_dataset.MODEL_ENVS at most); every worker would
         # build its own set again, so by default its rollouts run in this process (every episode
         # starts from a full reset, so the worker count does not change them)
         workers = 1
