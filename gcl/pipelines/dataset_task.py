@@ -391,8 +391,8 @@ def rendered_demo_features(root: Path, dtask: DatasetTask, live: LiveFeatures) -
     """(points (T, 2K), velocities (T, 2K)) of each training demo as a rollout through its states
     would see them: frames rendered at its recorded MuJoCo states on its own model (the samples'
     renderer), then the live tracker, frame by frame. The file's frames went through another
-    renderer and a video codec; points of those differ from live ones by a small offset, which
-    a cost can tell demos from samples by."""
+    renderer and a video codec; points of those sit a small offset from live ones, which a cost
+    may tell demos from samples by."""
     from tqdm import tqdm
 
     task = dtask.task
