@@ -88,17 +88,23 @@ def guide_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> lis
     return task.conditions("train", count=start + n)[start:]
 
 
-def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int, ...] | None:
-    """Indices of z_t the cost sees (§6.2): the named task-state dimensions plus, with vision, every
-    feature-point dimension after them. None: all of z_t."""
+def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int | tuple[int, int], ...] | None:
+    """What the cost sees of z_t (§6.2): each named task-state dimension ("eef_x") or difference of
+    two ("eef_x-cube_x", the gripper relative to the target as the paper's dish cost has it), then,
+    with vision, every feature-point dimension. None: all of z_t."""
     names = tuple(settings.cost_inputs)
     if names == ("all",):
         return None
-    unknown = [n for n in names if n not in task.state_names]
+    parts = {n: n.split("-") if "-" in n else [n] for n in names}
+    unknown = [n for n, ps in parts.items() if len(ps) > 2 or any(p not in task.state_names for p in ps)
+               or (len(ps) == 2 and ps[0] == ps[1])]
     if unknown:
         raise UserError(f"train.cost_inputs: {', '.join(unknown)}: not state names of {task.name} "
-                        f"({', '.join(task.state_names)}, or all)")
-    return tuple(sorted(task.state_names.index(n) for n in names)) + tuple(range(task.dX, dZ))
+                        f"({', '.join(task.state_names)}), differences A-B of two of them, or all")
+    index = task.state_names.index
+    entries = [index(ps[0]) if len(ps) == 1 else (index(ps[0]), index(ps[1])) for ps in parts.values()]
+    singles = sorted(e for e in entries if isinstance(e, int))
+    return tuple(singles) + tuple(e for e in entries if not isinstance(e, int)) + tuple(range(task.dX, dZ))
 
 
 def _rng_json(rng: np.random.Generator) -> dict[str, Any]:

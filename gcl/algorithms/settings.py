@@ -61,8 +61,9 @@ class TrainSettings:
                                            help="condition indices to learn on (none given: the training "
                                            "conditions that have demos, or with split test every test condition)")
     cost_inputs: tuple[str, ...] = setting(("all",), metavar="NAME,...",
-                                           help="state dimensions the cost sees, by name, or all (paper §6.2); "
-                                           "feature points are always added")
+                                           help="what the cost sees (paper §6.2): state dimensions by name, "
+                                           "differences A-B of two (eef_x-cube_x: the gripper relative to the "
+                                           "cube), or all; feature points are always added")
     seed: int = setting(0, help="random seed of q_0, the samples, the cost's initial weights and the GMM")
     workers: int | None = setting(None, low=1, high=4096, help="rollout workers: this process and N - 1 "
                                   "worker processes, or Ray actors with --ray-address (none: one per core, at most "

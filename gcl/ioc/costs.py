@@ -5,8 +5,11 @@ Every cost is a ``torch.nn.Module`` in float64 whose ``forward(X, U)`` gives per
 ``derivatives(X, U)`` the per-sample l, l_x, l_u, l_xx, l_uu, l_ux in closed form (Gauss-Newton for
 ‖A y + b‖², exact for ReLU networks almost everywhere since their second derivative vanishes).
 
-A cost may see only some state dimensions (``inputs``), as the paper's cost sees "the pose and
-velocity of the gripper relative to the target" (§6.2); its derivatives in the others are zero.
+A cost may see only some state dimensions, or differences of two (``inputs``), as the paper's
+dish cost sees "the pose and velocity of the gripper relative to the target" (§6.2); its
+derivatives in the dimensions it does not see are zero. The normaliser works on those inputs, so a
+difference is normalised as one quantity and the cost of a relative input is the same wherever the
+pair sits.
 """
 
 from __future__ import annotations
@@ -27,6 +30,27 @@ from gcl.ioc.settings import COST_KINDS, IOCSettings
 from gcl.policy.expansion import CostExpansion
 
 DTYPE = torch.float64
+# what a cost sees: per input, a state index i (x_i) or a pair (i, j) (x_i − x_j)
+CostInputs = tuple[int | tuple[int, int], ...]
+
+
+def check_inputs(inputs: Any, dX: int) -> CostInputs:
+    """``inputs`` as a tuple of distinct indices in 0..dX−1 and pairs of two different ones."""
+    out = []
+    for entry in inputs:
+        if isinstance(entry, (int, np.integer)) and not isinstance(entry, bool):
+            out.append(int(entry))
+        elif isinstance(entry, (tuple, list)) and len(entry) == 2 and all(
+                isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in entry) and entry[0] != entry[1]:
+            out.append((int(entry[0]), int(entry[1])))
+        else:
+            out = None
+            break
+    flat = [] if out is None else [i for e in out for i in ((e,) if isinstance(e, int) else e)]
+    if not out or len(set(out)) != len(out) or not all(0 <= i < dX for i in flat):
+        raise UserError(f"ioc settings: inputs: need distinct state indices in 0..{dX - 1} or pairs (i, j) of two of "
+                        f"them, got {list(inputs)}")
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -47,34 +71,55 @@ class Cost(nn.Module, abc.ABC):
 
     kind: str = ""
 
-    def __init__(self, dX: int, dU: int, w_u: float, inputs: tuple[int, ...] | None = None) -> None:
+    def __init__(self, dX: int, dU: int, w_u: float, inputs: CostInputs | None = None) -> None:
         super().__init__()
         self.dX, self.dU = int(dX), int(dU)
         self.w_u = float(w_u)
-        self.normaliser = InputNormaliser(self.dX)
-        self.inputs = tuple(range(self.dX)) if inputs is None else tuple(int(i) for i in inputs)
-        if not self.inputs or len(set(self.inputs)) != len(self.inputs) or not all(0 <= i < self.dX for i in self.inputs):
-            raise UserError(f"ioc settings: inputs: need distinct state indices in 0..{self.dX - 1}, got {list(self.inputs)}")
+        self.inputs = tuple(range(self.dX)) if inputs is None else check_inputs(inputs, self.dX)
         self.dIn = len(self.inputs)
-        self._index = torch.tensor(self.inputs, dtype=torch.long)
+        self.normaliser = InputNormaliser(self.dIn)
+        self._identity = self.inputs == tuple(range(self.dX))
+        self._indices_only = all(isinstance(i, int) for i in self.inputs)
+        self._index = torch.tensor([i for i in self.inputs if isinstance(i, int)] if self._indices_only else [],
+                                   dtype=torch.long)
+        # x_in = x Pᵀ: a row per input, +1 on its dimension (and −1 on the one it is taken from)
+        self._P = torch.zeros(self.dIn, self.dX, dtype=DTYPE)
+        for row, entry in enumerate(self.inputs):
+            if isinstance(entry, int):
+                self._P[row, entry] = 1.0
+            else:
+                self._P[row, entry[0]], self._P[row, entry[1]] = 1.0, -1.0
+
+    def project(self, X: torch.Tensor) -> torch.Tensor:
+        """The cost's raw inputs x_in of states X, (..., dIn)."""
+        if self._identity:
+            return X
+        return X.index_select(-1, self._index) if self._indices_only else X @ self._P.T
+
+    def fit_normaliser(self, X: np.ndarray, std_floor: float) -> None:
+        """Fit x̃'s mean and std on the inputs of states X (N, T, dX) (the demos)."""
+        with torch.no_grad():
+            self.normaliser.fit(self.project(torch.as_tensor(np.asarray(X, dtype=np.float64))).numpy(), std_floor)
 
     def normalised_inputs(self, X: torch.Tensor) -> torch.Tensor:
-        """x̃ restricted to the cost's inputs, (..., dIn)."""
-        Xn = self.normaliser(X)
-        return Xn if self.dIn == self.dX else Xn.index_select(-1, self._index)
-
-    def input_scale(self) -> torch.Tensor:
-        """d x̃ / d x of the inputs, (dIn,)."""
-        return self.normaliser.scale[self._index]
+        """x̃ = the normalised inputs of X, (..., dIn)."""
+        return self.normaliser(self.project(X))
 
     def to_state(self, J: torch.Tensor, axes: int = 1) -> torch.Tensor:
-        """Scatter the last ``axes`` axes of size dIn to dX, zeros elsewhere (derivatives in the full state)."""
-        if self.dIn == self.dX:
+        """Chain rule from x̃ to x on the last ``axes`` axes (each of size dIn, becoming dX):
+        d x̃ / d x = diag(1/std) P, so a dimension the cost does not see gets zeros."""
+        scale = self.normaliser.scale
+        for axis in range(J.ndim - axes, J.ndim):
+            J = (J.movedim(axis, -1) * scale).movedim(-1, axis)
+        if self._identity:
             return J
         for axis in range(J.ndim - axes, J.ndim):
-            shape = list(J.shape)
-            shape[axis] = self.dX
-            J = torch.zeros(shape, dtype=J.dtype).index_copy(axis, self._index, J)
+            if self._indices_only:
+                shape = list(J.shape)
+                shape[axis] = self.dX
+                J = torch.zeros(shape, dtype=J.dtype).index_copy(axis, self._index, J)
+            else:
+                J = (J.movedim(axis, -1) @ self._P).movedim(-1, axis)
         return J
 
     # -- to be provided by subclasses -------------------------------------------------------------
@@ -121,7 +166,7 @@ class Cost(nn.Module, abc.ABC):
 
     def spec(self) -> dict[str, Any]:
         """JSON-able description from which :func:`build_cost` rebuilds the same architecture."""
-        inputs = {} if self.dIn == self.dX else {"inputs": list(self.inputs)}
+        inputs = {} if self._identity else {"inputs": [e if isinstance(e, int) else list(e) for e in self.inputs]}
         return {"kind": self.kind, "dX": self.dX, "dU": self.dU, "w_u": self.w_u,
                 **inputs, **self.extra_spec()}
 
@@ -152,7 +197,7 @@ class SquaredResidualCost(Cost):
 
     def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
         r, J = self.residual_jacobian(self.normalised_inputs(X))
-        J = self.to_state(J * self.input_scale())  # chain rule through x̃ = (x − mean) / std
+        J = self.to_state(J)  # chain rule through x̃ = (P x − mean) / std
         lx = 2.0 * torch.einsum("...a,...ax->...x", r, J)
         lxx = 2.0 * torch.einsum("...ax,...ay->...xy", J, J)
         lu, luu, lux = self._action_derivatives(U)
@@ -166,7 +211,7 @@ class NeuralCost(SquaredResidualCost):
     kind = "nn"
 
     def __init__(self, dX: int, dU: int, hidden: tuple[int, int], features: int, w_u: float,
-                 inputs: tuple[int, ...] | None = None) -> None:
+                 inputs: CostInputs | None = None) -> None:
         super().__init__(dX, dU, w_u, inputs)
         self.hidden = (int(hidden[0]), int(hidden[1]))
         self.features = int(features)
@@ -202,7 +247,7 @@ class AffineCost(SquaredResidualCost):
 
     kind = "affine"
 
-    def __init__(self, dX: int, dU: int, w_u: float, inputs: tuple[int, ...] | None = None) -> None:
+    def __init__(self, dX: int, dU: int, w_u: float, inputs: CostInputs | None = None) -> None:
         super().__init__(dX, dU, w_u, inputs)
         self.A = nn.Linear(self.dIn, self.dIn, dtype=DTYPE)
 
@@ -219,33 +264,32 @@ class QuadraticCost(Cost):
 
     kind = "quadratic"
 
-    def __init__(self, dX: int, dU: int, w_u: float, inputs: tuple[int, ...] | None = None) -> None:
+    def __init__(self, dX: int, dU: int, w_u: float, inputs: CostInputs | None = None) -> None:
         super().__init__(dX, dU, w_u, inputs)
         n = self.dIn + dU
         self.L = nn.Parameter(torch.eye(n, dtype=DTYPE) + 0.1 * torch.randn(n, n, dtype=DTYPE).tril(-1))
         self.p = nn.Parameter(torch.zeros(n, dtype=DTYPE))
 
-    def _P(self) -> torch.Tensor:
+    def _quadratic(self) -> torch.Tensor:
         L = self.L.tril()
         return L @ L.T
 
     def step_and_state_costs(self, X: torch.Tensor, U: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = torch.cat([self.normalised_inputs(X), U], dim=-1)
-        quad = 0.5 * torch.einsum("...i,ij,...j->...", z, self._P(), z)
+        quad = 0.5 * torch.einsum("...i,ij,...j->...", z, self._quadratic(), z)
         return quad + z @ self.p + self.w_u * (U * U).sum(-1), self.state_cost(X)
 
     def state_cost(self, X: torch.Tensor) -> torch.Tensor:
         xn = self.normalised_inputs(X)
-        Pxx = self._P()[: self.dIn, : self.dIn]
+        Pxx = self._quadratic()[: self.dIn, : self.dIn]
         return 0.5 * torch.einsum("...i,ij,...j->...", xn, Pxx, xn) + xn @ self.p[: self.dIn]
 
     def derivatives(self, X: torch.Tensor, U: torch.Tensor) -> Derivatives:
         d = self.dIn
         z = torch.cat([self.normalised_inputs(X), U], dim=-1)
-        s = torch.cat([self.input_scale(), torch.ones(self.dU, dtype=DTYPE)])
-        P = self._P()
-        g = (z @ P + self.p) * s                       # ∇_z of the quadratic part in raw units
-        H = (s[:, None] * P * s[None, :]).expand(*z.shape[:-1], *P.shape)
+        P = self._quadratic()
+        g = z @ P + self.p                             # ∇ of the quadratic part in (x̃, u)
+        H = P.expand(*z.shape[:-1], *P.shape)
         lu_a, luu_a, _ = self._action_derivatives(U)
         l = self.forward(X, U)
         return Derivatives(l, self.to_state(g[..., :d]), g[..., d:] + lu_a, self.to_state(H[..., :d, :d], axes=2),
@@ -253,9 +297,10 @@ class QuadraticCost(Cost):
 
 
 def build_cost(kind: str, dX: int, dU: int, settings: IOCSettings, *, seed: int = 0,
-               inputs: tuple[int, ...] | None = None) -> Cost:
-    """The cost of ``kind`` ("nn" | "affine" | "quadratic") seeing state dimensions ``inputs`` (None:
-    all; §6.2 "the input to the cost function"), its weights initialised from ``seed``."""
+               inputs: CostInputs | None = None) -> Cost:
+    """The cost of ``kind`` ("nn" | "affine" | "quadratic") seeing ``inputs`` (state indices i and
+    differences (i, j) = x_i − x_j; None: all of x; §6.2 "the input to the cost function"), its
+    weights initialised from ``seed``."""
     if kind not in COST_KINDS:
         raise UserError(f"ioc settings: cost: must be one of {', '.join(COST_KINDS)}, got {kind!r}")
     if dX < 1 or dU < 1:
@@ -276,7 +321,7 @@ def cost_from_spec(spec: dict[str, Any]) -> Cost:
                                w_u=spec["w_u"])
         inputs = spec.get("inputs")
         return build_cost(spec["kind"], spec["dX"], spec["dU"], settings,
-                          inputs=tuple(inputs) if inputs is not None else None)
+                          inputs=None if inputs is None else tuple(e if isinstance(e, int) else tuple(e) for e in inputs))
     except KeyError as e:
         raise UserError(f"cost metadata: {e.args[0]}: missing") from None
 
@@ -289,8 +334,14 @@ def cost_state_arrays(cost: Cost) -> dict[str, torch.Tensor]:
 def restore_cost(arrays: dict[str, torch.Tensor], spec: dict[str, Any]) -> Cost:
     """Inverse of (:func:`cost_state_arrays`, :meth:`Cost.spec`)."""
     cost = cost_from_spec(spec)
+    arrays = {k: v.to(DTYPE) for k, v in arrays.items()}
+    if cost._indices_only and not cost._identity:
+        # weights written when the normaliser spanned all of x: its entries of the cost's inputs
+        for key in ("normaliser.mean", "normaliser.std"):
+            if key in arrays and arrays[key].shape == (cost.dX,):
+                arrays[key] = arrays[key][cost._index]
     try:
-        cost.load_state_dict({k: v.to(DTYPE) for k, v in arrays.items()}, strict=True)
+        cost.load_state_dict(arrays, strict=True)
     except RuntimeError as e:
         raise UserError(f"cost weights: {str(e).splitlines()[0]}") from None
     return cost

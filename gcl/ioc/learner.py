@@ -62,7 +62,7 @@ class CostLearner:
         demo_X, demo_U = check_trajectories(demo_X, demo_U, "demos", cost.dX, cost.dU)
         labels = _check_conditions(demo_conditions, demo_X.shape[0])
         if settings.normalise_inputs and not cost.normaliser.is_fitted:
-            cost.normaliser.fit(demo_X, settings.std_floor)
+            cost.fit_normaliser(demo_X, settings.std_floor)
         stores = {}
         for c in np.unique(labels).tolist():
             X, U = demo_X[labels == c], demo_U[labels == c]

@@ -20,10 +20,10 @@ def _data(seed: int = 0, N: int = 3, T: int = 4, dX: int = 3, dU: int = 2):
     return rng.normal(size=(N, T, dX)), rng.normal(size=(N, T, dU))
 
 
-def _fitted_cost(kind: str, inputs: tuple[int, ...] | None = None):
+def _fitted_cost(kind: str, inputs: tuple | None = None):
     cost = build_cost(kind, 3, 2, SETTINGS, seed=SEED, inputs=inputs)
     X, _ = _data(9, N=20)
-    cost.normaliser.fit(2.0 * X + 0.5, SETTINGS.std_floor)
+    cost.fit_normaliser(2.0 * X + 0.5, SETTINGS.std_floor)
     return cost
 
 
@@ -36,9 +36,9 @@ def _step_cost(cost, x: np.ndarray, u: np.ndarray) -> float:
     return float(cost.evaluate(x[None, None], u[None, None])[0, 0])
 
 
-@pytest.mark.parametrize("inputs", [None, (0, 2)])
+@pytest.mark.parametrize("inputs", [None, (0, 2), ((0, 2), 1)])
 @pytest.mark.parametrize("kind", KINDS)
-def test_derivatives_match_finite_differences(kind: str, inputs: tuple[int, ...] | None) -> None:
+def test_derivatives_match_finite_differences(kind: str, inputs: tuple | None) -> None:
     cost = _fitted_cost(kind, inputs)
     X, U = _data()
     d = _derivs(cost, X, U)
@@ -110,6 +110,28 @@ def test_a_cost_of_some_inputs_ignores_the_others(kind: str) -> None:
     back = restore_cost(cost_state_arrays(cost), cost.spec())
     np.testing.assert_array_equal(back.evaluate(X, U), cost.evaluate(X, U))
     for bad in ((), (0, 0), (3,)):
+        with pytest.raises(UserError, match="inputs"):
+            build_cost(kind, 3, 2, SETTINGS, seed=SEED, inputs=bad)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_cost_of_a_difference_is_the_same_wherever_the_pair_sits(kind: str) -> None:
+    """§6.2's dish cost sees the gripper relative to the target: with input x_0 − x_2 (and x_1), a
+    shift of both x_0 and x_2 changes neither the cost nor its derivatives, and they have no slope
+    along that shift."""
+    cost = _fitted_cost(kind, ((0, 2), 1))
+    X, U = _data()
+    shifted = X.copy()
+    shifted[..., [0, 2]] += 1.7
+    np.testing.assert_allclose(cost.evaluate(shifted, U), cost.evaluate(X, U), rtol=1e-12, atol=1e-12)
+    d, e = _derivs(cost, X, U), _derivs(cost, shifted, U)
+    np.testing.assert_allclose(e.lx.numpy(), d.lx.numpy(), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose((d.lx[..., 0] + d.lx[..., 2]).numpy(), 0.0, atol=1e-12)
+    assert d.lx[..., 0].abs().sum() > 0
+    assert cost.spec()["inputs"] == [[0, 2], 1]
+    back = restore_cost(cost_state_arrays(cost), cost.spec())
+    np.testing.assert_array_equal(back.evaluate(X, U), cost.evaluate(X, U))
+    for bad in (((0, 0),), ((0, 3),), ((0, 2), (0, 2)), ((0, 1, 2),)):
         with pytest.raises(UserError, match="inputs"):
             build_cost(kind, 3, 2, SETTINGS, seed=SEED, inputs=bad)
 

@@ -370,3 +370,12 @@ def test_cost_inputs_name_state_dimensions_and_keep_the_feature_points() -> None
     with pytest.raises(UserError, match="cost_inputs: elbow") as err:
         gcl_loop.cost_inputs(TrainSettings(task="peg7", cost_inputs=("elbow",)), peg, peg.dX)
     assert "\n" not in str(err.value)
+    # the gripper relative to the cube (§6.2's dish cost), as differences of two state dimensions
+    lift = get_task("lift")
+    i = lift.state_names.index
+    relative = gcl_loop.cost_inputs(TrainSettings(task="lift", cost_inputs=("eef_x-cube_x", "cube_z", "eef_vx")),
+                                    lift, lift.dX)
+    assert relative == (i("eef_vx"), i("cube_z"), (i("eef_x"), i("cube_x")))
+    for bad in ("eef_x-elbow", "eef_x-eef_x", "eef_x-cube_x-cube_y"):
+        with pytest.raises(UserError, match=f"cost_inputs: {bad}"):
+            gcl_loop.cost_inputs(TrainSettings(task="lift", cost_inputs=(bad,)), lift, lift.dX)
