@@ -58,9 +58,12 @@ from gcl.algorithms.rollouts import (METRICS, LiveFeatures, SampleRequest, Sampl
 def train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> list[Condition]:
     """The conditions to run GCL on: training conditions (default: those with demos), or with
     ``split="test"`` the test conditions, as in paper Fig. 2 (IOC run on each test condition)."""
-    # training indices past the task's fixed ones are its fixed draws (demos generated with --conditions)
+    # training indices past the task's fixed ones are its fixed draws (demos generated with --conditions);
+    # val is a stream of draws, so any index names one
     needed = max([*demos.conditions, *(settings.conditions or [])], default=0) + 1
-    available = task.conditions(settings.split, count=needed if settings.split == "train" else None)
+    if settings.split == "val":
+        needed = max(needed, len(task.conditions("val")))
+    available = task.conditions(settings.split, count=needed if settings.split in ("train", "val") else None)
     if settings.conditions is None:
         wanted = sorted(set(demos.conditions)) if settings.split == "train" else list(range(len(available)))
     else:

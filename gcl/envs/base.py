@@ -193,8 +193,10 @@ class Task(abc.ABC):
         return cache[key]
 
     def condition(self, split: str, index: int) -> Condition:
-        """The condition ``index`` of ``split`` (a training index past the fixed ones is a draw)."""
-        conds = self.conditions(split, count=index + 1 if split == "train" else None)
+        """The condition ``index`` of ``split`` (a training index past the fixed ones, or any val
+        index, is a draw)."""
+        conds = self.conditions(split, count=max(index + 1, VAL_CONDITIONS) if split == "val"
+                                else index + 1 if split == "train" else None)
         if not 0 <= index < len(conds):
             raise UserError(f"task {self.name}: condition {split}/{index}: index out of range 0..{len(conds) - 1}")
         return conds[index]

@@ -42,6 +42,9 @@ def test_val_and_extra_training_conditions_are_fixed_draws() -> None:
     assert [c.to_json() for c in train8[:4]] == [c.to_json() for c in task.conditions("train")]
     assert task.condition("train", 6).to_json() == train8[6].to_json()
     assert {_key(c) for c in train8[4:]}.isdisjoint({_key(c) for c in val})
+    # val is a stream of draws: an index past the first four names the same draw whatever asks for it
+    assert task.condition("val", 9).to_json() == task.conditions("val", count=12)[9].to_json()
+    assert task.condition("val", 2).to_json() == val[2].to_json()
     starts = np.array([c.params["start"] for c in task.random_conditions(200, seed=0)])
     assert np.all(starts >= np.array([-1.1, -0.8])) and np.all(starts <= np.array([-0.9, 0.8]))
     assert starts[:, 1].std() > 0.3  # spread over the band, not one point
