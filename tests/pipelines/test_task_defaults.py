@@ -24,7 +24,9 @@ def test_task_files_hold_the_learner_defaults() -> None:
     assert task_defaults("nav2d") == {"iterations": 30, "ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
                                       "gps": {"conditions": 32, "hidden": [128, 128], "steps": 300}}
     assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}, "gps": {"conditions": 6}}
-    assert task_defaults("lift") == {"init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0},
+    assert task_defaults("lift") == {"cost_inputs": ["eef_x-cube_x", "eef_y-cube_y", "eef_z-cube_z", "eef_vx", "eef_vy",
+                                                     "eef_vz", "finger_l", "finger_r", "cube_z"],
+                                     "init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0},
                                      "gps": {"demo_weight": 1.0, "conditions": 6}}
     assert task_defaults("peg7")["ioc"] == {"lcr_weight": 0.0, "mono_weight": 100.0, "mono_margin": -1.0}
     # every file names a built-in task or a robosuite env family of dataset tasks, and every task's file builds
@@ -69,6 +71,12 @@ def test_task_defaults_and_overrides_reach_the_ioc_settings() -> None:
     assert peg.cost_inputs == ("tip_dx", "tip_dy", "tip_dz", "top_dx", "top_dy", "top_dz")
     assert cost_inputs(peg, task, task.dX) == tuple(range(14, 20))
     assert _train(task="peg7", cost_inputs=["all"]).cost_inputs == ("all",)
+    # lift's cost sees the gripper relative to the cube, not where the cube is on the table
+    lift = get_task("lift")
+    seen = cost_inputs(_train(task="lift"), lift, lift.dX)
+    i = lift.state_names.index
+    assert {(i("eef_x"), i("cube_x")), (i("eef_y"), i("cube_y")), i("cube_z")} <= set(seen)
+    assert i("cube_x") not in seen and i("cube_y") not in seen and i("eef_x") not in seen
 
 
 def test_settings_built_in_python_do_not_get_the_task_file() -> None:
