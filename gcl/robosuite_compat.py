@@ -44,8 +44,9 @@ def _below_error(record: logging.LogRecord) -> bool:
 
 @lru_cache(maxsize=1)
 def import_robosuite() -> ModuleType:
-    """``import robosuite`` with its console logging cut to errors and OpenCV image convention (row 0
-    at the top); robosuite's import is slow and logs warnings about optional extras."""
+    """``import robosuite`` with its console logging cut to errors, OpenCV image convention (row 0
+    at the top) and robot-only models compiled when read (:func:`defer_robot_only_models`);
+    robosuite's import is slow and logs warnings about optional extras."""
     logging.getLogger("robosuite_logs").addFilter(_below_error)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -53,7 +54,49 @@ def import_robosuite() -> ModuleType:
         import robosuite.macros as macros
     macros.IMAGE_CONVENTION = "opencv"
     logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
+    defer_robot_only_models()
     return robosuite
+
+
+def defer_robot_only_models() -> None:
+    """Compile robosuite's robot-only MjModels when first read, not at every env build.
+
+    ``Robot.load_model`` ends with ``RobotModel.set_mujoco_model()``, which compiles the robot's own
+    XML into an MjModel (more than half of building a Lift env) that only robosuite's whole-body IK
+    reads; no controller this project builds does. The XML is serialised at that moment, as
+    robosuite would compile it, and compiled on the first read of ``robot_model.mujoco_model``, so
+    a reader gets the same model. (Such a late compile replaces MuJoCo's last-loaded XML, which
+    ``MjSim.model.get_xml`` returns.)"""
+    from xml.etree import ElementTree
+
+    from robosuite.models.robots.robot_model import RobotModel
+
+    if getattr(RobotModel, "_gcl_deferred", False):
+        return
+
+    def set_mujoco_model(self: Any, mujoco_model: Any = None) -> None:
+        if mujoco_model is not None:
+            self.mujoco_model = mujoco_model
+        else:
+            self.__dict__["_gcl_mujoco_model"] = None
+            self.__dict__["_gcl_robot_xml"] = ElementTree.tostring(self.root, encoding="unicode")
+
+    def get(self: Any) -> Any:
+        xml = self.__dict__.pop("_gcl_robot_xml", None)
+        if xml is not None:
+            import mujoco
+
+            self.__dict__["_gcl_mujoco_model"] = mujoco.MjModel.from_xml_string(xml)
+        return self.__dict__.get("_gcl_mujoco_model")
+
+    def put(self: Any, value: Any) -> None:
+        self.__dict__.pop("_gcl_robot_xml", None)
+        self.__dict__["_gcl_mujoco_model"] = value
+
+    RobotModel._gcl_eager_set_mujoco_model = RobotModel.set_mujoco_model  # robosuite's own (benchmarks)
+    RobotModel.set_mujoco_model = set_mujoco_model
+    RobotModel.mujoco_model = property(get, put, doc="the robot-only MjModel, compiled when first read")
+    RobotModel._gcl_deferred = True
 NEW_LAYOUT, OLD_LAYOUT = "1.5", "1.4"  # robosuite ≥ 1.5 / robosuite 1.2–1.4 observation layouts
 VIEW_MODALITY = "robomimic"  # the added observables' modality (their concatenation: robomimic-state)
 

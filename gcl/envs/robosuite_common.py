@@ -198,16 +198,19 @@ class RobosuiteTask(Task):
         """(environment name or class, OSC arm controller type, extra constructor arguments)."""
 
     def sim(self) -> PandaSim:
-        """The one robosuite env of this task (built on first use, ~2 s); episodes share it."""
+        """The one robosuite env of this task (built on first use, about a second); episodes share it."""
         if self._sim is None:
-            env_name, arm, extra = self.robosuite_env()
-            env = make_env(env_name, robots="Panda", controller_configs=panda_controller_config(arm),
-                           initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
-                           use_camera_obs=False, control_freq=int(round(1 / self.dt)), horizon=10_000,
-                           ignore_done=True, hard_reset=False, **extra)
-            self._sim = PandaSim(env)
+            self._sim = PandaSim(self.new_robosuite_env())
             self._sim.reset()
         return self._sim
+
+    def new_robosuite_env(self) -> Any:
+        """A new robosuite env with this task's arguments (no renderer, no camera observations)."""
+        env_name, arm, extra = self.robosuite_env()
+        return make_env(env_name, robots="Panda", controller_configs=panda_controller_config(arm),
+                        initialization_noise=None, has_renderer=False, has_offscreen_renderer=False,
+                        use_camera_obs=False, control_freq=int(round(1 / self.dt)), horizon=10_000,
+                        ignore_done=True, hard_reset=False, **extra)
 
     def close(self) -> None:
         """Free the shared simulator's OSMesa renderers (also done at interpreter exit)."""

@@ -292,3 +292,22 @@ def test_a_robomimic_v141_lift_demo_replays_and_succeeds(tmp_path) -> None:
         assert env.success()
     finally:
         task.close()
+
+
+def test_a_robot_only_model_is_compiled_when_read_and_is_robosuites(envs) -> None:
+    """robosuite compiles a robot-only MjModel at every env build; import_robosuite defers it to the
+    first read, which gives the model robosuite's own compile of that moment's robot XML gives."""
+    import mujoco
+
+    robot_model = envs["Lift"].robots[0].robot_model
+    assert "_gcl_robot_xml" in robot_model.__dict__  # not compiled by the build
+    xml = robot_model.__dict__["_gcl_robot_xml"]
+    model = robot_model.mujoco_model
+    eager = mujoco.MjModel.from_xml_string(xml)
+    assert isinstance(model, mujoco.MjModel) and robot_model.mujoco_model is model
+    assert (model.nq, model.nbody, model.njnt, model.nu) == (eager.nq, eager.nbody, eager.njnt, eager.nu)
+    assert [model.body(i).name for i in range(model.nbody)] == [eager.body(i).name for i in range(eager.nbody)]
+    assert "robot0_link7" in [model.body(i).name for i in range(model.nbody)]
+    # a model handed in is kept as it is
+    robot_model.set_mujoco_model(eager)
+    assert robot_model.mujoco_model is eager
