@@ -98,9 +98,8 @@ def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int | tup
     names = tuple(settings.cost_inputs)
     if names == ("all",):
         return None
-    parts = {n: n.split("-") if "-" in n else [n] for n in names}
-    unknown = [n for n, ps in parts.items() if len(ps) > 2 or any(p not in task.state_names for p in ps)
-               or (len(ps) == 2 and ps[0] == ps[1])]
+    parts = {n: _input_parts(n, task.state_names) for n in names}
+    unknown = [n for n, ps in parts.items() if ps is None]
     if unknown:
         raise UserError(f"train.cost_inputs: {', '.join(unknown)}: not state names of {task.name} "
                         f"({', '.join(task.state_names)}), differences A-B of two of them, or all")
@@ -108,6 +107,16 @@ def cost_inputs(settings: TrainSettings, task: Task, dZ: int) -> tuple[int | tup
     entries = [index(ps[0]) if len(ps) == 1 else (index(ps[0]), index(ps[1])) for ps in parts.values()]
     singles = sorted(e for e in entries if isinstance(e, int))
     return tuple(singles) + tuple(e for e in entries if not isinstance(e, int)) + tuple(range(task.dX, dZ))
+
+
+def _input_parts(name: str, state_names: tuple[str, ...]) -> list[str] | None:
+    """``[name]`` for a state name, ``[a, b]`` for a difference "a-b" of two different ones (a name
+    may itself hold "-", as robosuite's ``object-state`` does), None otherwise."""
+    if name in state_names:
+        return [name]
+    splits = [[name[:i], name[i + 1:]] for i, ch in enumerate(name) if ch == "-"]
+    found = [ps for ps in splits if ps[0] != ps[1] and ps[0] in state_names and ps[1] in state_names]
+    return found[0] if len(found) == 1 else None
 
 
 def _rng_json(rng: np.random.Generator) -> dict[str, Any]:

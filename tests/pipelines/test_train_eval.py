@@ -379,3 +379,11 @@ def test_cost_inputs_name_state_dimensions_and_keep_the_feature_points() -> None
     for bad in ("eef_x-elbow", "eef_x-eef_x", "eef_x-cube_x-cube_y"):
         with pytest.raises(UserError, match=f"cost_inputs: {bad}"):
             gcl_loop.cost_inputs(TrainSettings(task="lift", cost_inputs=(bad,)), lift, lift.dX)
+    # a dataset task's names may hold "-" themselves (robosuite's object-state)
+    names = ("object-state_0_3_0", "robot0_eef_pos_0", "a-b", "b-c", "a", "b", "c")
+    assert gcl_loop._input_parts("object-state_0_3_0", names) == ["object-state_0_3_0"]
+    assert gcl_loop._input_parts("robot0_eef_pos_0-object-state_0_3_0", names) == ["robot0_eef_pos_0",
+                                                                                   "object-state_0_3_0"]
+    assert gcl_loop._input_parts("a-b", names) == ["a-b"]
+    assert gcl_loop._input_parts("a-b-a", names) == ["a-b", "a"]
+    assert gcl_loop._input_parts("a-b-c", names) is None  # (a-b) - c or a - (b-c): ambiguous, refused
