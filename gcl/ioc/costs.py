@@ -34,20 +34,23 @@ DTYPE = torch.float64
 CostInputs = tuple[int | tuple[int, int], ...]
 
 
+def _index(i: Any) -> int | None:
+    return int(i) if isinstance(i, (int, np.integer)) and not isinstance(i, bool) else None
+
+
+def _entry(entry: Any) -> int | tuple[int, int] | None:
+    """A state index, a pair of two different ones, or None for anything else."""
+    if isinstance(entry, (tuple, list)):
+        pair = tuple(_index(i) for i in entry)
+        return pair if len(pair) == 2 and None not in pair and pair[0] != pair[1] else None
+    return _index(entry)
+
+
 def check_inputs(inputs: Any, dX: int) -> CostInputs:
     """``inputs`` as a tuple of distinct indices in 0..dX−1 and pairs of two different ones."""
-    out = []
-    for entry in inputs:
-        if isinstance(entry, (int, np.integer)) and not isinstance(entry, bool):
-            out.append(int(entry))
-        elif isinstance(entry, (tuple, list)) and len(entry) == 2 and all(
-                isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in entry) and entry[0] != entry[1]:
-            out.append((int(entry[0]), int(entry[1])))
-        else:
-            out = None
-            break
-    flat = [] if out is None else [i for e in out for i in ((e,) if isinstance(e, int) else e)]
-    if not out or len(set(out)) != len(out) or not all(0 <= i < dX for i in flat):
+    out = [_entry(e) for e in inputs]
+    flat = [i for e in out if e is not None for i in ((e,) if isinstance(e, int) else e)]
+    if not out or None in out or len(set(out)) != len(out) or not all(0 <= i < dX for i in flat):
         raise UserError(f"ioc settings: inputs: need distinct state indices in 0..{dX - 1} or pairs (i, j) of two of "
                         f"them, got {list(inputs)}")
     return tuple(out)
@@ -80,8 +83,7 @@ class Cost(nn.Module, abc.ABC):
         self.normaliser = InputNormaliser(self.dIn)
         self._identity = self.inputs == tuple(range(self.dX))
         self._indices_only = all(isinstance(i, int) for i in self.inputs)
-        self._index = torch.tensor([i for i in self.inputs if isinstance(i, int)] if self._indices_only else [],
-                                   dtype=torch.long)
+        self._index = torch.tensor(self.inputs if self._indices_only else (), dtype=torch.long)
         # x_in = x Pᵀ: a row per input, +1 on its dimension (and −1 on the one it is taken from)
         self._P = torch.zeros(self.dIn, self.dX, dtype=DTYPE)
         for row, entry in enumerate(self.inputs):
