@@ -61,8 +61,8 @@ def train_conditions(task: Task, settings: TrainSettings, demos: DemoSet) -> lis
     # training indices past the task's fixed ones are its fixed draws (demos generated with --conditions);
     # val is a stream of draws, so any index names one
     needed = max([*demos.conditions, *(settings.conditions or [])], default=0) + 1
-    if settings.split == "val":
-        needed = max(needed, len(task.conditions("val")))
+    if settings.split == "val":  # the demos' indices are training ones: only the asked val ones count
+        needed = max([len(task.conditions("val")), *[c + 1 for c in settings.conditions or []]])
     available = task.conditions(settings.split, count=needed if settings.split in ("train", "val") else None)
     if settings.conditions is None:
         wanted = sorted(set(demos.conditions)) if settings.split == "train" else list(range(len(available)))

@@ -352,6 +352,22 @@ def test_resume_after_sigkill_of_a_real_process(nav_demos: Path, tmp_path: Path)
     _assert_same_run(tmp_path / "uninterrupted", work)
 
 
+def test_val_conditions_are_the_first_four_or_the_named_draws(tmp_path: Path) -> None:
+    """train --split val runs the first four val draws, whatever training indices the demos hold,
+    or the val draws it names, past the fourth too (a tuning study's far-out conditions)."""
+    import numpy as np
+
+    from gcl.algorithms.demos import DemoSet
+    from gcl.envs import get_task
+
+    task = get_task("nav2d")
+    demos = DemoSet(tmp_path, np.zeros((2, task.horizon, task.dX)), np.zeros((2, task.horizon, task.dU)), [0, 7])
+    default = gcl_loop.train_conditions(task, TrainSettings(task="nav2d", split="val"), demos)
+    assert [c.name for c in default] == [f"nav2d/val/{i}" for i in range(4)]
+    named = gcl_loop.train_conditions(task, TrainSettings(task="nav2d", split="val", conditions=[1, 9]), demos)
+    assert [c.to_json() for c in named] == [task.condition("val", 1).to_json(), task.condition("val", 9).to_json()]
+
+
 def test_cost_inputs_name_state_dimensions_and_keep_the_feature_points() -> None:
     """§6.2: the cost sees chosen state dimensions (peg7: the peg points relative to their targets),
     plus with vision every feature-point dimension after the task state."""
