@@ -182,6 +182,8 @@ class CostLearner:
                       [self._samp_U[c][i] for c, i in zip(labels, sample_idx)])
         step_costs, state_costs = self.cost.step_and_state_costs(X, U)
         traj_cost = step_costs.sum(-1)
+        if s.start_relative:  # T c_θ(x_1) is a constant of the start, which no controller changes
+            traj_cost = traj_cost - state_costs.shape[-1] * state_costs[:, 0]
         n_demo = sum(len(i) for i in demo_idx)
         demo_end = np.cumsum([len(i) for i in demo_idx])
         samp_end = n_demo + np.cumsum([len(i) for i in sample_idx])

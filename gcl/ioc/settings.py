@@ -55,6 +55,10 @@ class IOCSettings:
     mono_weight: float = setting(1.0, low=0, help="weight of g_mono, Eq. 6, on demos")
     mono_margin: float = setting(1.0, help="g_mono = Σ max(0, c_t − c_{t−1} − margin)²: 1 lets the demo cost rise "
                                  "by up to 1 per step (Eq. 6), −1 demands a fall of 1 per step (cbfinn/gps)")
+    start_relative: bool = setting(False, help="score a trajectory by Σ_t [c_θ(x_t) − c_θ(x_1)] + w_u‖u_t‖² in "
+                                   "the IOC objective: the conditional max-ent likelihood's free offset of the start "
+                                   "(the context: a target, a cube) removed, so demos recorded at other starts than "
+                                   "the samples cannot be told apart by the start alone; no change for the policy step")
     demo_density_ridge: float = setting(0.1, low=0, help="demo density covariance += ridge·(mean action "
                                         "variance)·I (a tiny ridge lets the demo density dominate the weights)")
     normalise_inputs: bool = setting(True, help="fit the cost's input mean/std on the demos")

@@ -3,6 +3,8 @@ numerical safety and the unbounded objective without demos in the background (pa
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -149,3 +151,28 @@ def test_objective_without_demos_in_background_is_unbounded() -> None:
         for _ in range(400):
             losses.append(unbounded.update(1)["final_loss"])
     assert len(losses) < 400 and losses[-1] < losses[0] - 50.0
+
+
+@pytest.mark.parametrize("kind", ["nn", "quadratic"])
+def test_start_relative_cannot_tell_demos_from_samples_by_their_start(kind: str) -> None:
+    # demos and samples that rest at their start, apart only in where they start (the context: a
+    # target, a cube): scored relative to the start each trajectory costs 0, so the objective is
+    # log Σ ẑ_j = 0 whatever θ; scored absolutely the cost tells them apart by the start alone
+    rng = np.random.default_rng(3)
+    s = IOCSettings(hidden=(6, 5), features=4, demo_batch_size=0, sample_batch_size=0, lcr_weight=0.1,
+                    mono_weight=0.5, start_relative=True)
+    demo_X = np.repeat(rng.normal(0.0, 1.0, (6, 1, DX)), T, axis=1)
+    samp_X = np.repeat(rng.normal(2.0, 1.0, (8, 1, DX)), T, axis=1)
+    zeros = lambda X: np.zeros((*X.shape[:2], DU))
+    q = _controller(0.0, 1.0)
+    for seed in (0, 1):
+        losses = {}
+        for relative in (True, False):
+            settings = dataclasses.replace(s, start_relative=relative)
+            learner = CostLearner(build_cost(kind, DX, DU, settings, seed=seed), demo_X, zeros(demo_X), settings,
+                                  seed=seed)
+            learner.add_samples(samp_X, zeros(samp_X), q)
+            losses[relative] = learner.objective({0: (np.arange(6), np.arange(8))})[1]
+        assert losses[True]["ioc"] == pytest.approx(0.0, abs=1e-9)
+        assert losses[True]["loss"] == pytest.approx(0.0, abs=1e-9)
+        assert abs(losses[False]["ioc"]) > 1e-3
