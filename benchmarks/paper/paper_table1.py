@@ -71,6 +71,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the conditions each IOC run learns on: test (what is reported) or val (tuning, docs/tuning.md)")
     p.add_argument("--methods", default="relent,gcl,bc", help="a subset for a tuning run, e.g. gcl")
     p.add_argument("--episodes", type=int, default=25, help="expert demos per seed (the paper's 25-30)")
+    p.add_argument("--demo-conditions", type=int, default=None,
+                   help="training conditions the demos are recorded on, round robin (default: the task's fixed ones)")
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
@@ -97,7 +99,8 @@ def inputs_job(job: dict) -> dict:
     root = Path(job["root"])
     demos = cached_stage(stages.plan_ingest(stage_settings("ingest", {
         "generate": job["task"], "episodes": job["episodes"], "seed": job["seed"],
-        "image_size": [job["image_size"]] * 2})), root)
+        "image_size": [job["image_size"]] * 2,
+        **({"conditions": job["demo_conditions"]} if job.get("demo_conditions") else {})})), root)
     out = {"demos": str(demos), "features": None, "build_seconds": build_seconds(demos)}
     if job["vision"]:
         features = cached_stage(stages.plan_features(stage_settings("features", {
@@ -159,7 +162,8 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     if unknown:
         raise SystemExit(f"--methods: unknown method(s) {', '.join(unknown)} (relent, gcl, bc)")
     overrides = train_overrides(args.train_set)
-    base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size}
+    base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size,
+            "demo_conditions": args.demo_conditions}
     prep = [base | {"task": t, "seed": s, "vision": t in VISION_TASKS, "points": args.points, "epochs": args.epochs,
                     "temperature": args.temperature,
                     "label": f"inputs {t} seed {s}"} for t in tasks for s in seeds]
