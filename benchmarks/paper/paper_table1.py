@@ -50,6 +50,11 @@ from benchmarks.common.stats import Interval, format_interval, separated, t_inte
 VISION_TASKS = ("reach_visual",)
 # q_0's exploration variance per task (a fraction of the squared half action range); docs/tuning.md
 NOISY_Q0 = {"reach_visual": 0.1, "lift": 0.03}
+# training conditions the demos are recorded on, round robin, per task (default: the task's fixed ones);
+# reach_visual's 25 demos each reach a target of their own, as the paper's visual task was shown with the
+# target moved between demonstrations, so that its cost can learn what the target's feature points
+# mean (docs/tuning.md: chosen on val draws)
+DEMO_CONDITIONS = {"reach_visual": 25}
 COLUMNS = ("initial", "relent", "bc", "gcl_policy", "gcl_reopt", "gcl_global")
 LABEL = {"initial": "q_0", "relent": "RelEnt", "bc": "BC", "gcl_policy": "GCL policy", "gcl_reopt": "GCL reopt",
          "gcl_global": "GCL global"}
@@ -72,7 +77,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--methods", default="relent,gcl,bc", help="a subset for a tuning run, e.g. gcl")
     p.add_argument("--episodes", type=int, default=25, help="expert demos per seed (the paper's 25-30)")
     p.add_argument("--demo-conditions", type=int, default=None,
-                   help="training conditions the demos are recorded on, round robin (default: the task's fixed ones)")
+                   help="training conditions the demos are recorded on, round robin, for every task (default: per "
+                   "task, " + ", ".join(f"{t} {v}" for t, v in DEMO_CONDITIONS.items()) + "; others: the task's fixed ones)")
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=30, help="spatial autoencoder epochs (the demo's)")
     p.add_argument("--points", type=int, default=16, help="feature points before pruning (the demo's)")
@@ -153,6 +159,11 @@ def run_job(job: dict) -> dict:
 
 
 # -- the grid --------------------------------------------------------------------------------------
+def demo_conditions(args: argparse.Namespace, task: str) -> int | None:
+    """How many training conditions ``task``'s demos are recorded on (None: the task's fixed ones)."""
+    return DEMO_CONDITIONS.get(task) if args.demo_conditions is None else args.demo_conditions
+
+
 def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     conditions = [int(c) for c in args.conditions.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -162,9 +173,9 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     if unknown:
         raise SystemExit(f"--methods: unknown method(s) {', '.join(unknown)} (relent, gcl, bc)")
     overrides = train_overrides(args.train_set)
-    base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size,
-            "demo_conditions": args.demo_conditions}
+    base = {"root": str(root), "episodes": args.episodes, "image_size": args.image_size}
     prep = [base | {"task": t, "seed": s, "vision": t in VISION_TASKS, "points": args.points, "epochs": args.epochs,
+                    "demo_conditions": demo_conditions(args, t),
                     "temperature": args.temperature,
                     "label": f"inputs {t} seed {s}"} for t in tasks for s in seeds]
     print(f"table1: {len(prep)} demo sets (and features) on {workers} worker(s)", file=sys.stderr)

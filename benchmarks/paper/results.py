@@ -261,10 +261,23 @@ def fig2_section(fig2: dict, fig2_args: argparse.Namespace) -> list[str]:
     ]
 
 
+def demo_spread(table1_args: argparse.Namespace) -> str:
+    """Where each task's Table 1 demos are recorded: so many training conditions, or its fixed ones."""
+    from gcl.envs import get_task
+
+    parts = []
+    for task in table1_args.tasks.split(","):
+        n = paper_table1.demo_conditions(table1_args, task)
+        fixed = len(get_task(task).fixed_conditions("train"))
+        parts.append(f"{task} {n} training conditions" if n else f"{task} its {fixed} fixed training conditions")
+    return ", ".join(parts)
+
+
 def table1_section(table1: dict, table1_args: argparse.Namespace) -> list[str]:
     return [
         f"## Table 1: success rate on test conditions {table1['conditions']} (higher is better)", "",
-        f"Demos: {table1_args.episodes}; one IOC run per test condition; iterations × samples per iteration: "
+        f"Demos: {table1_args.episodes}, recorded on {demo_spread(table1_args)}; one IOC run per test "
+        "condition; iterations × samples per iteration: "
         f"{table1_args.iterations} × {table1_args.samples_per_iter}; q_0 demo-fitted and noisy; ε "
         f"{table1_args.kl_step}; scored rollouts per condition of a controller: {table1_args.rollouts}; GCL "
         f"reopt: policy steps from q_0 under GCL's final cost: {table1_args.reopt_iterations}; the vision "
