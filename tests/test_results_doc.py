@@ -114,3 +114,20 @@ def test_the_manipulation_section_scores_relent_when_it_ran() -> None:
     behind = "\n".join(results.body(None, None, None, None, None, None, args, EARLIER,
                                     _manipulation([0.9, 0.6], [1.0, 0.5], [0.3, 0.5], relent=[1.0, 0.9])))
     assert "- Manipulation, lift: RelEnt's global policy (95" in behind
+
+
+def test_table1_says_why_bc_is_ahead_from_the_training_success() -> None:
+    # seed 0: GCL's controllers reached BC's success and lost it; seed 1: level with BC (no line);
+    # seed 2: they never got as far as BC
+    cells = {c: {"per_seed": v, "interval": t_interval(v)} for c, v in
+             (("bc", [1.0, 1.0, 0.5]), ("gcl_global", [0.0, 1.0, 0.0]), ("gcl_policy", [1.0, 1.0, 1.0]))}
+    row = {"task": "reach_visual", "cost": "nn", "cells": cells, "verdict": "holds",
+           "gcl_training_success": [[0.3, 1.0, 0.9, 0.0], [0.2, 1.0], [0.1, 0.2, 0.3]]}
+    lines = [ln for ln in results.exceptions(None, {"rows": [row], "seeds": [0, 1, 2]}) if "Table 1" in ln]
+    assert len(lines) == 1 and "GCL global" in lines[0]  # the policy is not behind BC: no line of its own
+    assert "got there and lost it" in lines[0] and "seed 0 (BC 100 %, GCL global 0 %" in lines[0]
+    assert "peaked at 100 % at iteration 2 and ended at 0 %" in lines[0]
+    assert "never led" in lines[0] and "seed 2 (BC 50 %" in lines[0] and "seed 1 " not in lines[0]
+    # a result written before the training success was kept: the line without the why
+    old = {**row, "gcl_training_success": []}
+    assert [ln for ln in results.exceptions(None, {"rows": [old], "seeds": [0, 1, 2]}) if "Why" in ln] == []

@@ -154,8 +154,11 @@ def run_job(job: dict) -> dict:
             raise SystemExit(f"{ev / 'report.json'}: {record['variant']} lacks test condition(s) of {conditions}")
         variants[canonical_variant(record)] = {"per_condition": per, "samples": record["samples"],
                                        "rollouts_per_condition": int(per[0].get("rollouts", job["rollouts"]))}
-    return {"variants": variants, "train_seconds": build_seconds(run), "eval_seconds": build_seconds(ev),
-            "seconds": time.perf_counter() - t0}
+    # the success of each iteration's controllers on their own samples, mean over the conditions
+    training = [] if method == "bc" else [float(np.mean([c["success_rate"] for c in r["conditions"]]))
+                                          for r in read_json(run / "history.json") if r["controller"] != "final"]
+    return {"variants": variants, "training_success": training, "train_seconds": build_seconds(run),
+            "eval_seconds": build_seconds(ev), "seconds": time.perf_counter() - t0}
 
 
 # -- the grid --------------------------------------------------------------------------------------
@@ -216,8 +219,12 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
                 if per_seed:
                     cells[column] = {"per_seed": per_seed, "interval": t_interval(per_seed),
                                      "samples": sorted(samples), "rollouts_per_condition": sorted(rollouts)}
+            # per seed (in seed order), the GCL run's training success by iteration: where BC is ahead, the
+            # document says whether GCL's controllers got there and lost it, or never did
+            training = [result["training_success"] for job, result in zip(jobs, done, strict=True)
+                        if (job["task"], job["method"], job["cost"]) == (t, "gcl", cost)]
             rows.append({"task": t, "cost": cost, "vision": t in VISION_TASKS, "cells": cells,
-                         "verdict": verdict(cells)})
+                         "verdict": verdict(cells), "gcl_training_success": training})
     build = {"inputs": [r["build_seconds"] for r in inputs.values()],
              **{m: [r["train_seconds"] + r["eval_seconds"] for j, r in zip(jobs, done, strict=True) if j["method"] == m]
                 for m in ("relent", "gcl", "bc")}}

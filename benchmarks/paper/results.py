@@ -34,6 +34,8 @@ from typing import Any
 
 import gcl  # noqa: F401  (process defaults before mujoco)
 
+import numpy as np
+
 from gcl.files import replacing, write_json
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repo root, so that a script run by its path imports benchmarks.*
@@ -155,10 +157,10 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
         cells = row["cells"]
         for ours in ("gcl_policy", "gcl_global"):
             if ours in cells and "bc" in cells and cells["bc"]["interval"].mean > cells[ours]["interval"].mean:
-                lines.append(f"- Table 1, {row['task']} ({row['cost']}): BC "
-                             f"({percent(cells['bc']['interval'])}) is ahead of "
-                             f"{paper_table1.LABEL[ours]} "
-                             f"({percent(cells[ours]['interval'])}).")
+                lines.append(" ".join([f"- Table 1, {row['task']} ({row['cost']}): BC "
+                                       f"({percent(cells['bc']['interval'])}) is ahead of "
+                                       f"{paper_table1.LABEL[ours]} ({percent(cells[ours]['interval'])}).",
+                                       *table1_why(row, ours, table1["seeds"])]))
     for row in random["rows"]:
         ours, bc = row["cells"]["global"], row["cells"]["bc"]
         behind = [what for what, worse in (("success", bc["success"].mean > ours["success"].mean),
@@ -168,6 +170,33 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
             lines.append(f"- Random conditions, {row['task']}: BC is ahead of GCL global in mean "
                          f"{' and '.join(behind)}.")
     return lines
+
+
+def table1_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
+    """Why BC is ahead on a Table 1 row, from the runs: per seed where BC's success is above ``ours``,
+    whether GCL's controllers reached that success on their own samples during training and lost it
+    (the cost learned later led them off), or never reached it (the learned cost never led there)."""
+    bc, mine = row["cells"]["bc"]["per_seed"], row["cells"][ours]["per_seed"]
+    training = row.get("gcl_training_success") or []
+    if len(training) != len(seeds):  # a result written before the training success was kept
+        return []
+    lost, never = [], []
+    for seed, b, m, curve in zip(seeds, bc, mine, training, strict=True):
+        if b <= m or not curve:
+            continue
+        peak = int(np.argmax(curve))
+        entry = (f"seed {seed} (BC {100 * b:.0f} %, {paper_table1.LABEL[ours]} {100 * m:.0f} %: "
+                 f"its controllers' success on their own samples peaked at {100 * curve[peak]:.0f} % at "
+                 f"iteration {peak + 1} and ended at {100 * curve[-1]:.0f} %)")
+        (lost if curve[peak] >= b - 1e-9 and curve[peak] - curve[-1] >= 0.25 else never).append(entry)
+    out = []
+    if lost:
+        out.append("Why: GCL's controllers got there and lost it as the cost kept changing, on "
+                   + "; ".join(lost) + ".")
+    if never:
+        out.append(("Why: " if not lost else "And ") + "the learned cost never led GCL's controllers as far "
+                   "as BC's regression of the demos' actions, on " + "; ".join(never) + ".")
+    return out
 
 
 def dataset_build_seconds(dataset: dict) -> dict[str, list[float]]:
