@@ -131,3 +131,7 @@ def test_table1_says_why_bc_is_ahead_from_the_training_success() -> None:
     # a result written before the training success was kept: the line without the why
     old = {**row, "gcl_training_success": []}
     assert [ln for ln in results.exceptions(None, {"rows": [old], "seeds": [0, 1, 2]}) if "Why" in ln] == []
+    # a gap under 25 points on every seed is within one condition's rollouts: no reason claimed
+    close = {**row, "cells": {**cells, "gcl_global": {"per_seed": [0.9, 1.0, 0.4], "interval": t_interval([0.9, 1.0, 0.4])}}}
+    line = [ln for ln in results.exceptions(None, {"rows": [close], "seeds": [0, 1, 2]}) if "GCL global" in ln][0]
+    assert "under 25 points on every seed" in line and "Why" not in line

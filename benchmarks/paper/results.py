@@ -173,30 +173,31 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
 
 
 def table1_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
-    """Why BC is ahead on a Table 1 row, from the runs: per seed where BC's success is above ``ours``,
-    whether GCL's controllers reached that success on their own samples during training and lost it
-    (the cost learned later led them off), or never reached it (the learned cost never led there)."""
+    """Why BC is ahead on a Table 1 row, from the runs: per seed where BC's success is 25 points or
+    more above ``ours``, whether GCL's controllers reached BC's success on their own samples during
+    training and lost it (the cost learned later led them off), or never reached it (the learned cost
+    never led there); a smaller gap is within one test condition's rollouts and gets no reason."""
     bc, mine = row["cells"]["bc"]["per_seed"], row["cells"][ours]["per_seed"]
     training = row.get("gcl_training_success") or []
     if len(training) != len(seeds):  # a result written before the training success was kept
         return []
-    lost, never = [], []
+    groups: dict[str, list[str]] = {"lost": [], "never": [], "kept": []}
     for seed, b, m, curve in zip(seeds, bc, mine, training, strict=True):
-        if b <= m or not curve:
+        if b - m < 0.25 or not curve:
             continue
         peak = int(np.argmax(curve))
-        entry = (f"seed {seed} (BC {100 * b:.0f} %, {paper_table1.LABEL[ours]} {100 * m:.0f} %: "
-                 f"its controllers' success on their own samples peaked at {100 * curve[peak]:.0f} % at "
-                 f"iteration {peak + 1} and ended at {100 * curve[-1]:.0f} %)")
-        (lost if curve[peak] >= b - 1e-9 and curve[peak] - curve[-1] >= 0.25 else never).append(entry)
-    out = []
-    if lost:
-        out.append("Why: GCL's controllers got there and lost it as the cost kept changing, on "
-                   + "; ".join(lost) + ".")
-    if never:
-        out.append(("Why: " if not lost else "And ") + "the learned cost never led GCL's controllers as far "
-                   "as BC's regression of the demos' actions, on " + "; ".join(never) + ".")
-    return out
+        entry = (f"seed {seed} (BC {100 * b:.0f} %, {paper_table1.LABEL[ours]} {100 * m:.0f} %; its controllers' "
+                 f"success on their own samples peaked at {100 * curve[peak]:.0f} % at iteration {peak + 1} "
+                 f"and ended at {100 * curve[-1]:.0f} %)")
+        reached = curve[peak] >= b - 1e-9
+        groups["lost" if reached and curve[peak] - curve[-1] >= 0.25 else "kept" if reached else "never"].append(entry)
+    texts = {"lost": "GCL's controllers got there and lost it as the cost kept changing, on ",
+             "never": "the learned cost never led GCL's controllers as far as BC's regression of the demos' "
+                      "actions, on ",
+             "kept": "GCL's controllers kept BC's success on their own samples, but the scored policy did not, on "}
+    out = [("Why: " if not out_i else "And ") + texts[k] + "; ".join(groups[k]) + "."
+           for out_i, k in enumerate(k for k in ("lost", "never", "kept") if groups[k])]
+    return out or ["The gap is under 25 points on every seed (within one test condition's rollouts)."]
 
 
 def dataset_build_seconds(dataset: dict) -> dict[str, list[float]]:
