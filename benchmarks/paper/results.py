@@ -195,8 +195,8 @@ def table1_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
              "never": "the learned cost never led GCL's controllers as far as BC's regression of the demos' "
                       "actions, on ",
              "kept": "GCL's controllers kept BC's success on their own samples, but the scored policy did not, on "}
-    out = [("Why: " if not out_i else "And ") + texts[k] + "; ".join(groups[k]) + "."
-           for out_i, k in enumerate(k for k in ("lost", "never", "kept") if groups[k])]
+    kinds = [k for k in ("lost", "never", "kept") if groups[k]]
+    out = [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
     return out or ["The gap is under 25 points on every seed (within one test condition's rollouts)."]
 
 
