@@ -135,3 +135,40 @@ def test_table1_says_why_bc_is_ahead_from_the_training_success() -> None:
     close = {**row, "cells": {**cells, "gcl_global": {"per_seed": [0.9, 1.0, 0.4], "interval": t_interval([0.9, 1.0, 0.4])}}}
     line = [ln for ln in results.exceptions(None, {"rows": [close], "seeds": [0, 1, 2]}) if "GCL global" in ln][0]
     assert "under 25 points on every seed" in line and "Why" not in line
+
+
+def test_fig2_says_why_bc_is_ahead_from_the_learning_curves() -> None:
+    # lower is better. seed 0: GCL's controllers got below BC's 80 and rose again; seed 1: GCL ahead of
+    # BC (no entry); seed 2: its curve never reached BC's metric
+    cells = {c: {"per_seed": v, "interval": t_interval(v)} for c, v in
+             (("bc", [80.0, 80.0, 80.0]), ("gcl", [95.0, 75.0, 100.0]), ("relent", [120.0, 120.0, 120.0]))}
+    curves = {"GCL": [[(0, 130.0), (5, 78.0), (10, 95.0)], [(0, 120.0), (5, 90.0), (10, 75.0)],
+                      [(0, 140.0), (5, 110.0), (10, 100.0)]]}
+    row = {"task": "nav2d", "init": "demo", "cells": cells, "curves": curves, "verdict": "holds"}
+    lines = [ln for ln in results.exceptions({"rows": [row], "seeds": [3, 4, 5]}, None) if "BC" in ln]
+    assert len(lines) == 1 and "is ahead of GCL (" in lines[0]
+    assert "rose again" in lines[0] and "seed 3 (BC 80, GCL 95; its controllers' samples were best at 78 after 5" \
+        in lines[0]
+    assert "never led" in lines[0] and "within the protocol's 2 iterations" in lines[0] and "seed 5 (BC 80" in lines[0]
+    assert "seed 4 " not in lines[0]
+    # no curves (a result from before they were kept): the line without the why
+    bare = {**row, "curves": {}}
+    assert [ln for ln in results.exceptions({"rows": [bare], "seeds": [3, 4, 5]}, None) if "Why" in ln] == []
+
+
+def test_the_manipulation_section_says_why_bc_is_ahead_from_the_controllers() -> None:
+    # seed 0: BC 40 points ahead, the controllers still at 100 % on their training conditions (π_θ's
+    # transfer falls short); seed 1: 30 points ahead, the controllers fell to 20 %
+    result = _manipulation([0.5, 0.5], [0.9, 0.8], [0.1, 0.1])
+    for p, curve in zip(result["rows"][0]["per_seed"], ([1.0, 0.6, 1.0], [1.0, 0.9, 0.2]), strict=True):
+        p["gcl_training_success"] = curve
+    line = [ln for ln in results.exceptions(None, None, manipulation=result) if "BC (" in ln][0]
+    assert "what falls short is the global policy" in line and "seed 0 (BC 90 %, GCL global 50 %; its controllers " \
+        "100 % on their training conditions at the end, 100 % at best)" in line
+    assert "lost success on their own training conditions too, on seed 1 (BC 80 %" in line
+    # a gap under 25 points: no reason claimed
+    close = _manipulation([0.8, 0.8], [0.9, 0.9], [0.1, 0.1])
+    for p in close["rows"][0]["per_seed"]:
+        p["gcl_training_success"] = [1.0]
+    line = [ln for ln in results.exceptions(None, None, manipulation=close) if "BC (" in ln][0]
+    assert line.endswith("The gap is under 25 points on every seed.")

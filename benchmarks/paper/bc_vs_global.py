@@ -109,7 +109,8 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
                       "above_q0": cols["global"]["success"] >= cols["q_0"]["success"] + args.margin - 1e-9}
             if args.relent:
                 checks["above_relent"] = cols["global"]["success"] >= cols["relent"]["success"]
-            per_seed.append({"seed": s, **cols, **checks})
+            per_seed.append({"seed": s, **cols, **checks,
+                             "gcl_training_success": done[(t, "global", s)].get("training_success", [])})
         cells = {arm: {k: t_interval([p[arm][k] for p in per_seed]) for k in ("success", "metric")} for arm in scored}
         rows.append({"task": t, "metric": metric, "per_seed": per_seed, "cells": cells,
                      **{k: sum(p[k] for p in per_seed) for k in CHECKS if k in per_seed[0]}})

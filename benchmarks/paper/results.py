@@ -121,8 +121,8 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
     for row in (manipulation or {"rows": []})["rows"]:
         ours, bc, q0 = (row["cells"][a]["success"] for a in ("global", "bc", "q_0"))
         if bc.mean > ours.mean:
-            lines.append(f"- Manipulation, {row['task']}: BC ({percent(bc)}) is ahead of GCL global ({percent(ours)}) "
-                         "in mean success.")
+            lines.append(" ".join([f"- Manipulation, {row['task']}: BC ({percent(bc)}) is ahead of GCL global "
+                                   f"({percent(ours)}) in mean success.", *random_why(row)]))
         if ours.mean < q0.mean + manipulation["margin"]:
             lines.append(f"- Manipulation, {row['task']}: GCL global ({percent(ours)}) is less than "
                          f"{100 * manipulation['margin']:.0f} points above q_0 ({percent(q0)}).")
@@ -150,9 +150,10 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
         cells = row["cells"]
         for ours in ("gcl", "global"):
             if ours in cells and "bc" in cells and cells["bc"]["interval"].mean < cells[ours]["interval"].mean:
-                lines.append(f"- Fig. 2, {row['task']} from {row['init']} init: BC "
-                             f"({format_interval(cells['bc']['interval'])}) is ahead of {paper_fig2.LABEL[ours]} "
-                             f"({format_interval(cells[ours]['interval'])}).")
+                lines.append(" ".join([f"- Fig. 2, {row['task']} from {row['init']} init: BC "
+                                       f"({format_interval(cells['bc']['interval'])}) is ahead of "
+                                       f"{paper_fig2.LABEL[ours]} ({format_interval(cells[ours]['interval'])}).",
+                                       *fig2_why(row, ours, fig2["seeds"])]))
     for row in table1["rows"]:
         cells = row["cells"]
         for ours in ("gcl_policy", "gcl_global"):
@@ -167,8 +168,8 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
                                            (row["metric"].replace("_", " "), bc["metric"].mean < ours["metric"].mean))
                   if worse]
         if behind:
-            lines.append(f"- Random conditions, {row['task']}: BC is ahead of GCL global in mean "
-                         f"{' and '.join(behind)}.")
+            lines.append(" ".join([f"- Random conditions, {row['task']}: BC is ahead of GCL global in mean "
+                                   f"{' and '.join(behind)}.", *random_why(row)]))
     return lines
 
 
@@ -198,6 +199,55 @@ def table1_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
     kinds = [k for k in ("lost", "never", "kept") if groups[k]]
     out = [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
     return out or ["The gap is under 25 points on every seed (within one test condition's rollouts)."]
+
+
+def fig2_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
+    """Why BC's final metric is below ``ours`` on a Fig. 2 row (lower is better), from GCL's learning
+    curves (its controllers' metric on their own samples, iteration by iteration): per seed where BC
+    is ahead, whether the controllers got below BC's metric during training and rose above it again,
+    or never got there within the protocol's iterations."""
+    bc, mine = row["cells"]["bc"]["per_seed"], row["cells"][ours]["per_seed"]
+    curves = row.get("curves", {}).get(paper_fig2.LABEL["gcl"]) or []
+    if len(curves) != len(seeds) or len(bc) != len(seeds):
+        return []
+    groups: dict[str, list[str]] = {"lost": [], "never": []}
+    for seed, b, m, curve in zip(seeds, bc, mine, curves, strict=True):
+        if b >= m or not curve:
+            continue
+        values = [v for _, v in curve]
+        best = int(np.argmin(values))
+        groups["lost" if values[best] <= b else "never"].append(
+            f"seed {seed} (BC {b:.3g}, {paper_fig2.LABEL[ours]} {m:.3g}; its controllers' samples were best at "
+            f"{values[best]:.3g} after {curve[best][0]:.0f} samples and ended at {values[-1]:.3g})")
+    texts = {"lost": "GCL's controllers got below BC's metric on their own samples and rose again as the cost kept "
+                     "changing, on ",
+             "never": f"within the protocol's {len(curves[0]) - 1} iterations the learned cost never led GCL's "
+                      "controllers to BC's metric, on "}
+    kinds = [k for k in ("lost", "never") if groups[k]]
+    return [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
+
+
+def random_why(row: dict) -> list[str]:
+    """Why BC's success on random conditions is ahead of GCL's global policy, from the GCL run's
+    history: per seed where BC is 25 points or more ahead, whether the run's controllers still
+    succeeded on their own training conditions at the end (then what falls short is π_θ on
+    conditions no controller trained on) or had lost their success there too."""
+    groups: dict[str, list[str]] = {"held": [], "fell": []}
+    for p in row["per_seed"]:
+        curve = p.get("gcl_training_success") or []
+        b, m = p["bc"]["success"], p["global"]["success"]
+        if b - m < 0.25 or not curve:
+            continue
+        entry = (f"seed {p['seed']} (BC {100 * b:.0f} %, GCL global {100 * m:.0f} %; its controllers "
+                 f"{100 * curve[-1]:.0f} % on their training conditions at the end, {100 * max(curve):.0f} % at best)")
+        groups["held" if curve[-1] >= b - 1e-9 else "fell"].append(entry)
+    texts = {"held": "GCL's controllers kept their success on their own training conditions, so what falls short "
+                     "is the global policy on conditions no controller trained on, on ",
+             "fell": "GCL's controllers lost success on their own training conditions too, on "}
+    kinds = [k for k in ("held", "fell") if groups[k]]
+    if not kinds and any(p.get("gcl_training_success") for p in row["per_seed"]):
+        return ["The gap is under 25 points on every seed."]
+    return [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
 
 
 def dataset_build_seconds(dataset: dict) -> dict[str, list[float]]:

@@ -62,6 +62,10 @@ def run_job(job: dict) -> dict:
             "final_distance": {v: float(r["final_distance"]) for v, r in records.items()},
             "true_cost": {v: float(r["true_cost"]) for v, r in records.items() if "true_cost" in r},
             "train_seconds": build_seconds(run), "iterations": read_json(run / "run.json")["iterations"],
+            # the controllers' success on their own samples at their training conditions, per iteration
+            # (none for BC, which has no controllers)
+            "training_success": [float(h["success_rate"]) for h in read_json(run / "history.json")
+                                 if "success_rate" in h],
             "seconds": time.perf_counter() - t0}
 
 
