@@ -23,7 +23,8 @@ def test_task_files_hold_the_learner_defaults() -> None:
         assert tomllib.load(fh)["train"]["ioc"]["lcr_weight"] == 0.0
     assert task_defaults("nav2d") == {"iterations": 30, "ioc": {"w_u": 0.05}, "traj_opt": {"kl_step": 0.3},
                                       "gps": {"conditions": 32, "hidden": [128, 128], "steps": 300}}
-    assert task_defaults("reacher3") == {"iterations": 30, "traj_opt": {"kl_step": 0.3}, "gps": {"conditions": 6}}
+    assert task_defaults("reacher3") == {"iterations": 30, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0},
+                                         "traj_opt": {"kl_step": 0.3}, "gps": {"conditions": 6}}
     assert task_defaults("lift") == {"cost_inputs": ["eef_x-cube_x", "eef_y-cube_y", "eef_z-cube_z", "eef_vx", "eef_vy",
                                                      "eef_vz", "finger_l", "finger_r", "cube_z"],
                                      "init": {"variance": 0.01}, "ioc": {"mono_weight": 100.0, "mono_margin": -1.0},
