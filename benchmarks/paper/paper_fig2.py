@@ -20,7 +20,7 @@ reuses what it can and the numbers do not depend on the worker count. Writes
 ``--output``/paper_fig2.json and one PNG of mean learning curves per task.
 
     .venv/bin/python benchmarks/paper/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 17]
-        [--conditions 0,1,2,3] [--methods gcl,relent,piirl,bc] [--inits demo,random] [--episodes 8]
+        [--conditions 0,1,2,3] [--methods gcl,relent,piirl,bc] [--inits demo,random] [--episodes 25]
         [--seeds 0,1,2,3,4] [--workers 2] [--train-set ioc.w_u=0.03 ...]
 """
 
@@ -60,7 +60,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
     p.add_argument("--split", default="test", choices=("test", "val"),
                    help="the conditions each IOC run learns on: test (what is reported) or val (tuning, docs/tuning.md)")
-    p.add_argument("--episodes", type=int, default=8, help="expert demos (over the 4 training conditions)")
+    # within the paper's 20-32 (§6.1); on val GCL's costs from 8 leave its controllers short of the goal
+    # on nav2d (docs/tuning.md, "Fig. 2's demo count")
+    p.add_argument("--episodes", type=int, default=25, help="expert demos (over the 4 training conditions)")
     p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated; each cell is their mean and 95 %% CI")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values; TABLE.NAME for a nested one), e.g. ioc.w_u=0.03")
