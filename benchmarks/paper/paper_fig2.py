@@ -126,7 +126,8 @@ def run_job(job: dict) -> dict:
             "conditions": job["split"], "rollouts": 1,
             **({"count": max(conditions) + 1} if job["split"] == "val" else {}),
             "seed": job["seed"], "workers": 1}), run), root)
-        out["per_condition"] = _per_condition(read_json(ev / "report.json"), "controller", metric, conditions)
+        # a behaviour-cloning run reports its one policy, the cloned π_θ, as the variant "global"
+        out["per_condition"] = _per_condition(read_json(ev / "report.json"), "global", metric, conditions)
         out["eval_seconds"] = build_seconds(ev)
     else:
         history = read_json(run / "history.json")
