@@ -172,3 +172,13 @@ def test_the_manipulation_section_says_why_bc_is_ahead_from_the_controllers() ->
         p["gcl_training_success"] = [1.0]
     line = [ln for ln in results.exceptions(None, None, manipulation=close) if "BC (" in ln][0]
     assert line.endswith("The gap is under 25 points on every seed.")
+
+
+def test_a_random_conditions_gap_in_the_metric_alone_gets_no_success_reason() -> None:
+    result = _manipulation([1.0, 1.0], [1.0, 1.0], [0.1, 0.1])
+    row = result["rows"][0]
+    row["cells"]["bc"]["metric"] = t_interval([0.005, 0.005])  # BC's final distance is lower (better)
+    for p in row["per_seed"]:
+        p["gcl_training_success"] = [1.0]
+    line = [ln for ln in results.exceptions(None, None, random=result) if "Random conditions" in ln][0]
+    assert line == "- Random conditions, lift: BC is ahead of GCL global in mean final distance."

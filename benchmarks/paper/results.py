@@ -168,8 +168,9 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
                                            (row["metric"].replace("_", " "), bc["metric"].mean < ours["metric"].mean))
                   if worse]
         if behind:
+            # the why reads success: a gap in the metric alone gets none
             lines.append(" ".join([f"- Random conditions, {row['task']}: BC is ahead of GCL global in mean "
-                                   f"{' and '.join(behind)}.", *random_why(row)]))
+                                   f"{' and '.join(behind)}.", *(random_why(row) if "success" in behind else [])]))
     return lines
 
 
