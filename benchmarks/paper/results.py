@@ -174,6 +174,13 @@ def exceptions(fig2: dict | None, table1: dict | None, random: dict | None = Non
     return lines
 
 
+def why_lines(groups: dict[str, list[str]], texts: dict[str, str]) -> list[str]:
+    """One sentence per reason that has seeds, in ``groups``' order: the first "Why: ...", the
+    others "And ..."."""
+    kinds = [k for k in groups if groups[k]]
+    return [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
+
+
 def table1_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
     """Why BC is ahead on a Table 1 row, from the runs: per seed where BC's success is 25 points or
     more above ``ours``, whether GCL's controllers reached BC's success on their own samples during
@@ -197,8 +204,7 @@ def table1_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
              "never": "the learned cost never led GCL's controllers as far as BC's regression of the demos' "
                       "actions, on ",
              "kept": "GCL's controllers kept BC's success on their own samples, but the scored policy did not, on "}
-    kinds = [k for k in ("lost", "never", "kept") if groups[k]]
-    out = [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
+    out = why_lines(groups, texts)
     return out or ["The gap is under 25 points on every seed (within one test condition's rollouts)."]
 
 
@@ -224,8 +230,7 @@ def fig2_why(row: dict, ours: str, seeds: list[int]) -> list[str]:
                      "changing, on ",
              "never": f"within the protocol's {len(curves[0]) - 1} iterations the learned cost never led GCL's "
                       "controllers to BC's metric, on "}
-    kinds = [k for k in ("lost", "never") if groups[k]]
-    return [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
+    return why_lines(groups, texts)
 
 
 def random_why(row: dict) -> list[str]:
@@ -245,10 +250,9 @@ def random_why(row: dict) -> list[str]:
     texts = {"held": "GCL's controllers kept their success on their own training conditions, so what falls short "
                      "is the global policy on conditions no controller trained on, on ",
              "fell": "GCL's controllers lost success on their own training conditions too, on "}
-    kinds = [k for k in ("held", "fell") if groups[k]]
-    if not kinds and any(p.get("gcl_training_success") for p in row["per_seed"]):
+    if not any(groups.values()) and any(p.get("gcl_training_success") for p in row["per_seed"]):
         return ["The gap is under 25 points on every seed."]
-    return [("Why: " if i == 0 else "And ") + texts[k] + "; ".join(groups[k]) + "." for i, k in enumerate(kinds)]
+    return why_lines(groups, texts)
 
 
 def dataset_build_seconds(dataset: dict) -> dict[str, list[float]]:
