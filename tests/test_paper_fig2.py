@@ -26,3 +26,12 @@ def test_the_grid_scores_gcl_its_global_policy_and_bc(tmp_path: Path) -> None:
         assert value > 0  # nav2d's true cost of a whole trajectory
     # GCL's learning curve: q_0's samples, then the final controller's
     assert [samples for samples, _ in row["curves"]["GCL"][0]] == [0.0, 2.0]
+
+
+def test_each_task_learns_from_its_own_demo_count_unless_one_is_given() -> None:
+    p = argparse.ArgumentParser()
+    paper_fig2.add_arguments(p)
+    default, given = p.parse_args([]), p.parse_args(["--episodes", "3"])
+    assert paper_fig2.episodes(default, "peg7") == paper_fig2.EPISODES["peg7"]
+    assert paper_fig2.episodes(default, "nav2d") == paper_fig2.DEFAULT_EPISODES
+    assert paper_fig2.episodes(given, "peg7") == paper_fig2.episodes(given, "nav2d") == 3

@@ -20,7 +20,7 @@ reuses what it can and the numbers do not depend on the worker count. Writes
 ``--output``/paper_fig2.json and one PNG of mean learning curves per task.
 
     .venv/bin/python benchmarks/paper/paper_fig2.py [--tasks nav2d,reacher3,peg7] [--iterations 17]
-        [--conditions 0,1,2,3] [--methods gcl,relent,piirl,bc] [--inits demo,random] [--episodes 25]
+        [--conditions 0,1,2,3] [--methods gcl,relent,piirl,bc] [--inits demo,random] [--episodes N]
         [--seeds 0,1,2,3,4] [--workers 2] [--train-set ioc.w_u=0.03 ...]
 """
 
@@ -48,6 +48,16 @@ IOC_METHODS = ("gcl", "relent", "piirl")
 LABEL = {"gcl": "GCL", "relent": "RelEnt", "piirl": "PI-IRL", "global": "GCL global", "bc": "BC"}
 COLUMNS = ("gcl", "relent", "piirl", "global", "bc")
 PEG_HOLE_DEPTH = 0.1  # m (paper Fig. 2: below it the peg is in the hole)
+# expert demos per task, chosen on val (docs/tuning.md, "Fig. 2's demo count"): the paper's 20-32
+# (§6.1), where GCL's costs from 8 leave nav2d's controllers short of the goal; peg7 keeps 8, with
+# which its controllers end in the hole on val more often than with 25
+DEFAULT_EPISODES = 25
+EPISODES = {"peg7": 8}
+
+
+def episodes(args: argparse.Namespace, task: str) -> int:
+    """The expert demos of ``task``: ``--episodes`` when given, else the task's own count."""
+    return EPISODES.get(task, DEFAULT_EPISODES) if args.episodes is None else int(args.episodes)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -60,9 +70,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--conditions", default="0,1,2,3", help="test conditions (paper: 4)")
     p.add_argument("--split", default="test", choices=("test", "val"),
                    help="the conditions each IOC run learns on: test (what is reported) or val (tuning, docs/tuning.md)")
-    # within the paper's 20-32 (§6.1); on val GCL's costs from 8 leave its controllers short of the goal
-    # on nav2d (docs/tuning.md, "Fig. 2's demo count")
-    p.add_argument("--episodes", type=int, default=25, help="expert demos (over the 4 training conditions)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="expert demos (over the 4 training conditions) for every task (default: per task, EPISODES)")
     p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated; each cell is their mean and 95 %% CI")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra train settings (JSON values; TABLE.NAME for a nested one), e.g. ioc.w_u=0.03")
@@ -159,8 +168,8 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
     if unknown:
         raise SystemExit(f"--methods: unknown {', '.join(unknown)}; known: {', '.join(IOC_METHODS)}, bc")
     overrides = train_overrides(args.train_set)
-    base = {"root": str(root), "episodes": args.episodes}
-    ingest = [base | {"task": t, "seed": s, "metric": METRIC.get(t, "final_distance"),
+    base = {"root": str(root)}
+    ingest = [base | {"task": t, "seed": s, "episodes": episodes(args, t), "metric": METRIC.get(t, "final_distance"),
                       "label": f"ingest {t} seed {s}"} for t in tasks for s in seeds]
     print(f"fig2: {len(ingest)} demo sets on {workers} worker(s)", file=sys.stderr)
     demos = {(j["task"], j["seed"]): r for j, r in zip(ingest, run_grid(demos_job, ingest, workers), strict=True)}
@@ -205,6 +214,7 @@ def collect(args: argparse.Namespace, root: Path, workers: int) -> dict:
              **{m: [r["train_seconds"] + r.get("eval_seconds", 0.0) for j, r in zip(jobs, done, strict=True)
                     if j["method"] == m] for m in methods}}
     return {"split": args.split, "conditions": conditions, "seeds": seeds, "rows": rows, "build_seconds": build,
+            "episodes": {t: episodes(args, t) for t in tasks},
             "jobs": [{k: v for k, v in j.items() if k not in ("root", "overrides")} | {"result": r}
                      for j, r in zip(jobs, done, strict=True)]}
 

@@ -333,10 +333,20 @@ def body(fig2: dict | None, table1: dict | None, fig2_args: argparse.Namespace,
             *(listed or ["- none: the paper's ordering holds in every row, and BC is behind GCL everywhere."])]
 
 
+def fig2_demos(fig2: dict, fig2_args: argparse.Namespace) -> str:
+    """How many expert demos each task's runs learned from ("25", or "nav2d 25, peg7 8")."""
+    counts = fig2.get("episodes") or {}
+    if not counts:
+        return str(fig2_args.episodes)
+    if len(set(counts.values())) == 1:
+        return str(next(iter(counts.values())))
+    return ", ".join(f"{t} {n}" for t, n in counts.items())
+
+
 def fig2_section(fig2: dict, fig2_args: argparse.Namespace) -> list[str]:
     return [
         f"## Fig. 2: final metric on test conditions {fig2['conditions']} (lower is better)", "",
-        f"Expert demos on the training conditions: {fig2_args.episodes}; one IOC run per test condition; "
+        f"Expert demos on the training conditions: {fig2_demos(fig2, fig2_args)}; one IOC run per test condition; "
         f"iterations × samples per iteration: {fig2_args.iterations} × {fig2_args.samples_per_iter}; "
         f"seeds {fig2['seeds']}. "
         "GCL, RelEnt and PI-IRL: the final controller of each run (the history's last record); GCL global: "
